@@ -1,0 +1,12 @@
+# Progress of a learner or gate, published after every update.
+std_msgs/Header header
+string learner                # "hf", "rl", "arbiter", ...
+uint32 version                # policy version after the update
+uint32 labels                 # feedback labels applied
+uint32 queries                # queries asked
+uint64 steps                  # environment steps seen
+float32 loss                  # last loss value (NaN when none)
+uint32 purified_size          # size of the purified buffer B_PB
+float32 purified_accuracy     # accuracy of B_PB against the ground truth (NaN when empty)
+string[] names                # further named figures (counters of rejected input, ...)
+float64[] values
