@@ -1,0 +1,43 @@
+"""oracle: answers every query on `query` with a noisy ground-truth label on `feedback_raw`.
+
+It stands where the EEG decoder stands; downstream nodes cannot tell them apart.
+"""
+from bci_msgs.msg import Feedback, Query
+from bci_sim.node_utils import STREAM_QOS, BciNode, run
+from bci_sim.tasks import make_env
+
+from .oracle import NoisyOracle
+
+
+class OracleNode(BciNode):
+    def __init__(self):
+        super().__init__("oracle", ["bad_query"])
+        self.declare_parameter("task", "reaching")
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("accuracy", 0.7)
+        task = self.get_parameter("task").value
+        env = make_env(task)
+        self.good = env.table.optimal
+        self.oracle = NoisyOracle(self.good, self.get_parameter("accuracy").value, self.get_parameter("seed").value)
+        self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
+        self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
+
+    def on_query(self, q: Query) -> None:
+        try:
+            j = self.oracle.judge(q.query_id, q.state_id, q.action)
+        except ValueError as err:
+            self.counters.reject("bad_query", f"query {q.query_id}: {err}")
+            return
+        self.counters.add("truth_good" if j.truth else "truth_bad")
+        msg = Feedback(query_id=q.query_id, label=j.label, probability=j.probability, source="oracle",
+                       episode=q.episode, step=q.step, state_id=q.state_id, observation=q.observation,
+                       action=q.action)
+        now = self.get_clock().now()
+        msg.header.stamp = now.to_msg()
+        onset = q.onset.sec + q.onset.nanosec * 1e-9
+        msg.latency_s = max(0.0, now.nanoseconds * 1e-9 - onset)
+        self.pub.publish(msg)
+
+
+def main(args=None):
+    run(OracleNode, args)

@@ -1,0 +1,98 @@
+"""arbiter: gates proposals by confidence, asks for feedback, passes labels on.
+
+All decisions are made by gating.Arbiter; this node only converts messages.
+"""
+import math
+
+from bci_msgs.msg import Action, Feedback, LearnerStats, Phase, Proposal, Query, State
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
+from rclpy.time import Time
+
+from . import gating
+
+
+class ArbiterNode(BciNode):
+    def __init__(self):
+        super().__init__("arbiter", ["bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback"])
+        defaults = gating.GateConfig()
+        for name in defaults.__dataclass_fields__:
+            self.declare_parameter(name, getattr(defaults, name))
+        config = gating.GateConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+        config.validate()
+        self.gate = gating.Arbiter(config)
+        self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)
+        self.query_pub = self.create_publisher(Query, "query", STREAM_QOS)
+        self.feedback_pub = self.create_publisher(Feedback, "feedback", STREAM_QOS)
+        self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)
+        self.stats_pub = self.create_publisher(LearnerStats, "arbiter/stats", LATCHED_QOS)
+        self.create_subscription(State, "state", self.on_state, STREAM_QOS)
+        self.create_subscription(Proposal, "proposal", self.on_proposal, STREAM_QOS)
+        self.create_subscription(Feedback, "feedback_raw", self.on_feedback_raw, STREAM_QOS)
+        self.create_subscription(LearnerStats, "hf/stats", self.on_learner, LATCHED_QOS)
+        self.create_timer(0.02, lambda: self.apply(self.gate.on_tick, self.now()))
+
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def apply(self, call, *args) -> None:
+        try:
+            effects = call(*args)
+        except gating.Rejected as err:
+            self.counters.reject(err.counter, str(err))
+            return
+        for effect in effects:
+            self.emit(effect)
+        if effects:
+            self.publish_stats()
+
+    def on_state(self, s: State) -> None:
+        self.apply(self.gate.on_state, s.episode, s.step, s.state_id, list(s.observation), s.done)
+
+    def on_proposal(self, p: Proposal) -> None:
+        proposal = gating.Proposal(p.episode, p.step, p.action, p.confidence, tuple(p.probs),
+                                   p.policy_id, p.policy_version)
+        self.apply(self.gate.on_proposal, proposal, self.now())
+
+    def on_feedback_raw(self, f: Feedback) -> None:
+        self.apply(self.gate.on_feedback, f.query_id, f.label, f.probability, f.source, self.now())
+
+    def on_learner(self, s: LearnerStats) -> None:
+        self.apply(self.gate.on_learner, s.labels, s.version, self.now())
+
+    def emit(self, effect) -> None:
+        stamp = self.get_clock().now().to_msg()
+        if isinstance(effect, gating.Release):
+            p = effect.proposal
+            msg = Action(episode=p.episode, step=p.step, action=p.action, queried=effect.queried,
+                         pace_s=effect.pace_s, policy_id=p.policy_id, policy_version=p.policy_version)
+            msg.header.stamp = stamp
+            self.action_pub.publish(msg)
+        elif isinstance(effect, gating.Ask):
+            msg = Query(query_id=effect.query_id, onset=Time(seconds=effect.onset).to_msg(), episode=effect.episode,
+                        step=effect.step, state_id=effect.state_id, observation=list(effect.observation),
+                        action=effect.action, confidence=effect.confidence)
+            msg.header.stamp = stamp
+            self.query_pub.publish(msg)
+        elif isinstance(effect, gating.Label):
+            q = effect.ask
+            msg = Feedback(query_id=q.query_id, label=effect.label, probability=effect.probability,
+                           source=effect.source, latency_s=effect.latency_s, episode=q.episode, step=q.step,
+                           state_id=q.state_id, observation=list(q.observation), action=q.action)
+            msg.header.stamp = stamp
+            self.feedback_pub.publish(msg)
+        elif isinstance(effect, gating.Finish):
+            self.get_logger().info(f"phase done: {effect.reason}")
+            msg = Phase(phase=Phase.PHASE_DONE, labels=self.gate.labels, reason=effect.reason)
+            msg.header.stamp = stamp
+            self.phase_pub.publish(msg)
+
+    def publish_stats(self) -> None:
+        g = self.gate
+        msg = LearnerStats(learner="arbiter", labels=g.labels, queries=g.queries, steps=g.steps, loss=math.nan,
+                           purified_accuracy=math.nan, names=["timeouts"], values=[float(g.timeouts)])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.stats_pub.publish(msg)
+
+
+def main(args=None):
+    run(ArbiterNode, args)

@@ -1,0 +1,192 @@
+"""Active query gating (Algorithm 1, stage 2): the arbiter's decisions, without rclpy.
+
+A proposal whose confidence c_t >= eps_aq is released at once; one below it becomes a
+query: the action runs at human pace, the gate waits for its label (or a timeout),
+passes the label on, and, when a learner is attached, releases nothing more until the
+learner reports that it has applied the label. The node turns the returned effects into
+messages; the in-process driver calls the same methods.
+"""
+from dataclasses import dataclass, field
+import math
+
+LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    eps_aq: float = 0.5              # confidence threshold of the active query
+    active_query: bool = True        # False: query every step (the "no AQ" ablation)
+    human_pace_s: float = 1.0        # a queried action takes this long on screen
+    feedback_timeout_s: float = 2.0  # after the motion, wait this long for a label
+    label_budget: int = 300          # K: the phase ends after K labels (0: no limit)
+    step_budget: int = 0             # the phase ends after this many actions (0: no limit)
+    wait_for_learner: bool = False   # hold the next step until the learner applied the label
+    n_actions: int = 6
+
+    def validate(self) -> None:
+        if not 0.0 <= self.eps_aq <= 1.0:
+            raise ValueError(f"eps_aq must be in [0, 1], got {self.eps_aq}")
+        if self.human_pace_s < 0 or self.feedback_timeout_s <= 0:
+            raise ValueError("human_pace_s must be >= 0 and feedback_timeout_s > 0")
+        if self.label_budget < 0 or self.step_budget < 0:
+            raise ValueError("label_budget and step_budget must be >= 0")
+
+
+@dataclass(frozen=True)
+class Proposal:
+    episode: int
+    step: int
+    action: int
+    confidence: float
+    probs: tuple
+    policy_id: str
+    policy_version: int
+
+
+@dataclass(frozen=True)
+class Release:
+    """Execute the proposal's action; `queried` ones at human pace."""
+    proposal: Proposal
+    queried: bool
+    pace_s: float
+
+
+@dataclass(frozen=True)
+class Ask:
+    query_id: int
+    onset: float
+    episode: int
+    step: int
+    state_id: int
+    observation: tuple
+    action: int
+    confidence: float
+
+
+@dataclass(frozen=True)
+class Label:
+    """A label to pass on as `feedback` (LABEL_NONE when the query timed out)."""
+    ask: Ask
+    label: int
+    probability: float
+    source: str
+    latency_s: float
+
+
+@dataclass(frozen=True)
+class Finish:
+    reason: str
+
+
+class Rejected(ValueError):
+    """Input the gate refuses; `counter` names the statistic it is counted in."""
+
+    def __init__(self, counter: str, why: str):
+        super().__init__(why)
+        self.counter = counter
+
+
+@dataclass
+class Arbiter:
+    config: GateConfig
+    state: tuple | None = None        # (episode, step, state_id, observation, done) of the sim's current state
+    pending: Proposal | None = None   # the proposal for the current state, not yet released
+    open_query: Ask | None = None
+    deadline: float = math.inf
+    awaiting_ack: bool = False
+    required_version: int = 0
+    released_step: tuple | None = None
+    labels: int = 0
+    queries: int = 0
+    timeouts: int = 0
+    steps: int = 0
+    finished: bool = False
+    log: list = field(default_factory=list)   # decisions in order, for determinism checks
+
+    def on_state(self, episode: int, step: int, state_id: int, observation, done: bool) -> list:
+        if len(observation) == 0 or not all(math.isfinite(v) for v in observation):
+            raise Rejected("bad_state", f"state episode {episode} step {step} has a NaN/inf or empty observation")
+        self.state = (episode, step, state_id, tuple(observation), done)
+        if self.pending and (self.pending.episode, self.pending.step) != (episode, step):
+            self.pending = None
+        return []
+
+    def on_proposal(self, p: Proposal, now: float) -> list:
+        if not 0 <= p.action < self.config.n_actions:
+            raise Rejected("bad_proposal", f"action {p.action} outside 0..{self.config.n_actions - 1}")
+        if not (math.isfinite(p.confidence) and 0.0 <= p.confidence <= 1.0):
+            raise Rejected("bad_proposal", f"confidence {p.confidence} is not in [0, 1]")
+        if len(p.probs) != self.config.n_actions or not all(math.isfinite(x) and x >= 0 for x in p.probs):
+            raise Rejected("bad_proposal", f"probs must be {self.config.n_actions} finite values >= 0")
+        if self.state is None or (p.episode, p.step) != self.state[:2] or self.state[4]:
+            raise Rejected("stale_proposal", f"proposal for episode {p.episode} step {p.step} "
+                                             f"does not answer the current state {self.state and self.state[:2]}")
+        if self.released_step == (p.episode, p.step):
+            raise Rejected("stale_proposal", f"step {p.step} of episode {p.episode} was already released")
+        if p.policy_version < self.required_version:
+            return []   # made before the learner applied the last label; a newer one follows
+        self.pending = p
+        return self._release(now)
+
+    def on_feedback(self, query_id: int, label: int, probability: float, source: str, now: float) -> list:
+        q = self.open_query
+        if q is None or query_id != q.query_id:
+            raise Rejected("unknown_query", f"feedback for query {query_id}, open query is {q and q.query_id}")
+        if label not in (LABEL_GOOD, LABEL_BAD) or not (math.isfinite(probability) and 0 <= probability <= 1):
+            raise Rejected("bad_feedback", f"label {label} / probability {probability} for query {query_id}")
+        self.open_query = None
+        self.labels += 1
+        effects = [Label(q, label, probability, source, now - q.onset)]
+        self.log.append(("label", q.query_id, label))
+        if self.config.wait_for_learner:
+            self.awaiting_ack = True
+        return effects + self._check_budget() + self._release(now)
+
+    def on_learner(self, labels_applied: int, version: int, now: float) -> list:
+        if self.awaiting_ack and labels_applied >= self.labels:
+            self.awaiting_ack = False
+            self.required_version = version
+            self.log.append(("ack", labels_applied, version))
+            if self.pending and self.pending.policy_version < version:
+                self.pending = None
+        return self._release(now)
+
+    def on_tick(self, now: float) -> list:
+        q = self.open_query
+        if q is None or now < self.deadline:
+            return []
+        self.open_query = None
+        self.timeouts += 1
+        self.log.append(("timeout", q.query_id))
+        return [Label(q, LABEL_NONE, math.nan, "timeout", now - q.onset)] + self._release(now)
+
+    def _check_budget(self) -> list:
+        cfg = self.config
+        reasons = []
+        if cfg.label_budget and self.labels >= cfg.label_budget:
+            reasons.append(f"label budget of {cfg.label_budget} reached")
+        if cfg.step_budget and self.steps >= cfg.step_budget:
+            reasons.append(f"step budget of {cfg.step_budget} reached")
+        if reasons and not self.finished:
+            self.finished = True
+            return [Finish("; ".join(reasons))]
+        return []
+
+    def _release(self, now: float) -> list:
+        p = self.pending
+        if p is None or self.finished or self.open_query is not None or self.awaiting_ack:
+            return []
+        cfg = self.config
+        self.pending = None
+        self.released_step = (p.episode, p.step)
+        self.steps += 1
+        if cfg.active_query and p.confidence >= cfg.eps_aq:
+            self.log.append(("go", p.episode, p.step, p.action, p.policy_version))
+            return [Release(p, False, 0.0)] + self._check_budget()
+        _, _, state_id, observation, _ = self.state
+        ask = Ask(self.queries, now, p.episode, p.step, state_id, observation, p.action, p.confidence)
+        self.queries += 1
+        self.open_query = ask
+        self.deadline = now + cfg.human_pace_s + cfg.feedback_timeout_s
+        self.log.append(("query", ask.query_id, p.episode, p.step, p.action, p.policy_version))
+        return [Release(p, True, cfg.human_pace_s), ask] + self._check_budget()

@@ -1,0 +1,167 @@
+"""Run logs in MCAP exactly as rosbag2 writes them (core: no rclpy).
+
+Profile "ros2"; one schema per type named pkg/msg/Type with encoding ros2msg whose data
+is the .msg text followed by every dependency's text (depth first, each after a line of
+80 '=' and 'MSG: pkg/Type'); channels in cdr with `offered_qos_profiles` and
+`topic_type_hash` metadata; a final "rosbag2" metadata record; and a metadata.yaml
+beside it so that rosbag2-compatible readers open the run folder as a bag.
+"""
+import json
+import os
+import pathlib
+import re
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+              "uint32", "int64", "uint64", "string", "wstring"}
+SEPARATOR = "=" * 80
+
+
+def share_dirs() -> list:
+    return [pathlib.Path(p, "share") for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+
+
+def _find(pkg: str, name: str, suffix: str) -> pathlib.Path:
+    for share in share_dirs():
+        path = share / pkg / "msg" / f"{name}{suffix}"
+        if path.exists():
+            return path
+    raise FileNotFoundError(f"{pkg}/msg/{name}{suffix} not found under AMENT_PREFIX_PATH")
+
+
+def split_type(type_name: str) -> tuple:
+    """'pkg/msg/Type' or 'pkg/Type' -> ('pkg', 'Type')."""
+    parts = type_name.split("/")
+    if len(parts) == 3 and parts[1] == "msg":
+        return parts[0], parts[2]
+    if len(parts) == 2:
+        return parts[0], parts[1]
+    raise ValueError(f"not a message type name: {type_name!r}")
+
+
+def field_types(msg_text: str, pkg: str) -> list:
+    """Non-primitive field types of a .msg text, as 'pkg/Type', in order of appearance
+    (constants are always primitive, so they drop out with the primitives)."""
+    found = []
+    for line in msg_text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        base = re.sub(r"\[.*\]$", "", line.split()[0])
+        base = re.sub(r"<=\d+$", "", base)
+        if base in PRIMITIVES:
+            continue
+        if base == "Header":
+            base = "std_msgs/Header"
+        found.append(base if "/" in base else f"{pkg}/{base}")
+    return found
+
+
+def message_definition(type_name: str) -> str:
+    """The ros2msg schema text of a type, with its dependencies depth first."""
+    pkg, name = split_type(type_name)
+    root = _find(pkg, name, ".msg").read_text()
+    parts, seen = [root], set()
+
+    def visit(text: str, owner: str) -> None:
+        for dep in field_types(text, owner):
+            if dep in seen:
+                continue
+            seen.add(dep)
+            dep_pkg, dep_name = split_type(dep)
+            dep_text = _find(dep_pkg, dep_name, ".msg").read_text()
+            parts.append(f"{SEPARATOR}\nMSG: {dep}\n{dep_text}")
+            visit(dep_text, dep_pkg)
+
+    visit(root, pkg)
+    return "\n".join(p.rstrip("\n") for p in parts) + "\n"
+
+
+def type_hash(type_name: str) -> str:
+    pkg, name = split_type(type_name)
+    data = json.loads(_find(pkg, name, ".json").read_text())
+    full = f"{pkg}/msg/{name}"
+    for entry in data["type_hashes"]:
+        if entry["type_name"] == full:
+            return entry["hash_string"]
+    raise KeyError(f"no type hash for {full}")
+
+
+class RunLog:
+    """Writes run.mcap (and, on close, metadata.yaml) into a run directory."""
+
+    def __init__(self, run_dir, name: str = "run.mcap"):
+        self.dir = pathlib.Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.dir / name
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library="bci_learning recorder")
+        self._schemas, self._channels, self.topics = {}, {}, {}
+        self.first_ns, self.last_ns = None, None
+        self.closed = False
+
+    def add_topic(self, topic: str, type_name: str, qos_profiles: list) -> None:
+        if topic in self._channels:
+            return
+        pkg, name = split_type(type_name)
+        full = f"{pkg}/msg/{name}"
+        if full not in self._schemas:
+            self._schemas[full] = self._writer.register_schema(full, "ros2msg", message_definition(full).encode())
+        digest = type_hash(full)
+        qos_text = yaml.safe_dump(qos_profiles, default_flow_style=False).strip()
+        self._channels[topic] = self._writer.register_channel(
+            topic, "cdr", self._schemas[full],
+            metadata={"offered_qos_profiles": qos_text, "topic_type_hash": digest})
+        self.topics[topic] = {"type": full, "qos": qos_text, "hash": digest, "count": 0}
+
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        meta = self.topics[topic]
+        self._writer.add_message(self._channels[topic], log_time=log_time_ns, data=bytes(data),
+                                 publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
+                                 sequence=meta["count"])
+        meta["count"] += 1
+        self.first_ns = log_time_ns if self.first_ns is None else min(self.first_ns, log_time_ns)
+        self.last_ns = log_time_ns if self.last_ns is None else max(self.last_ns, log_time_ns)
+
+    def flush(self) -> None:
+        """Close the open chunk and push it to disk, so a killed recorder loses at most this."""
+        self._writer.flush()
+
+    def bag_info(self) -> dict:
+        start = self.first_ns or 0
+        duration = (self.last_ns or 0) - start
+        count = sum(t["count"] for t in self.topics.values())
+        return {
+            "version": 9,
+            "storage_identifier": "mcap",
+            "relative_file_paths": [self.path.name],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": topic, "type": t["type"], "serialization_format": "cdr",
+                                    "offered_qos_profiles": t["qos"], "type_description_hash": t["hash"]},
+                 "message_count": t["count"]}
+                for topic, t in self.topics.items()],
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [{"path": self.path.name, "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": {"nanoseconds": duration}, "message_count": count}],
+            "custom_data": None,
+            "ros_distro": "jazzy",
+        }
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        info = self.bag_info()
+        self._writer.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False)})
+        self._writer.finish()
+        self._file.close()
+        tmp = self.dir / "metadata.yaml.tmp"
+        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
+        os.replace(tmp, self.dir / "metadata.yaml")

@@ -1,0 +1,89 @@
+"""recorder: writes every topic of the run's namespace into runs/<id>/run.mcap.
+
+Topics are discovered as publishers appear and subscribed with the QoS they offer, in
+raw mode: the recorder stores the CDR bytes as they came and never deserialises them.
+"""
+import importlib
+
+from bci_sim.node_utils import BciNode, run
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .mcap_log import RunLog
+
+INFINITE_SEC, INFINITE_NSEC = 2147483647, 4294967295
+
+
+def message_class(type_name: str):
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def duration_dict(d) -> dict:
+    ns = d.nanoseconds
+    if ns <= 0 or ns >= INFINITE_SEC * 10**9:
+        return {"sec": INFINITE_SEC, "nsec": INFINITE_NSEC} if ns else {"sec": 0, "nsec": 0}
+    return {"sec": ns // 10**9, "nsec": ns % 10**9}
+
+
+def qos_dict(q) -> dict:
+    return {"history": q.history.name.lower(), "depth": q.depth, "reliability": q.reliability.name.lower(),
+            "durability": q.durability.name.lower(), "deadline": duration_dict(q.deadline),
+            "lifespan": duration_dict(q.lifespan), "liveliness": q.liveliness.name.lower(),
+            "liveliness_lease_duration": duration_dict(q.liveliness_lease_duration),
+            "avoid_ros_namespace_conventions": q.avoid_ros_namespace_conventions}
+
+
+class RecorderNode(BciNode):
+    def __init__(self):
+        super().__init__("recorder", ["bad_topic"])
+        self.declare_parameter("run_dir", "runs/latest")
+        self.declare_parameter("flush_period_s", 1.0)
+        self.log = RunLog(self.get_parameter("run_dir").value)
+        self.prefix = self.get_namespace().rstrip("/") + "/"
+        self.subscriptions_by_topic, self.refused = {}, set()
+        self.create_timer(0.1, self.discover)
+        self.create_timer(self.get_parameter("flush_period_s").value, self.log.flush)
+        self.get_logger().info(f"recording {self.prefix}* into {self.log.path}")
+
+    def discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if not topic.startswith(self.prefix) or topic in self.subscriptions_by_topic or topic in self.refused:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            try:
+                if len(types) != 1:
+                    raise ValueError(f"{len(types)} types on one topic: {types}")
+                msg_class = message_class(types[0])
+                self.log.add_topic(topic, types[0], [qos_dict(p.qos_profile) for p in publishers])
+            except (ImportError, AttributeError, ValueError, FileNotFoundError, KeyError) as err:
+                self.refused.add(topic)
+                self.counters.reject("bad_topic", f"not recording {topic}: {err}")
+                continue
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                msg_class, topic, self.writer_for(topic), self.subscriber_qos(publishers), raw=True)
+
+    @staticmethod
+    def subscriber_qos(publishers) -> QoSProfile:
+        """The strongest QoS every publisher offers (a stronger request would not match)."""
+        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+        latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+    def writer_for(self, topic: str):
+        def write(data: bytes, info) -> None:
+            self.log.write(topic, data, self.get_clock().now().nanoseconds, info["source_timestamp"])
+        return write
+
+    def on_shutdown(self) -> None:
+        super().on_shutdown()
+        self.log.close()
+        self.get_logger().info(f"wrote {sum(t['count'] for t in self.log.topics.values())} messages "
+                               f"on {len(self.log.topics)} topics to {self.log.path}")
+
+
+def main(args=None):
+    run(RecorderNode, args)

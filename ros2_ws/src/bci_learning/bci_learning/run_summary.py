@@ -1,0 +1,55 @@
+"""Read a run's MCAP back and summarise it (core: no rclpy; decodes from the schemas)."""
+import math
+import pathlib
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+
+def mcap_path(run) -> pathlib.Path:
+    path = pathlib.Path(run)
+    return path / "run.mcap" if path.is_dir() else path
+
+
+def read_messages(run, topics=None):
+    """Yield (topic, log_time_ns, message) in log-time order from a run folder or .mcap file."""
+    with open(mcap_path(run), "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics, log_time_order=True):
+            yield channel.topic, message.log_time, decoded
+
+
+def read_topics(run, namespace: str = "/bci") -> dict:
+    """{relative topic: [(log_time_ns, message), ...]} for every topic of the run."""
+    out = {}
+    for topic, t, msg in read_messages(run):
+        name = topic[len(namespace) + 1:] if topic.startswith(namespace + "/") else topic
+        out.setdefault(name, []).append((t, msg))
+    return out
+
+
+def summarize(run, namespace: str = "/bci") -> dict:
+    topics = read_topics(run, namespace)
+    episodes = [m for _, m in topics.get("episode", [])]
+    feedback = [m for _, m in topics.get("feedback", [])]
+    actions = [m for _, m in topics.get("action", [])]
+    labelled = [f for f in feedback if f.label >= 0]
+    last = episodes[-10:]
+    times = [t for msgs in topics.values() for t, _ in msgs]
+    return {
+        "mcap": str(mcap_path(run)),
+        "messages": sum(len(v) for v in topics.values()),
+        "duration_s": (max(times) - min(times)) * 1e-9 if times else 0.0,
+        "steps": len(actions),
+        "queries": len(topics.get("query", [])),
+        "labels": len(labelled),
+        "labels_good": sum(f.label == 1 for f in labelled),
+        "timeouts": sum(f.label < 0 for f in feedback),
+        "episodes": len(episodes),
+        "goals": sum(e.outcome == 1 for e in episodes),
+        "collisions": sum(e.outcome == 2 for e in episodes),
+        "episode_timeouts": sum(e.outcome == 3 for e in episodes),
+        "mean_spl": sum(e.spl for e in episodes) / len(episodes) if episodes else math.nan,
+        "mean_spl_last_10": sum(e.spl for e in last) / len(last) if last else math.nan,
+        "topics": {k: len(v) for k, v in sorted(topics.items())},
+    }

@@ -1,0 +1,87 @@
+"""Shared shell pieces of every node: QoS profiles, rejection counters, spinning.
+
+Only node modules import this (it imports rclpy); the cores never do.
+"""
+import math
+import signal
+import sys
+
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Step traffic: reliable, and kept for late joiners so that no first message is lost
+# to discovery timing (a reader that matches late still gets it).
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Latest-value topics (weights, phase): a late joiner gets the newest one at once.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+class Counters:
+    """Named counters of a node (rejected input, ...), published as diagnostics."""
+
+    def __init__(self, node, names):
+        self.node = node
+        self.values = {name: 0 for name in names}
+        self.publisher = node.create_publisher(DiagnosticArray, "diagnostics", LATCHED_QOS)
+        node.create_timer(1.0, self.publish)
+
+    def reject(self, counter: str, why: str) -> None:
+        self.values[counter] = self.values.get(counter, 0) + 1
+        self.node.get_logger().error(f"rejected ({counter} #{self.values[counter]}): {why}")
+
+    def add(self, counter: str, n: int = 1) -> None:
+        self.values[counter] = self.values.get(counter, 0) + n
+
+    def publish(self) -> None:
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.node.get_fully_qualified_name(),
+                                  message="running")
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(msg)
+
+
+class BciNode(Node):
+    """A node with rejection counters and a hook that runs before it is destroyed."""
+
+    def __init__(self, name: str, counters=()):
+        super().__init__(name)
+        self.counters = Counters(self, counters)
+
+    def on_shutdown(self) -> None:
+        self.counters.publish()
+
+
+def finite(values) -> bool:
+    return all(math.isfinite(float(v)) for v in values)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run(node_class, args=None) -> None:
+    """Spin a node until SIGINT/SIGTERM, then let it flush (context still valid) and exit 0."""
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = node_class()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        node.on_shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

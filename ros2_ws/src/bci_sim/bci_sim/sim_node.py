@@ -1,0 +1,119 @@
+"""sim: runs the task core, executes released actions, publishes states and episodes.
+
+Non-query actions are applied at once; a queried action takes `pace_s` (the arm is
+animated on `joint_states` meanwhile) before the next state is published, so that a
+person watching can judge it.
+"""
+import numpy as np
+from bci_msgs.msg import Action, EpisodeResult, Phase, State
+from sensor_msgs.msg import JointState
+
+from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
+from .tasks import make_env
+
+
+class SimNode(BciNode):
+    def __init__(self):
+        super().__init__("sim", ["bad_action", "stale_action", "busy"])
+        self.declare_parameter("task", "reaching")
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("reward", "sparse")
+        self.declare_parameter("urdf", "xarm/xarm6_robot.urdf")
+        self.declare_parameter("joint_state_rate", 30.0)
+        p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate")}
+        self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
+        self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
+        self.state_pub = self.create_publisher(State, "state", STREAM_QOS)
+        self.episode_pub = self.create_publisher(EpisodeResult, "episode", STREAM_QOS)
+        self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
+        self.create_subscription(Action, "action", self.on_action, STREAM_QOS)
+        self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
+        self.running = False
+        self.current = None          # the last published State
+        self.motion = None           # the animation timer while a queried action moves
+        self.policy_id = ""
+
+    def on_phase(self, msg: Phase) -> None:
+        if msg.phase in (Phase.PHASE_HF, Phase.PHASE_RL) and not self.running:
+            self.running = True
+            self.start_episode()
+        elif msg.phase == Phase.PHASE_DONE:
+            self.running = False
+
+    def start_episode(self) -> None:
+        obs, info = self.env.reset()
+        self.publish_state(self.make_state(obs, 0.0, False, info))
+        self.publish_joints(self.env.joint_angles(info["state_id"]))
+
+    def make_state(self, obs, reward, done, info) -> State:
+        msg = State(episode=info["episode"], step=info["step"], state_id=info["state_id"],
+                    observation=obs.tolist(), reward=float(reward), done=bool(done),
+                    outcome=info["outcome"], optimal_steps=info["optimal_steps"])
+        msg.position = obs[:3].astype(np.float32)
+        msg.header.frame_id = "world"
+        return msg
+
+    def publish_state(self, msg: State) -> None:
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.current = msg
+        self.state_pub.publish(msg)
+
+    def on_action(self, msg: Action) -> None:
+        cur = self.current
+        if not self.running or cur is None or cur.done:
+            self.counters.reject("stale_action", f"no state is waiting for an action (episode {msg.episode} step {msg.step})")
+            return
+        if self.motion is not None:
+            self.counters.reject("busy", f"action for step {msg.step} while the last one is still moving")
+            return
+        if (msg.episode, msg.step) != (cur.episode, cur.step):
+            self.counters.reject("stale_action", f"action for episode {msg.episode} step {msg.step}, "
+                                                 f"state is episode {cur.episode} step {cur.step}")
+            return
+        if not 0 <= msg.action < self.env.action_space.n or not np.isfinite(msg.pace_s) or msg.pace_s < 0:
+            self.counters.reject("bad_action", f"action {msg.action} / pace {msg.pace_s} out of range")
+            return
+        start_joints = self.env.joint_angles(cur.state_id)
+        obs, reward, terminated, truncated, info = self.env.step(msg.action)
+        self.policy_id = msg.policy_id
+        nxt = self.make_state(obs, reward, terminated or truncated, info)
+        if msg.queried and msg.pace_s > 0:
+            self.animate(start_joints, self.env.joint_angles(info["state_id"]), msg.pace_s, nxt, info)
+        else:
+            self.finish_step(nxt, info)
+
+    def animate(self, q0, q1, pace, nxt, info) -> None:
+        t0 = self.get_clock().now()
+
+        def tick():
+            frac = min(1.0, (self.get_clock().now() - t0).nanoseconds * 1e-9 / pace)
+            if self.joint_period:
+                self.publish_joints(q0 + (q1 - q0) * frac)
+            if frac >= 1.0:
+                self.destroy_timer(self.motion)
+                self.motion = None
+                self.finish_step(nxt, info)
+
+        self.motion = self.create_timer(self.joint_period or pace, tick)
+
+    def finish_step(self, nxt: State, info: dict) -> None:
+        self.publish_state(nxt)
+        self.publish_joints(self.env.joint_angles(nxt.state_id))
+        if nxt.done:
+            result = EpisodeResult(episode=nxt.episode, outcome=nxt.outcome, steps=nxt.step,
+                                   optimal_steps=nxt.optimal_steps, spl=float(info["spl"]),
+                                   episode_return=float(info["episode_return"]), policy_id=self.policy_id,
+                                   start_state_id=self.env.start_state)
+            result.header.stamp = nxt.header.stamp
+            self.episode_pub.publish(result)
+            if self.running:
+                self.start_episode()
+
+    def publish_joints(self, angles) -> None:
+        msg = JointState(name=self.env.table.joint_names, position=[float(a) for a in angles])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.joint_pub.publish(msg)
+
+
+def main(args=None):
+    run(SimNode, args)

@@ -1,0 +1,317 @@
+#!/usr/bin/env python3
+"""Start the Active Brain-Guided RL graph: every node its own process, one run directory.
+
+    python scripts/launch.py --task reaching --feedback oracle --accuracy 0.7 --labels 300
+
+Each run gets runs/<id>/ (run.mcap + metadata.yaml, config.yaml, params.yaml, logs/,
+summary.json), its own ROS_DOMAIN_ID and localhost-only discovery unless told otherwise.
+The launcher stops the graph when the arbiter announces the end of the phase, on Ctrl-C,
+or when any node dies (then it names the node, shows its last log lines, exits 1).
+"""
+import argparse
+import fcntl
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+if "BCI_ENV" not in os.environ:  # re-enter through the workspace environment
+    os.environ["BCI_ENV"] = "1"
+    cmd = f'source "{ROOT}/scripts/env.sh" && exec python "{pathlib.Path(__file__).resolve()}" "$@"'
+    os.execvp("bash", ["bash", "-c", cmd, "launch.py", *sys.argv[1:]])
+
+import yaml  # noqa: E402
+
+NODES = (  # (name, package, executable); the recorder starts first and stops last
+    ("recorder", "bci_learning", "recorder"),
+    ("sim", "bci_sim", "sim"),
+    ("actor", "bci_learning", "actor"),
+    ("arbiter", "bci_learning", "arbiter"),
+    ("oracle", "bci_eeg", "oracle"),
+)
+NAMESPACE = "/bci"
+
+
+class ConfigError(ValueError):
+    pass
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="reaching", help="task to learn (reaching)")
+    p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
+    p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")
+    p.add_argument("--labels", type=int, default=300, help="label budget K (0: no limit)")
+    p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
+    p.add_argument("--eps-aq", type=float, default=0.5, help="active query threshold eps_AQ")
+    p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
+    p.add_argument("--human-pace", type=float, default=1.0, help="seconds a queried action takes")
+    p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")
+    p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
+    p.add_argument("--urdf", default="xarm/xarm6_robot.urdf", help="arm URDF (path, or relative to pybullet_data)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=str(ROOT / "runs"), help="parent folder of run directories")
+    p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
+    p.add_argument("--domain-id", type=int, default=None, help="join this ROS domain (default: a free one)")
+    p.add_argument("--network", action="store_true", help="discover peers on the subnet, not only localhost")
+    p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p.parse_args(argv)
+
+
+def resolve_config(args) -> dict:
+    """The whole run's configuration; every bad value is refused here, before any node starts."""
+    from bci_learning.gating import GateConfig
+    from bci_sim.tasks import TASKS
+
+    if args.task not in TASKS:
+        raise ConfigError(f"--task {args.task!r}: known tasks are {', '.join(TASKS)}")
+    if args.feedback == "eeg":
+        raise ConfigError("--feedback eeg: the EEG path is not available yet; use --feedback oracle")
+    if not 0.0 <= args.accuracy <= 1.0:
+        raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
+    if args.labels <= 0 and args.steps <= 0 and args.timeout <= 0:
+        raise ConfigError("--labels, --steps and --timeout are all 0: the run would never end")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
+    if args.human_pace < 0.8:
+        print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
+    gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, human_pace_s=args.human_pace,
+                      feedback_timeout_s=args.feedback_timeout, label_budget=args.labels, step_budget=args.steps)
+    try:
+        gate.validate()
+    except ValueError as err:
+        raise ConfigError(f"arbiter: {err}") from None
+    run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
+    common = {"seed": args.seed, "task": args.task}
+    return {
+        "run": {"id": run_id, "dir": str(pathlib.Path(args.out, run_id).resolve()), "feedback": args.feedback,
+                "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id},
+        "sim": {**common, "reward": args.reward, "urdf": args.urdf},
+        "actor": {"seed": args.seed, "policy": "uniform"},
+        "arbiter": {k: getattr(gate, k) for k in gate.__dataclass_fields__},
+        "oracle": {**common, "accuracy": args.accuracy},
+        "recorder": {"run_dir": str(pathlib.Path(args.out, run_id).resolve())},
+    }
+
+
+def params_yaml(config: dict) -> dict:
+    return {f"{NAMESPACE}/{name}": {"ros__parameters": config[name]} for name, _, _ in NODES}
+
+
+class DomainLease:
+    """A ROS_DOMAIN_ID no other run on this machine holds (an flock per domain)."""
+
+    def __init__(self, wanted=None):
+        lock_dir = pathlib.Path("/tmp/bci-domains")
+        lock_dir.mkdir(exist_ok=True)
+        candidates = [wanted] if wanted is not None else list(range(100 + os.getpid() % 100, 233)) + list(range(1, 100))
+        for domain in candidates:
+            self.file = open(lock_dir / f"{domain}.lock", "w")
+            try:
+                fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                self.domain = domain
+                return
+            except BlockingIOError:
+                self.file.close()
+                if wanted is not None:  # joining a domain on purpose: sharing it is the point
+                    self.domain = domain
+                    return
+        raise RuntimeError("no free ROS domain id")
+
+
+def set_pdeathsig():
+    """Children get SIGTERM if the launcher itself dies, so no node outlives its run."""
+    import ctypes
+    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class Graph:
+    def __init__(self, config: dict, env: dict):
+        self.config, self.env = config, env
+        self.dir = pathlib.Path(config["run"]["dir"])
+        self.logs = self.dir / "logs"
+        self.procs = {}
+
+    def start(self, name, package, executable):
+        from ament_index_python.packages import get_package_prefix
+        exe = pathlib.Path(get_package_prefix(package), "lib", package, executable)
+        log = open(self.logs / f"{name}.log", "w")
+        cmd = [str(exe), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-r", f"__node:={name}",
+               "--params-file", str(self.dir / "params.yaml")]
+        self.procs[name] = (subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                             start_new_session=True, preexec_fn=set_pdeathsig), log)
+
+    def dead(self):
+        return [n for n, (p, _) in self.procs.items() if p.poll() is not None]
+
+    def stop(self, names, timeout=10.0):
+        for n in names:
+            p, _ = self.procs[n]
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.time() + timeout
+        for n in names:
+            p, log = self.procs[n]
+            try:
+                p.wait(max(0.1, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                print(f"[launch] {n} did not stop in {timeout:.0f} s; killing it")
+                p.kill()
+                p.wait()
+            log.close()
+
+    def tail(self, name, lines=15):
+        text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
+        return "\n".join("    " + line for line in text[-lines:])
+
+
+class Monitor:
+    """An rclpy node inside the launcher: the start barrier, progress, the end of the phase."""
+
+    def __init__(self):
+        import rclpy
+        from bci_msgs.msg import EpisodeResult, LearnerStats, Phase
+        from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS
+        from rclpy.executors import SingleThreadedExecutor
+        self.rclpy, self.Phase = rclpy, Phase
+        rclpy.init(args=[])
+        self.node = rclpy.create_node("launcher", namespace=NAMESPACE)
+        self.phase_pub = self.node.create_publisher(Phase, "phase", LATCHED_QOS)
+        self.done_reason = None
+        self.stats = None
+        self.spl = []
+        self.node.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
+        self.node.create_subscription(LearnerStats, "arbiter/stats", lambda m: setattr(self, "stats", m), LATCHED_QOS)
+        self.node.create_subscription(EpisodeResult, "episode", lambda m: self.spl.append(m.spl), STREAM_QOS)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def on_phase(self, msg):
+        if msg.phase == self.Phase.PHASE_DONE:
+            self.done_reason = msg.reason or "done"
+
+    def graph_ready(self, names) -> bool:
+        """Every node is up and the recorder listens on every topic that has a publisher."""
+        present = {n for n, ns in self.node.get_node_names_and_namespaces() if ns == NAMESPACE}
+        if not set(names) <= present:
+            return False
+        for topic, _ in self.node.get_topic_names_and_types():
+            if not topic.startswith(NAMESPACE + "/") or not self.node.get_publishers_info_by_topic(topic):
+                continue
+            if not any(s.node_name == "recorder" for s in self.node.get_subscriptions_info_by_topic(topic)):
+                return False
+        return True
+
+    def start_phase(self):
+        msg = self.Phase(phase=self.Phase.PHASE_HF, reason="graph ready")
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.phase_pub.publish(msg)
+
+    def progress(self) -> str:
+        s = self.stats
+        last = self.spl[-10:]
+        spl = f"{sum(last) / len(last):.2f}" if last else "-"
+        if s is None:
+            return "waiting for the first step"
+        timeouts = int(s.values[0]) if len(s.values) else 0
+        return (f"labels {s.labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  "
+                f"episodes {len(self.spl)}  SPL(last 10) {spl}")
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown()
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        config = resolve_config(args)
+    except ConfigError as err:
+        print(f"launch.py: error: {err}", file=sys.stderr)
+        return 2
+    lease = DomainLease(args.domain_id)
+    config["run"]["domain_id"] = lease.domain
+    run_dir = pathlib.Path(config["run"]["dir"])
+    (run_dir / "logs").mkdir(parents=True, exist_ok=False)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
+    os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if args.network else "LOCALHOST"
+    print(f"[launch] run {config['run']['id']} in {run_dir} (ROS_DOMAIN_ID={lease.domain})")
+
+    from bci_sim.tasks import make_env
+    make_env(args.task, urdf=args.urdf).close()  # build the task's pybullet table once, before the nodes
+    graph = Graph(config, dict(os.environ))
+    monitor = Monitor()
+    interrupted = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
+    failed, reason = None, None
+    try:
+        for name, package, exe in NODES:
+            graph.start(name, package, exe)
+        t0 = time.time()
+        while not monitor.graph_ready([n for n, _, _ in NODES]):
+            failed = graph.dead()[:1] or None
+            if failed or interrupted.is_set() or time.time() - t0 > 60:
+                reason = "the graph did not come up in 60 s" if not (failed or interrupted.is_set()) else None
+                break
+            time.sleep(0.1)
+        if not failed and not interrupted.is_set() and reason is None:
+            time.sleep(0.5)  # let the nodes' own endpoints finish matching
+            monitor.start_phase()
+            print(f"[launch] graph up in {time.time() - t0:.1f} s; phase HF started")
+            t_start, last_print = time.time(), 0.0
+            while True:
+                if monitor.done_reason:
+                    reason = monitor.done_reason
+                    break
+                failed = graph.dead()[:1] or None
+                if failed:
+                    break
+                if interrupted.is_set():
+                    reason = "interrupted"
+                    break
+                if args.timeout and time.time() - t_start > args.timeout:
+                    reason = f"--timeout {args.timeout:g} s reached"
+                    break
+                if not args.quiet and time.time() - last_print >= 1.0:
+                    print(f"[launch] {time.time() - t_start:6.1f} s  {monitor.progress()}", flush=True)
+                    last_print = time.time()
+                time.sleep(0.05)
+    finally:
+        print(f"[launch] stopping: {reason or (failed and f'{failed[0]} died')}")
+        time.sleep(0.3)  # in-flight messages reach the recorder
+        monitor.close()
+        graph.stop([n for n, _, _ in NODES if n != "recorder"])
+        graph.stop(["recorder"])
+    if failed:
+        code = graph.procs[failed[0]][0].returncode
+        print(f"[launch] node '{failed[0]}' exited with code {code}; last lines of its log:\n{graph.tail(failed[0])}",
+              file=sys.stderr)
+    from bci_learning.run_summary import summarize
+    try:
+        summary = summarize(run_dir)
+    except Exception as err:  # a run without a readable log still ends with a clear message
+        print(f"[launch] could not read {run_dir / 'run.mcap'}: {err}", file=sys.stderr)
+        return 1
+    summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died"})
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps({k: v for k, v in summary.items() if k != "topics"}, indent=2))
+    print(f"[launch] MCAP log: {summary['mcap']}")
+    if failed or (reason and reason.startswith("the graph")):
+        return 1
+    return 130 if reason == "interrupted" else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
