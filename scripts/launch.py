@@ -259,6 +259,7 @@ def main(argv=None) -> int:
     try:
         for name, package, exe in NODES:
             graph.start(name, package, exe)
+            print(f"[launch] started {name} (pid {graph.procs[name][0].pid})")
         t0 = time.time()
         while not monitor.graph_ready([n for n, _, _ in NODES]):
             failed = graph.dead()[:1] or None

@@ -46,7 +46,7 @@ class ArbiterNode(BciNode):
             self.publish_stats()
 
     def on_state(self, s: State) -> None:
-        self.apply(self.gate.on_state, s.episode, s.step, s.state_id, list(s.observation), s.done)
+        self.apply(self.gate.on_state, s.episode, s.step, s.state_id, list(s.observation), s.done, self.now())
 
     def on_proposal(self, p: Proposal) -> None:
         proposal = gating.Proposal(p.episode, p.step, p.action, p.confidence, tuple(p.probs),

@@ -91,6 +91,7 @@ class Arbiter:
     config: GateConfig
     state: tuple | None = None        # (episode, step, state_id, observation, done) of the sim's current state
     pending: Proposal | None = None   # the proposal for the current state, not yet released
+    early: Proposal | None = None     # a proposal that overtook its state on the way here
     open_query: Ask | None = None
     deadline: float = math.inf
     awaiting_ack: bool = False
@@ -103,12 +104,15 @@ class Arbiter:
     finished: bool = False
     log: list = field(default_factory=list)   # decisions in order, for determinism checks
 
-    def on_state(self, episode: int, step: int, state_id: int, observation, done: bool) -> list:
+    def on_state(self, episode: int, step: int, state_id: int, observation, done: bool, now: float) -> list:
         if len(observation) == 0 or not all(math.isfinite(v) for v in observation):
             raise Rejected("bad_state", f"state episode {episode} step {step} has a NaN/inf or empty observation")
         self.state = (episode, step, state_id, tuple(observation), done)
         if self.pending and (self.pending.episode, self.pending.step) != (episode, step):
             self.pending = None
+        if self.early and (self.early.episode, self.early.step) == (episode, step):
+            self.pending, self.early = self.early, None
+            return self._release(now)
         return []
 
     def on_proposal(self, p: Proposal, now: float) -> list:
@@ -118,7 +122,10 @@ class Arbiter:
             raise Rejected("bad_proposal", f"confidence {p.confidence} is not in [0, 1]")
         if len(p.probs) != self.config.n_actions or not all(math.isfinite(x) and x >= 0 for x in p.probs):
             raise Rejected("bad_proposal", f"probs must be {self.config.n_actions} finite values >= 0")
-        if self.state is None or (p.episode, p.step) != self.state[:2] or self.state[4]:
+        if self.state is None or (p.episode, p.step) > self.state[:2]:
+            self.early = p  # the actor saw the sim's state before we did; it follows
+            return []
+        if (p.episode, p.step) != self.state[:2] or self.state[4]:
             raise Rejected("stale_proposal", f"proposal for episode {p.episode} step {p.step} "
                                              f"does not answer the current state {self.state and self.state[:2]}")
         if self.released_step == (p.episode, p.step):

@@ -59,6 +59,9 @@ class SimNode(BciNode):
         self.state_pub.publish(msg)
 
     def on_action(self, msg: Action) -> None:
+        if not 0 <= msg.action < self.env.action_space.n or not np.isfinite(msg.pace_s) or msg.pace_s < 0:
+            self.counters.reject("bad_action", f"action {msg.action} / pace {msg.pace_s} out of range")
+            return
         cur = self.current
         if not self.running or cur is None or cur.done:
             self.counters.reject("stale_action", f"no state is waiting for an action (episode {msg.episode} step {msg.step})")
@@ -69,9 +72,6 @@ class SimNode(BciNode):
         if (msg.episode, msg.step) != (cur.episode, cur.step):
             self.counters.reject("stale_action", f"action for episode {msg.episode} step {msg.step}, "
                                                  f"state is episode {cur.episode} step {cur.step}")
-            return
-        if not 0 <= msg.action < self.env.action_space.n or not np.isfinite(msg.pace_s) or msg.pace_s < 0:
-            self.counters.reject("bad_action", f"action {msg.action} / pace {msg.pace_s} out of range")
             return
         start_joints = self.env.joint_angles(cur.state_id)
         obs, reward, terminated, truncated, info = self.env.step(msg.action)

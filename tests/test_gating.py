@@ -1,0 +1,136 @@
+import math
+
+import pytest
+from bci_learning.gating import LABEL_NONE, Arbiter, Ask, Finish, GateConfig, Label, Proposal, Rejected, Release
+
+OBS = (0.1,) * 9
+
+
+def proposal(step, confidence, version=0, action=2, episode=0):
+    return Proposal(episode, step, action, confidence, (1 / 6,) * 6, "hf", version)
+
+
+def gate(**kw):
+    g = Arbiter(GateConfig(**{"eps_aq": 0.5, "human_pace_s": 1.0, "feedback_timeout_s": 2.0, **kw}))
+    g.on_state(0, 0, 42, OBS, False, now=0.0)
+    return g
+
+
+def test_confident_proposal_is_released_at_once():
+    g = gate()
+    (release,) = g.on_proposal(proposal(0, 0.9), now=0.0)
+    assert isinstance(release, Release) and not release.queried and release.pace_s == 0.0
+    assert g.queries == 0 and g.steps == 1
+
+
+def test_unsure_proposal_becomes_a_query_at_human_pace():
+    g = gate()
+    release, ask = g.on_proposal(proposal(0, 0.2), now=10.0)
+    assert release.queried and release.pace_s == 1.0
+    assert isinstance(ask, Ask) and ask.query_id == 0 and ask.onset == 10.0 and ask.state_id == 42
+    g.on_state(0, 1, 43, OBS, False, now=0.0)
+    assert g.on_proposal(proposal(1, 0.9), now=10.5) == []  # held until the label arrives
+    (label, release) = g.on_feedback(0, 1, 0.7, "oracle", now=11.2)
+    assert isinstance(label, Label) and label.label == 1 and label.latency_s == pytest.approx(1.2)
+    assert release.proposal.step == 1 and not release.queried
+
+
+def test_no_aq_queries_every_step():
+    g = gate(active_query=False)
+    effects = g.on_proposal(proposal(0, 0.99), now=0.0)
+    assert effects[0].queried and isinstance(effects[1], Ask)
+
+
+def test_timeout_passes_on_no_label_and_moves_on():
+    g = gate()
+    g.on_proposal(proposal(0, 0.1), now=0.0)
+    g.on_state(0, 1, 43, OBS, False, now=0.0)
+    g.on_proposal(proposal(1, 0.9), now=0.5)
+    assert g.on_tick(2.9) == []
+    label, release = g.on_tick(3.0)
+    assert label.label == LABEL_NONE and label.source == "timeout" and math.isnan(label.probability)
+    assert release.proposal.step == 1 and g.timeouts == 1 and g.labels == 0
+    with pytest.raises(Rejected) as late:
+        g.on_feedback(0, 1, 0.7, "oracle", now=3.5)
+    assert late.value.counter == "unknown_query"
+
+
+def test_waits_for_the_learner_and_for_a_proposal_of_the_new_version():
+    g = gate(wait_for_learner=True)
+    g.on_proposal(proposal(0, 0.1, version=0), now=0.0)
+    g.on_state(0, 1, 43, OBS, False, now=0.0)
+    g.on_proposal(proposal(1, 0.9, version=0), now=0.5)
+    assert [type(e) for e in g.on_feedback(0, 0, 0.3, "oracle", now=1.0)] == [Label]
+    assert g.on_learner(labels_applied=1, version=1, now=1.1) == []   # the stale proposal is dropped
+    assert g.on_proposal(proposal(1, 0.9, version=0), now=1.2) == []  # still stale
+    (release,) = g.on_proposal(proposal(1, 0.9, version=1), now=1.3)
+    assert release.proposal.policy_version == 1
+
+
+def test_label_budget_ends_the_phase():
+    g = gate(label_budget=2)
+    for step in range(2):
+        g.on_state(0, step, 40 + step, OBS, False, now=0.0)
+        g.on_proposal(proposal(step, 0.0), now=float(step))
+        effects = g.on_feedback(step, 0, 0.3, "oracle", now=step + 0.5)
+    assert isinstance(effects[-1], Finish) and "label budget" in effects[-1].reason
+    g.on_state(0, 2, 50, OBS, False, now=0.0)
+    assert g.on_proposal(proposal(2, 0.9), now=3.0) == []
+
+
+def test_step_budget_ends_the_phase():
+    g = gate(step_budget=1)
+    release, finish = g.on_proposal(proposal(0, 0.9), now=0.0)
+    assert isinstance(finish, Finish) and "step budget" in finish.reason
+
+
+@pytest.mark.parametrize("bad, counter", [
+    (proposal(0, 0.5, action=6), "bad_proposal"),
+    (proposal(0, math.nan), "bad_proposal"),
+    (Proposal(0, 0, 1, 0.5, (0.5, 0.5), "hf", 0), "bad_proposal"),
+    (Proposal(0, 0, 1, 0.5, (math.nan,) * 6, "hf", 0), "bad_proposal"),
+    (proposal(0, 0.5, episode=-1), "stale_proposal"),
+])
+def test_bad_proposals_are_rejected_and_named(bad, counter):
+    g = gate()
+    with pytest.raises(Rejected) as err:
+        g.on_proposal(bad, now=0.0)
+    assert err.value.counter == counter
+    assert g.steps == 0
+
+
+def test_duplicate_and_bad_feedback_are_rejected():
+    g = gate()
+    g.on_proposal(proposal(0, 0.1), now=0.0)
+    with pytest.raises(Rejected, match="label 3"):
+        g.on_feedback(0, 3, 0.5, "oracle", now=0.1)
+    with pytest.raises(Rejected) as err:
+        g.on_feedback(9, 1, 0.5, "oracle", now=0.1)
+    assert err.value.counter == "unknown_query"
+    g.on_feedback(0, 1, 0.5, "oracle", now=0.2)
+    with pytest.raises(Rejected):
+        g.on_feedback(0, 1, 0.5, "oracle", now=0.3)  # answered already
+    with pytest.raises(Rejected, match="already released"):
+        g.on_proposal(proposal(0, 0.9), now=0.4)
+
+
+def test_nan_state_is_rejected():
+    g = gate()
+    with pytest.raises(Rejected) as err:
+        g.on_state(0, 1, 3, (math.nan,) * 9, False, now=0.0)
+    assert err.value.counter == "bad_state"
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="eps_aq"):
+        GateConfig(eps_aq=1.5).validate()
+    with pytest.raises(ValueError, match="timeout"):
+        GateConfig(feedback_timeout_s=0).validate()
+
+
+def test_proposal_that_overtakes_its_state_waits_for_it():
+    g = gate()
+    g.on_proposal(proposal(0, 0.9), now=0.0)
+    assert g.on_proposal(proposal(1, 0.9), now=0.1) == []  # state 1 not seen yet
+    (release,) = g.on_state(0, 1, 43, OBS, False, now=0.2)
+    assert release.proposal.step == 1

@@ -1,0 +1,150 @@
+"""The real graph: every node its own process over Fast DDS, checked from its MCAP alone."""
+import json
+import os
+import pathlib
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from bci_learning.run_summary import read_topics
+from bci_sim.reaching import ReachingEnv
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
+
+
+def launch(out, run_id, *args):
+    return subprocess.Popen([*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Two runs side by side, in their own ROS domains: every step a query, and no query at all."""
+    out = tmp_path_factory.mktemp("runs")
+    procs = {
+        "queries": launch(out, "queries", "--labels", "6", "--human-pace", "0.3", "--feedback-timeout", "1.0",
+                          "--seed", "3"),
+        "fast": launch(out, "fast", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
+    }
+    logs = {name: p.communicate(timeout=240)[0] for name, p in procs.items()}
+    for name, p in procs.items():
+        assert p.returncode == 0, logs[name]
+    return {name: (out / name, logs[name]) for name in procs}
+
+
+def replay_matches(topics, seed):
+    """The logged states equal the env core replayed on the logged actions."""
+    env = ReachingEnv(seed=seed)
+    states = [m for _, m in topics["state"]]
+    actions = [m for _, m in topics["action"]]
+    assert states and actions
+    by_step = {(s.episode, s.step): s for s in states}
+    episode = -1
+    for a in actions:
+        if a.episode != episode:
+            obs, info = env.reset(options={"episode": a.episode})
+            episode = a.episode
+            first = by_step[(a.episode, 0)]
+            assert first.state_id == info["state_id"] and np.allclose(first.observation, obs)
+        obs, reward, term, trunc, info = env.step(a.action)
+        logged = by_step.get((a.episode, a.step + 1))
+        if logged is None:  # the run stopped before the sim answered the last action
+            assert a is actions[-1]
+            continue
+        assert logged.state_id == info["state_id"] and np.allclose(logged.observation, obs)
+        assert logged.reward == pytest.approx(reward) and logged.done == (term or trunc)
+    return len(actions)
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def step_delays(topics, queried):
+    """Seconds from the arbiter releasing each action to the sim publishing its state."""
+    state_time = {(m.episode, m.step): stamp(m) for _, m in topics["state"]}
+    return [state_time[(a.episode, a.step + 1)] - stamp(a) for _, a in topics["action"]
+            if a.queried == queried and (a.episode, a.step + 1) in state_time]
+
+
+def test_every_step_a_query_run(runs):
+    run_dir, log = runs["queries"]
+    topics = read_topics(run_dir)
+    feedback = [m for _, m in topics["feedback"]]
+    queries = [m for _, m in topics["query"]]
+    assert sum(f.label >= 0 for f in feedback) == 6                       # the label budget, exactly
+    assert {q.query_id for q in queries} == {f.query_id for f in feedback}  # every query answered or timed out
+    assert all(a.queried for _, a in topics["action"])                    # uniform policy: confidence 0
+    assert min(step_delays(topics, queried=True)) >= 0.3                  # human pace
+    replay_matches(topics, seed=3)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["labels"] == 6 and summary["stop_reason"] == "label budget of 6 reached"
+    assert "MCAP log:" in log
+
+
+def test_no_query_run_is_not_slowed(runs):
+    run_dir, _ = runs["fast"]
+    topics = read_topics(run_dir)
+    assert "query" not in topics and len(topics["action"]) == 300
+    delays = step_delays(topics, queried=False)
+    assert len(delays) >= 299 and np.median(delays) < 0.05   # nothing waits for a human
+    assert replay_matches(topics, seed=4) == 300
+    assert len(topics["episode"]) >= 3                        # episodes end and restart
+
+
+def test_run_folder_opens_as_a_rosbag2_bag(runs):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    run_dir, _ = runs["queries"]
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(run_dir) as reader:
+        for conn in reader.connections:
+            if conn.msgtype.startswith("bci_msgs/"):
+                typestore.register(get_types_from_msg(conn.msgdef.data.split("=" * 80)[0], conn.msgtype))
+        count = sum(1 for conn, _, raw in reader.messages() if typestore.deserialize_cdr(raw, conn.msgtype))
+        assert count == reader.message_count > 0
+        assert {"/bci/state", "/bci/action", "/bci/query", "/bci/feedback", "/bci/joint_states"} <= {
+            c.topic for c in reader.connections}
+
+
+def test_bad_config_is_refused_before_any_node_starts(tmp_path):
+    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--accuracy", "1.7"], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "--accuracy 1.7" in p.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
+    proc = launch(tmp_path, "faults", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
+                  "--feedback-timeout", "0.5", "--seed", "1")
+    lines, pids, domain = [], {}, None
+    while "phase HF started" not in "".join(lines):
+        line = proc.stdout.readline()
+        assert line, "".join(lines)
+        lines.append(line)
+        if m := re.search(r"started (\w+) \(pid (\d+)\)", line):
+            pids[m[1]] = int(m[2])
+        if m := re.search(r"ROS_DOMAIN_ID=(\d+)", line):
+            domain = m[1]
+    env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    subprocess.run([sys.executable, str(ROOT / "tests" / "inject_bad_input.py")], env=env, check=True, timeout=60)
+    time.sleep(1.5)  # counters go out every second
+    os.kill(pids["oracle"], signal.SIGKILL)
+    rest = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 1
+    assert "node 'oracle' exited" in rest
+    topics = read_topics(tmp_path / "faults")  # the MCAP of a failed run stays readable
+    counters = {}
+    for _, msg in topics["diagnostics"]:
+        for status in msg.status:
+            counters[status.name.split("/")[-1]] = {kv.key: int(kv.value) for kv in status.values}
+    assert counters["actor"]["bad_state"] >= 2
+    assert counters["arbiter"]["bad_state"] >= 1 and counters["arbiter"]["unknown_query"] >= 1
+    assert counters["sim"]["bad_action"] >= 1
+    assert counters["oracle"]["bad_query"] >= 1
+    assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
