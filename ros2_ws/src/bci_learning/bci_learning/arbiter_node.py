@@ -30,6 +30,7 @@ class ArbiterNode(BciNode):
         self.create_subscription(Feedback, "feedback_raw", self.on_feedback_raw, STREAM_QOS)
         self.create_subscription(LearnerStats, "hf/stats", self.on_learner, LATCHED_QOS)
         self.create_timer(0.02, lambda: self.apply(self.gate.on_tick, self.now()))
+        self.create_timer(0.5, self.publish_stats)
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -42,7 +43,7 @@ class ArbiterNode(BciNode):
             return
         for effect in effects:
             self.emit(effect)
-        if effects:
+        if any(not isinstance(e, gating.Release) for e in effects):  # fast steps: the 0.5 s timer reports them
             self.publish_stats()
 
     def on_state(self, s: State) -> None:

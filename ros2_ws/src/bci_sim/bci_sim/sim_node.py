@@ -4,6 +4,8 @@ Non-query actions are applied at once; a queried action takes `pace_s` (the arm 
 animated on `joint_states` meanwhile) before the next state is published, so that a
 person watching can judge it.
 """
+import time
+
 import numpy as np
 from bci_msgs.msg import Action, EpisodeResult, Phase, State
 from sensor_msgs.msg import JointState
@@ -32,6 +34,7 @@ class SimNode(BciNode):
         self.current = None          # the last published State
         self.motion = None           # the animation timer while a queried action moves
         self.policy_id = ""
+        self.last_joints = 0.0
 
     def on_phase(self, msg: Phase) -> None:
         if msg.phase in (Phase.PHASE_HF, Phase.PHASE_RL) and not self.running:
@@ -98,7 +101,8 @@ class SimNode(BciNode):
 
     def finish_step(self, nxt: State, info: dict) -> None:
         self.publish_state(nxt)
-        self.publish_joints(self.env.joint_angles(nxt.state_id))
+        if self.joint_period and time.monotonic() - self.last_joints >= self.joint_period:
+            self.publish_joints(self.env.joint_angles(nxt.state_id))  # fast steps: at most joint_state_rate
         if nxt.done:
             result = EpisodeResult(episode=nxt.episode, outcome=nxt.outcome, steps=nxt.step,
                                    optimal_steps=nxt.optimal_steps, spl=float(info["spl"]),
@@ -110,6 +114,7 @@ class SimNode(BciNode):
                 self.start_episode()
 
     def publish_joints(self, angles) -> None:
+        self.last_joints = time.monotonic()
         msg = JointState(name=self.env.table.joint_names, position=[float(a) for a in angles])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.joint_pub.publish(msg)
