@@ -54,6 +54,7 @@ def parse_args(argv):
     p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
     p.add_argument("--urdf", default="xarm/xarm6_robot.urdf", help="arm URDF (path, or relative to pybullet_data)")
+    p.add_argument("--gui", action="store_true", help="show the arm in a pybullet window (needs a display)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(ROOT / "runs"), help="parent folder of run directories")
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
@@ -92,7 +93,7 @@ def resolve_config(args) -> dict:
     return {
         "run": {"id": run_id, "dir": str(pathlib.Path(args.out, run_id).resolve()), "feedback": args.feedback,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id},
-        "sim": {**common, "reward": args.reward, "urdf": args.urdf},
+        "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui},
         "actor": {"seed": args.seed, "policy": "uniform"},
         "arbiter": {k: getattr(gate, k) for k in gate.__dataclass_fields__},
         "oracle": {**common, "accuracy": args.accuracy},

@@ -1,8 +1,12 @@
 """Read a run's MCAP back and summarise it (core: no rclpy; decodes from the schemas)."""
 import math
 import pathlib
+import struct
 
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 
@@ -12,11 +16,42 @@ def mcap_path(run) -> pathlib.Path:
 
 
 def read_messages(run, topics=None):
-    """Yield (topic, log_time_ns, message) in log-time order from a run folder or .mcap file."""
+    """Yield (topic, log_time_ns, message) from a run folder or .mcap file, in log-time order.
+
+    A log whose recorder was killed has no summary; then the chunks it flushed are read
+    in file order, up to where the file ends.
+    """
     with open(mcap_path(run), "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics, log_time_order=True):
-            yield channel.topic, message.log_time, decoded
+        try:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            records = list(reader.iter_decoded_messages(topics=topics, log_time_order=True))
+        except McapError:
+            f.seek(0)
+            records = _read_unfinished(f, topics)
+    for _, channel, message, decoded in records:
+        yield channel.topic, message.log_time, decoded
+
+
+def _read_unfinished(f, topics) -> list:
+    """Records of an MCAP without a summary, read one by one until the file ends."""
+    factory, schemas, channels, decoders, records = DecoderFactory(), {}, {}, {}, []
+    try:
+        for record in StreamReader(f, skip_magic=False).records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message) and record.channel_id in channels:
+                channel = channels[record.channel_id]
+                if topics is not None and channel.topic not in topics:
+                    continue
+                schema = schemas[channel.schema_id]
+                if channel.id not in decoders:
+                    decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                records.append((schema, channel, record, decoders[channel.id](record.data)))
+    except (McapError, struct.error):
+        pass  # the file ends inside a record: keep everything before it
+    return records
 
 
 def read_topics(run, namespace: str = "/bci") -> dict:

@@ -11,6 +11,7 @@ from bci_msgs.msg import Action, EpisodeResult, Phase, State
 from sensor_msgs.msg import JointState
 
 from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
+from .reaching_world import ReachingWorld
 from .tasks import make_env
 
 
@@ -22,8 +23,11 @@ class SimNode(BciNode):
         self.declare_parameter("reward", "sparse")
         self.declare_parameter("urdf", "xarm/xarm6_robot.urdf")
         self.declare_parameter("joint_state_rate", 30.0)
-        p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate")}
+        self.declare_parameter("gui", False)
+        p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui")}
         self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
+        # the pybullet scene the arm is shown in (GUI window when asked); the core never needs it
+        self.view = ReachingWorld(self.env.config, gui=True) if p["gui"] else None
         self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
         self.state_pub = self.create_publisher(State, "state", STREAM_QOS)
         self.episode_pub = self.create_publisher(EpisodeResult, "episode", STREAM_QOS)
@@ -115,6 +119,8 @@ class SimNode(BciNode):
 
     def publish_joints(self, angles) -> None:
         self.last_joints = time.monotonic()
+        if self.view is not None:
+            self.view.set_joints(angles)
         msg = JointState(name=self.env.table.joint_names, position=[float(a) for a in angles])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.joint_pub.publish(msg)

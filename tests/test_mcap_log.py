@@ -1,0 +1,73 @@
+import re
+import shutil
+
+import yaml
+from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, message_definition, type_hash
+from bci_learning.run_summary import read_messages
+from bci_msgs.msg import Query, State
+from mcap.reader import make_reader
+from rclpy.serialization import serialize_message
+
+FOREVER = {"sec": 2147483647, "nsec": 4294967295}
+QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "transient_local",
+        "deadline": FOREVER, "lifespan": FOREVER, "liveliness": "automatic",
+        "liveliness_lease_duration": FOREVER, "avoid_ros_namespace_conventions": False}]
+
+
+def test_schema_text_has_every_dependency_once_depth_first():
+    text = message_definition("bci_msgs/msg/Query")
+    sections = text.split(SEPARATOR + "\n")
+    assert "uint64 query_id" in sections[0]
+    assert [s.splitlines()[0] for s in sections[1:]] == [
+        "MSG: std_msgs/Header", "MSG: builtin_interfaces/Time"]  # Header's Time, then onset's: once
+
+
+def test_field_types_skip_primitives_and_constants():
+    assert field_types("int8 LABEL_GOOD = 1\nfloat32[] x\nHeader header\nFoo[3] foos # c\n", "pkg") == [
+        "std_msgs/Header", "pkg/Foo"]
+
+
+def test_type_hash_is_rihs01():
+    assert re.fullmatch(r"RIHS01_[0-9a-f]{64}", type_hash("bci_msgs/msg/State"))
+
+
+def write_log(path, n, close=True):
+    log = RunLog(path)
+    log.add_topic("/bci/state", "bci_msgs/msg/State", QOS)
+    log.add_topic("/bci/query", "bci_msgs/msg/Query", QOS)
+    for i in range(n):
+        log.write("/bci/state", serialize_message(State(step=i, observation=[0.5] * 9)), 1_000 + i)
+    log.write("/bci/query", serialize_message(Query(query_id=7)), 2_000)
+    if close:
+        log.close()
+    return log
+
+
+def test_log_is_a_rosbag2_bag(tmp_path):
+    from rosbags.rosbag2 import Reader
+    write_log(tmp_path, 5)
+    info = yaml.safe_load((tmp_path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["storage_identifier"] == "mcap" and info["message_count"] == 6
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        header, summary = reader.get_header(), reader.get_summary()
+        assert header.profile == "ros2"
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "cdr"
+            assert set(channel.metadata) == {"offered_qos_profiles", "topic_type_hash"}
+        assert [m.name for m in reader.iter_metadata()] == ["rosbag2"]
+    with Reader(tmp_path) as bag:
+        assert bag.message_count == 6
+        assert {c.msgtype for c in bag.connections} == {"bci_msgs/msg/State", "bci_msgs/msg/Query"}
+    steps = [m.step for topic, _, m in read_messages(tmp_path) if topic == "/bci/state"]
+    assert steps == list(range(5))
+
+
+def test_killed_recorder_leaves_a_readable_log(tmp_path):
+    log = write_log(tmp_path / "live", 4, close=False)
+    log.flush()
+    log.write("/bci/state", serialize_message(State(step=99)), 3_000)  # still in memory when killed
+    shutil.copy(tmp_path / "live" / "run.mcap", tmp_path / "killed.mcap")
+    got = [(topic, getattr(m, "step", None)) for topic, _, m in read_messages(tmp_path / "killed.mcap")]
+    assert got == [("/bci/state", i) for i in range(4)] + [("/bci/query", 0)]
