@@ -33,6 +33,8 @@ NODES = (  # (name, package, executable); the recorder starts first and stops la
     ("actor", "bci_learning", "actor"),
     ("arbiter", "bci_learning", "arbiter"),
     ("oracle", "bci_eeg", "oracle"),
+    ("hf_learner", "bci_learning", "hf_learner"),
+    ("evaluator", "bci_learning", "evaluator"),
 )
 NAMESPACE = "/bci"
 
@@ -50,6 +52,10 @@ def parse_args(argv):
     p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
     p.add_argument("--eps-aq", type=float, default=0.5, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
+    p.add_argument("--eps-pb", type=float, default=0.5, help="purified buffer threshold eps_PB")
+    p.add_argument("--no-pb", action="store_true", help="train on B_HF alone (the 'no PB' ablation)")
+    p.add_argument("--temperature", type=float, default=0.1, help="pi_HF behaviour softmax temperature")
+    p.add_argument("--eval-every", type=int, default=10, help="evaluate greedy pi_HF every this many labels")
     p.add_argument("--human-pace", type=float, default=1.0, help="seconds a queried action takes")
     p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
@@ -68,6 +74,7 @@ def parse_args(argv):
 def resolve_config(args) -> dict:
     """The whole run's configuration; every bad value is refused here, before any node starts."""
     from bci_learning.gating import GateConfig
+    from bci_learning.hf_learning import HFConfig
     from bci_sim.tasks import TASKS
 
     if args.task not in TASKS:
@@ -83,21 +90,29 @@ def resolve_config(args) -> dict:
     if args.human_pace < 0.8:
         print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, human_pace_s=args.human_pace,
-                      feedback_timeout_s=args.feedback_timeout, label_budget=args.labels, step_budget=args.steps)
-    try:
-        gate.validate()
-    except ValueError as err:
-        raise ConfigError(f"arbiter: {err}") from None
+                      feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True)
+    hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,
+                  label_budget=args.labels)
+    for name, part in (("arbiter", gate), ("hf_learner", hf)):
+        try:
+            part.validate()
+        except ValueError as err:
+            raise ConfigError(f"{name}: {err}") from None
+    if args.eval_every < 1:
+        raise ConfigError(f"--eval-every {args.eval_every}: must be >= 1")
     run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
+    run_dir = str(pathlib.Path(args.out, run_id).resolve())
     common = {"seed": args.seed, "task": args.task}
     return {
-        "run": {"id": run_id, "dir": str(pathlib.Path(args.out, run_id).resolve()), "feedback": args.feedback,
+        "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id},
         "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui},
-        "actor": {"seed": args.seed, "policy": "uniform"},
+        "actor": {**common, "policy": "hf", "hidden": hf.hidden, "temperature": hf.temperature},
         "arbiter": {k: getattr(gate, k) for k in gate.__dataclass_fields__},
         "oracle": {**common, "accuracy": args.accuracy},
-        "recorder": {"run_dir": str(pathlib.Path(args.out, run_id).resolve())},
+        "hf_learner": {**common, "run_dir": run_dir, **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
+        "evaluator": {"task": args.task, "eval_every": args.eval_every, "hidden": hf.hidden},
+        "recorder": {"run_dir": run_dir},
     }
 
 
@@ -177,7 +192,7 @@ class Monitor:
 
     def __init__(self):
         import rclpy
-        from bci_msgs.msg import EpisodeResult, LearnerStats, Phase
+        from bci_msgs.msg import Evaluation, LearnerStats, Phase
         from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS
         from rclpy.executors import SingleThreadedExecutor
         self.rclpy, self.Phase = rclpy, Phase
@@ -185,11 +200,11 @@ class Monitor:
         self.node = rclpy.create_node("launcher", namespace=NAMESPACE)
         self.phase_pub = self.node.create_publisher(Phase, "phase", LATCHED_QOS)
         self.done_reason = None
-        self.stats = None
-        self.spl = []
+        self.stats, self.hf, self.eval = None, None, None
         self.node.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.node.create_subscription(LearnerStats, "arbiter/stats", lambda m: setattr(self, "stats", m), LATCHED_QOS)
-        self.node.create_subscription(EpisodeResult, "episode", lambda m: self.spl.append(m.spl), STREAM_QOS)
+        self.node.create_subscription(LearnerStats, "hf/stats", lambda m: setattr(self, "hf", m), LATCHED_QOS)
+        self.node.create_subscription(Evaluation, "eval", lambda m: setattr(self, "eval", m), STREAM_QOS)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -217,14 +232,13 @@ class Monitor:
         self.phase_pub.publish(msg)
 
     def progress(self) -> str:
-        s = self.stats
-        last = self.spl[-10:]
-        spl = f"{sum(last) / len(last):.2f}" if last else "-"
+        s, hf, ev = self.stats, self.hf, self.eval
         if s is None:
             return "waiting for the first step"
         timeouts = int(s.values[0]) if len(s.values) else 0
-        return (f"labels {s.labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  "
-                f"episodes {len(self.spl)}  SPL(last 10) {spl}")
+        pb = f"B_PB {hf.purified_size} (acc {hf.purified_accuracy:.2f})" if hf and hf.purified_size else "B_PB 0"
+        spl = f"pi_HF SPL {ev.spl:.2f} @ {ev.labels}" if ev else "pi_HF SPL -"
+        return f"labels {s.labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
 
     def close(self):
         self.executor.shutdown()

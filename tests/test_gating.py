@@ -61,21 +61,20 @@ def test_waits_for_the_learner_and_for_a_proposal_of_the_new_version():
     g.on_state(0, 1, 43, OBS, False, now=0.0)
     g.on_proposal(proposal(1, 0.9, version=0), now=0.5)
     assert [type(e) for e in g.on_feedback(0, 0, 0.3, "oracle", now=1.0)] == [Label]
-    assert g.on_learner(labels_applied=1, version=1, now=1.1) == []   # the stale proposal is dropped
+    assert g.on_learner(labels_applied=1, version=1, done=False, now=1.1) == []   # the stale proposal is dropped
     assert g.on_proposal(proposal(1, 0.9, version=0), now=1.2) == []  # still stale
     (release,) = g.on_proposal(proposal(1, 0.9, version=1), now=1.3)
     assert release.proposal.policy_version == 1
 
 
-def test_label_budget_ends_the_phase():
-    g = gate(label_budget=2)
-    for step in range(2):
-        g.on_state(0, step, 40 + step, OBS, False, now=0.0)
-        g.on_proposal(proposal(step, 0.0), now=float(step))
-        effects = g.on_feedback(step, 0, 0.3, "oracle", now=step + 0.5)
-    assert isinstance(effects[-1], Finish) and "label budget" in effects[-1].reason
-    g.on_state(0, 2, 50, OBS, False, now=0.0)
-    assert g.on_proposal(proposal(2, 0.9), now=3.0) == []
+def test_learner_ending_the_phase_stops_releases_at_once():
+    g = gate(wait_for_learner=True)
+    g.on_proposal(proposal(0, 0.0), now=0.0)
+    g.on_state(0, 1, 43, OBS, False, now=0.3)
+    g.on_feedback(0, 0, 0.3, "oracle", now=0.5)
+    g.on_proposal(proposal(1, 0.9, version=1), now=0.6)
+    assert g.on_learner(labels_applied=1, version=1, done=True, now=0.7) == []
+    assert g.finished and g.steps == 1
 
 
 def test_step_budget_ends_the_phase():
@@ -110,8 +109,8 @@ def test_duplicate_and_bad_feedback_are_rejected():
     g.on_feedback(0, 1, 0.5, "oracle", now=0.2)
     with pytest.raises(Rejected):
         g.on_feedback(0, 1, 0.5, "oracle", now=0.3)  # answered already
-    with pytest.raises(Rejected, match="already released"):
-        g.on_proposal(proposal(0, 0.9), now=0.4)
+    assert g.on_proposal(proposal(0, 0.9, version=1), now=0.4) == []  # a re-proposal for a released step
+    assert g.steps == 1
 
 
 def test_nan_state_is_rejected():

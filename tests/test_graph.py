@@ -27,8 +27,8 @@ def runs(tmp_path_factory):
     """Two runs side by side, in their own ROS domains: every step a query, and no query at all."""
     out = tmp_path_factory.mktemp("runs")
     procs = {
-        "queries": launch(out, "queries", "--labels", "6", "--human-pace", "0.3", "--feedback-timeout", "1.0",
-                          "--seed", "3"),
+        "queries": launch(out, "queries", "--labels", "6", "--no-aq", "--human-pace", "0.3",
+                          "--feedback-timeout", "1.0", "--seed", "3"),
         "fast": launch(out, "fast", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
     }
     logs = {name: p.communicate(timeout=240)[0] for name, p in procs.items()}
@@ -79,7 +79,7 @@ def test_every_step_a_query_run(runs):
     queries = [m for _, m in topics["query"]]
     assert sum(f.label >= 0 for f in feedback) == 6                       # the label budget, exactly
     assert {q.query_id for q in queries} == {f.query_id for f in feedback}  # every query answered or timed out
-    assert all(a.queried for _, a in topics["action"])                    # uniform policy: confidence 0
+    assert [a.queried for _, a in topics["action"]] == [True] * 6          # no AQ: every step a query
     assert min(step_delays(topics, queried=True)) >= 0.3                  # human pace
     replay_matches(topics, seed=3)
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -147,4 +147,6 @@ def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     assert counters["arbiter"]["bad_state"] >= 1 and counters["arbiter"]["unknown_query"] >= 1
     assert counters["sim"]["bad_action"] >= 1
     assert counters["oracle"]["bad_query"] >= 1
+    assert counters["hf_learner"]["bad_feedback"] >= 1
+    assert counters["actor"]["bad_weights"] >= 1 and counters["evaluator"]["bad_weights"] >= 1
     assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input

@@ -24,6 +24,8 @@ setup(
             "arbiter = bci_learning.arbiter_node:main",
             "actor = bci_learning.actor_node:main",
             "recorder = bci_learning.recorder_node:main",
+            "hf_learner = bci_learning.hf_learner_node:main",
+            "evaluator = bci_learning.evaluator_node:main",
         ],
     },
 )

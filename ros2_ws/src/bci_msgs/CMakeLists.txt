@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EpisodeResult.msg"
   "msg/LearnerStats.msg"
   "msg/Phase.msg"
+  "msg/Evaluation.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

@@ -1,31 +1,57 @@
-"""actor: proposes an action for every new state from the current policy."""
+"""actor: proposes an action for every new state from the current policy, and proposes
+again for the waiting state whenever new weights arrive."""
 import numpy as np
-from bci_msgs.msg import Proposal, State
-from bci_sim.node_utils import STREAM_QOS, BciNode, finite, run
+import torch
+from bci_msgs.msg import Proposal, State, Weights
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
+from bci_sim.tasks import make_env
 
 from .policies import POLICIES
+from .weights import WeightsLayoutError
 
 
 class ActorNode(BciNode):
     def __init__(self):
-        super().__init__("actor", ["bad_state"])
+        super().__init__("actor", ["bad_state", "bad_weights"])
+        self.declare_parameter("task", "reaching")
         self.declare_parameter("seed", 0)
-        self.declare_parameter("policy", "uniform")
-        self.declare_parameter("n_actions", 6)
-        self.declare_parameter("obs_dim", 9)
+        self.declare_parameter("policy", "hf")
+        self.declare_parameter("hidden", 32)
+        self.declare_parameter("temperature", 0.1)
         self.seed = self.get_parameter("seed").value
-        self.obs_dim = self.get_parameter("obs_dim").value
-        self.policy = POLICIES[self.get_parameter("policy").value](self.get_parameter("n_actions").value)
+        env = make_env(self.get_parameter("task").value)
+        low, high = env.observation_bounds()
+        self.obs_dim = len(low)
+        self.policy = POLICIES[self.get_parameter("policy").value](
+            low, high, env.action_space.n, hidden=self.get_parameter("hidden").value,
+            temperature=self.get_parameter("temperature").value, seed=self.seed)
+        self.latest = None  # the newest state that is waiting for an action
         self.pub = self.create_publisher(Proposal, "proposal", STREAM_QOS)
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
+        self.create_subscription(Weights, f"{self.policy.policy_id}/weights", self.on_weights, LATCHED_QOS)
 
     def on_state(self, s: State) -> None:
         if len(s.observation) != self.obs_dim or not finite(s.observation):
             self.counters.reject("bad_state", f"episode {s.episode} step {s.step}: observation must be "
                                               f"{self.obs_dim} finite values, got {list(s.observation)[:12]}")
             return
-        if s.done:
+        self.latest = None if s.done else s
+        if self.latest is not None:
+            self.propose(s)
+
+    def on_weights(self, w: Weights) -> None:
+        if w.version <= self.policy.version and w.version != 0:
             return
+        try:
+            self.policy.load(w.version, w.names, w.ndims, w.shapes, w.data)
+        except (WeightsLayoutError, ValueError) as err:
+            self.counters.reject("bad_weights", f"{w.policy_id} version {w.version}: {err}; keeping version "
+                                                f"{self.policy.version}")
+            return
+        if self.latest is not None:
+            self.propose(self.latest)
+
+    def propose(self, s: State) -> None:
         action, confidence, probs = self.policy.act(np.asarray(s.observation, np.float32), self.seed, s.episode, s.step)
         msg = Proposal(episode=s.episode, step=s.step, action=action, confidence=float(confidence),
                        probs=[float(p) for p in probs], policy_id=self.policy.policy_id,
@@ -35,4 +61,5 @@ class ActorNode(BciNode):
 
 
 def main(args=None):
+    torch.set_num_threads(1)
     run(ActorNode, args)

@@ -29,6 +29,7 @@ class ArbiterNode(BciNode):
         self.create_subscription(Proposal, "proposal", self.on_proposal, STREAM_QOS)
         self.create_subscription(Feedback, "feedback_raw", self.on_feedback_raw, STREAM_QOS)
         self.create_subscription(LearnerStats, "hf/stats", self.on_learner, LATCHED_QOS)
+        self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.create_timer(0.02, lambda: self.apply(self.gate.on_tick, self.now()))
         self.create_timer(0.5, self.publish_stats)
 
@@ -58,7 +59,12 @@ class ArbiterNode(BciNode):
         self.apply(self.gate.on_feedback, f.query_id, f.label, f.probability, f.source, self.now())
 
     def on_learner(self, s: LearnerStats) -> None:
-        self.apply(self.gate.on_learner, s.labels, s.version, self.now())
+        self.apply(self.gate.on_learner, s.labels, s.version, s.done, self.now())
+
+    def on_phase(self, msg: Phase) -> None:
+        if msg.phase == Phase.PHASE_DONE and not self.gate.finished:
+            self.gate.end_phase()
+            self.publish_stats()
 
     def emit(self, effect) -> None:
         stamp = self.get_clock().now().to_msg()

@@ -18,7 +18,6 @@ class GateConfig:
     active_query: bool = True        # False: query every step (the "no AQ" ablation)
     human_pace_s: float = 1.0        # a queried action takes this long on screen
     feedback_timeout_s: float = 2.0  # after the motion, wait this long for a label
-    label_budget: int = 300          # K: the phase ends after K labels (0: no limit)
     step_budget: int = 0             # the phase ends after this many actions (0: no limit)
     wait_for_learner: bool = False   # hold the next step until the learner applied the label
     n_actions: int = 6
@@ -28,8 +27,8 @@ class GateConfig:
             raise ValueError(f"eps_aq must be in [0, 1], got {self.eps_aq}")
         if self.human_pace_s < 0 or self.feedback_timeout_s <= 0:
             raise ValueError("human_pace_s must be >= 0 and feedback_timeout_s > 0")
-        if self.label_budget < 0 or self.step_budget < 0:
-            raise ValueError("label_budget and step_budget must be >= 0")
+        if self.step_budget < 0:
+            raise ValueError("step_budget must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -129,7 +128,7 @@ class Arbiter:
             raise Rejected("stale_proposal", f"proposal for episode {p.episode} step {p.step} "
                                              f"does not answer the current state {self.state and self.state[:2]}")
         if self.released_step == (p.episode, p.step):
-            raise Rejected("stale_proposal", f"step {p.step} of episode {p.episode} was already released")
+            return []   # a re-proposal (new weights) for a step already on its way
         if p.policy_version < self.required_version:
             return []   # made before the learner applied the last label; a newer one follows
         self.pending = p
@@ -147,9 +146,11 @@ class Arbiter:
         self.log.append(("label", q.query_id, label))
         if self.config.wait_for_learner:
             self.awaiting_ack = True
-        return effects + self._check_budget() + self._release(now)
+        return effects + self._release(now)
 
-    def on_learner(self, labels_applied: int, version: int, now: float) -> list:
+    def on_learner(self, labels_applied: int, version: int, done: bool, now: float) -> list:
+        if done:
+            self.end_phase()  # the label that used up the budget ends the phase here, not one step later
         if self.awaiting_ack and labels_applied >= self.labels:
             self.awaiting_ack = False
             self.required_version = version
@@ -167,16 +168,15 @@ class Arbiter:
         self.log.append(("timeout", q.query_id))
         return [Label(q, LABEL_NONE, math.nan, "timeout", now - q.onset)] + self._release(now)
 
+    def end_phase(self) -> None:
+        """The learner ended the phase (label budget K): release nothing more."""
+        self.finished = True
+
     def _check_budget(self) -> list:
-        cfg = self.config
-        reasons = []
-        if cfg.label_budget and self.labels >= cfg.label_budget:
-            reasons.append(f"label budget of {cfg.label_budget} reached")
-        if cfg.step_budget and self.steps >= cfg.step_budget:
-            reasons.append(f"step budget of {cfg.step_budget} reached")
-        if reasons and not self.finished:
+        budget = self.config.step_budget
+        if budget and self.steps >= budget and not self.finished:
             self.finished = True
-            return [Finish("; ".join(reasons))]
+            return [Finish(f"step budget of {budget} reached")]
         return []
 
     def _release(self, now: float) -> list:

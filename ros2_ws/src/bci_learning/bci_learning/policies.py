@@ -1,6 +1,11 @@
-"""Behaviour policies the actor can run (core: no rclpy)."""
+"""Behaviour policies the actor runs (core: no rclpy)."""
 import numpy as np
+import torch
 from bci_sim.seeding import keyed_rng
+
+from . import edl
+from .hf_learning import make_net
+from .weights import unflatten_into
 
 
 def sample_action(probs: np.ndarray, seed: int, episode: int, step: int) -> int:
@@ -13,14 +18,46 @@ class UniformPolicy:
     """Every action equally likely and no confidence: with it every step is a query."""
 
     policy_id = "uniform"
-    version = 0
 
-    def __init__(self, n_actions: int):
+    def __init__(self, obs_low, obs_high, n_actions: int, **_):
         self.n_actions = n_actions
+        self.version = 0
 
     def act(self, observation: np.ndarray, seed: int, episode: int, step: int):
         probs = np.full(self.n_actions, 1.0 / self.n_actions)
         return sample_action(probs, seed, episode, step), 0.0, probs
 
+    def load(self, version, names, ndims, shapes, data) -> None:
+        raise ValueError("the uniform policy has no weights")
 
-POLICIES = {"uniform": UniformPolicy}
+
+class HFPolicy:
+    """pi_HF from F-hat: acts with softmax(p_good / T); its confidence is c of the chosen action."""
+
+    policy_id = "hf"
+
+    def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32, temperature: float = 0.1, seed: int = 0):
+        self.net = make_net(obs_low, obs_high, n_actions, hidden, seed)  # same initial F-hat as the learner
+        self.temperature = temperature
+        self.version = 0
+
+    def evidence(self, observations: np.ndarray) -> torch.Tensor:
+        with torch.no_grad():
+            return self.net(torch.as_tensor(np.asarray(observations, np.float32)).reshape(-1, self.net.obs_center.numel()))
+
+    def act(self, observation: np.ndarray, seed: int, episode: int, step: int):
+        ev = self.evidence(observation)[0]
+        probs = edl.behaviour_probs(edl.p_good(ev), self.temperature).numpy().astype(np.float64)
+        action = sample_action(probs, seed, episode, step)
+        return action, float(edl.confidence(ev)[action]), probs
+
+    def greedy(self, observations: np.ndarray) -> np.ndarray:
+        """Eq. 1: pi_HF(s) = argmax_a F-hat(s, a), for a batch of states."""
+        return edl.p_good(self.evidence(observations)).argmax(-1).numpy()
+
+    def load(self, version, names, ndims, shapes, data) -> None:
+        unflatten_into(self.net, names, ndims, shapes, data)  # raises, and keeps the old weights, on a bad layout
+        self.version = int(version)
+
+
+POLICIES = {"uniform": UniformPolicy, "hf": HFPolicy}

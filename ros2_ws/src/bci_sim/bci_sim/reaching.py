@@ -257,6 +257,32 @@ class ReachingEnv(gym.Env):
                 "optimal_steps": optimal, "episode_return": self.episode_return,
                 "spl": spl(outcome == OUTCOME_GOAL, optimal, self.steps)}
 
+    def observation_bounds(self) -> tuple:
+        """Per-dimension (low, high) of every observation the task can produce."""
+        return self.table.observation.min(0), self.table.observation.max(0)
+
+    def evaluate(self, act) -> dict:
+        """Run a deterministic policy from every start cell at once (on the table), as SPL.
+
+        `act` maps a batch of observations to actions. Collision is checked before the goal,
+        as in step(); an episode ends at the goal, a collision or max_steps.
+        """
+        t, starts = self.table, self.starts
+        states, steps = starts.copy(), np.zeros(len(starts), np.int64)
+        alive, success = np.ones(len(starts), bool), np.zeros(len(starts), bool)
+        for _ in range(self.config.max_steps):
+            idx = np.flatnonzero(alive)
+            if not len(idx):
+                break
+            states[idx] = t.next_state[states[idx], np.asarray(act(t.observation[states[idx]]), np.int64)]
+            steps[idx] += 1
+            hit, goal = t.collision[states[idx]], states[idx] == self.goal_state
+            success[idx[goal & ~hit]] = True
+            alive[idx[hit | goal]] = False
+        optimal = t.dist[starts]
+        per_start = np.where(success, optimal / np.maximum(steps, optimal), 0.0)
+        return {"spl": float(per_start.mean()), "success_rate": float(success.mean()), "n_starts": len(starts)}
+
     def good_actions(self, state_id: int) -> np.ndarray:
         """Ground truth of the oracle: actions that start a shortest path from the state."""
         return self.table.optimal[int(state_id)]

@@ -1,0 +1,96 @@
+"""The graph's cores driven in one process (no DDS): same seed and config, same decisions.
+
+Each call below is what a node does on a message: the sim steps the env, the actor
+proposes with the latest weights, the arbiter gates, the oracle answers, the HF learner
+applies the label and publishes a new version, the actor proposes again for the waiting
+state. The clock is virtual: a query costs human_pace_s of (simulated) human time.
+"""
+from dataclasses import dataclass, field, replace
+
+from bci_eeg.oracle import NoisyOracle
+from bci_sim.tasks import make_env
+
+from . import gating
+from .hf_learning import HFConfig, HFLearner
+from .policies import HFPolicy
+
+
+@dataclass(frozen=True)
+class HFRunConfig:
+    task: str = "reaching"
+    seed: int = 0
+    accuracy: float = 0.7
+    gate: gating.GateConfig = field(default_factory=gating.GateConfig)
+    hf: HFConfig = field(default_factory=HFConfig)
+    eval_every: int = 10            # evaluate greedy pi_HF every this many labels
+    max_steps: int = 200_000        # safety stop for a policy that never asks
+
+
+@dataclass
+class HFRunResult:
+    log: list                       # the arbiter's decisions: go / query / label / ack
+    curve: list                     # (labels, SPL, success rate) of greedy pi_HF
+    labels: int
+    queries: int
+    steps: int
+    purified_size: int
+    purified_accuracy: float
+    spl: float                      # final greedy pi_HF SPL over the start set
+    learner: HFLearner
+
+
+def run_hf(config: HFRunConfig) -> HFRunResult:
+    env = make_env(config.task, seed=config.seed)
+    low, high = env.observation_bounds()
+    n_actions = env.action_space.n
+    learner = HFLearner(config.hf, low, high, n_actions, config.seed, truth=env.table.optimal)
+    policy = HFPolicy(low, high, n_actions, config.hf.hidden, config.hf.temperature, config.seed)
+    oracle = NoisyOracle(env.table.optimal, config.accuracy, config.seed)
+    gate = gating.Arbiter(replace(config.gate, wait_for_learner=True, n_actions=n_actions))
+    curve = [(0, *_evaluate(env, policy))]
+    now = 0.0
+
+    def propose(obs, info):
+        action, conf, probs = policy.act(obs, config.seed, info["episode"], info["step"])
+        return gating.Proposal(info["episode"], info["step"], action, conf, tuple(probs), "hf", policy.version)
+
+    obs, info = env.reset()
+    effects = gate.on_state(info["episode"], info["step"], info["state_id"], obs.tolist(), False, now)
+    effects += gate.on_proposal(propose(obs, info), now)
+    while effects and gate.steps < config.max_steps:
+        effect = effects.pop(0)
+        if isinstance(effect, gating.Release):
+            now += effect.pace_s
+            obs, _, term, trunc, info = env.step(effect.proposal.action)
+            if term or trunc:
+                effects += gate.on_state(info["episode"], info["step"], info["state_id"], obs.tolist(), True, now)
+                obs, info = env.reset()
+            effects += gate.on_state(info["episode"], info["step"], info["state_id"], obs.tolist(), False, now)
+            effects += gate.on_proposal(propose(obs, info), now)
+        elif isinstance(effect, gating.Ask):
+            judgement = oracle.judge(effect.query_id, effect.state_id, effect.action)
+            effects += gate.on_feedback(effect.query_id, judgement.label, judgement.probability, "oracle", now)
+        elif isinstance(effect, gating.Label) and effect.label != gating.LABEL_NONE:
+            learner.add_label(effect.ask.observation, effect.ask.action, effect.label, effect.ask.state_id)
+            policy.load(learner.version, *_as_message(learner.weights()))
+            if learner.labels % config.eval_every == 0:
+                curve.append((learner.labels, *_evaluate(env, policy)))
+            done = bool(config.hf.label_budget) and learner.labels >= config.hf.label_budget
+            effects += gate.on_learner(learner.labels, learner.version, done, now)
+            effects += gate.on_proposal(propose(obs, info), now)  # the actor re-proposes with the new weights
+        elif isinstance(effect, gating.Finish):
+            break
+    spl, _ = _evaluate(env, policy)
+    return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.steps, len(learner.purified),
+                       learner.purified_accuracy(), spl, learner)
+
+
+def _evaluate(env, policy) -> tuple:
+    result = env.evaluate(policy.greedy)
+    return result["spl"], result["success_rate"]
+
+
+def _as_message(weights) -> tuple:
+    """(names, ndims, shapes, data) exactly as a Weights message carries them."""
+    names, shapes, data = weights
+    return names, [len(s) for s in shapes], [d for s in shapes for d in s], data

@@ -1,0 +1,99 @@
+"""hf_learner: learns F-hat from `feedback`, publishes versioned weights and stats, and ends
+the HF phase at K labels. All learning is hf_learning.HFLearner; this node converts."""
+import pathlib
+
+import torch
+from bci_msgs.msg import Feedback, LearnerStats, Phase, Weights
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
+from bci_sim.tasks import make_env
+
+from .hf_learning import HFConfig, HFLearner
+
+
+def weights_message(policy_id: str, version: int, weights) -> Weights:
+    names, shapes, data = weights
+    return Weights(policy_id=policy_id, version=version, names=names, ndims=[len(s) for s in shapes],
+                   shapes=[d for s in shapes for d in s], data=data.tolist())
+
+
+class HFLearnerNode(BciNode):
+    def __init__(self):
+        super().__init__("hf_learner", ["bad_feedback", "repeated_query"])
+        self.declare_parameter("task", "reaching")
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("run_dir", "")
+        self.declare_parameter("checkpoint_every", 50)
+        defaults = HFConfig()
+        for name in defaults.__dataclass_fields__:
+            self.declare_parameter(name, getattr(defaults, name))
+        config = HFConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+        env = make_env(self.get_parameter("task").value)
+        low, high = env.observation_bounds()
+        self.obs_dim, self.n_actions = len(low), env.action_space.n
+        self.learner = HFLearner(config, low, high, self.n_actions, self.get_parameter("seed").value,
+                                 truth=env.table.optimal)
+        self.run_dir = self.get_parameter("run_dir").value
+        self.checkpoint_every = self.get_parameter("checkpoint_every").value
+        self.seen_queries, self.timeouts, self.done = set(), 0, False
+        self.weights_pub = self.create_publisher(Weights, "hf/weights", LATCHED_QOS)
+        self.stats_pub = self.create_publisher(LearnerStats, "hf/stats", LATCHED_QOS)
+        self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)
+        self.create_subscription(Feedback, "feedback", self.on_feedback, STREAM_QOS)
+        self.publish()  # version 0: the initial F-hat every actor starts from
+
+    def on_feedback(self, f: Feedback) -> None:
+        if f.label == Feedback.LABEL_NONE:
+            self.timeouts += 1
+            return
+        if f.label not in (Feedback.LABEL_BAD, Feedback.LABEL_GOOD):
+            self.counters.reject("bad_feedback", f"query {f.query_id}: label {f.label} is not 0/1")
+            return
+        if len(f.observation) != self.obs_dim or not finite(f.observation) or not 0 <= f.action < self.n_actions:
+            self.counters.reject("bad_feedback", f"query {f.query_id}: observation of {len(f.observation)} values "
+                                                 f"(need {self.obs_dim} finite) / action {f.action}")
+            return
+        if f.query_id in self.seen_queries:
+            self.counters.reject("repeated_query", f"query {f.query_id} was labelled already")
+            return
+        if self.done:
+            return
+        self.seen_queries.add(f.query_id)
+        self.learner.add_label(list(f.observation), f.action, f.label, f.state_id)
+        budget = self.learner.config.label_budget
+        self.done = bool(budget) and self.learner.labels >= budget
+        self.publish()
+        if self.learner.labels % self.checkpoint_every == 0 or self.done:
+            self.save_checkpoint()
+        if self.done:
+            msg = Phase(phase=Phase.PHASE_DONE, labels=self.learner.labels, reason=f"label budget of {budget} reached")
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self.phase_pub.publish(msg)
+
+    def publish(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        w = weights_message("hf", self.learner.version, self.learner.weights())
+        w.header.stamp = stamp
+        self.weights_pub.publish(w)
+        L = self.learner
+        s = LearnerStats(learner="hf", version=L.version, labels=L.labels, loss=L.last_loss, done=self.done,
+                         purified_size=len(L.purified), purified_accuracy=L.purified_accuracy(),
+                         names=["timeouts", "labels_good"], values=[float(self.timeouts), float(L.buffer.labels.sum())])
+        s.header.stamp = stamp
+        self.stats_pub.publish(s)
+
+    def save_checkpoint(self) -> None:
+        if not self.run_dir:
+            return
+        path = pathlib.Path(self.run_dir, "hf_checkpoint.pt")
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.learner.checkpoint(), tmp)
+        tmp.replace(path)
+
+    def on_shutdown(self) -> None:
+        super().on_shutdown()
+        self.save_checkpoint()
+
+
+def main(args=None):
+    torch.set_num_threads(1)
+    run(HFLearnerNode, args)

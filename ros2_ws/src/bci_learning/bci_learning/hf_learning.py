@@ -1,0 +1,133 @@
+"""Stage 2 of Algorithm 1: learning F-hat from queried feedback (core: no rclpy).
+
+Every new label (s_t, a_t, f_t): construct the purified buffer
+B_PB = {(s, a, f) in B_HF : F-hat(s, a) = f and c > eps_pb} with the current F-hat, add
+the triple to B_HF, then update F-hat with batches drawn from both buffers.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from bci_sim.seeding import keyed_rng
+
+from . import edl
+from .weights import flatten
+
+
+@dataclass(frozen=True)
+class HFConfig:
+    hidden: int = 32                 # paper: one hidden layer of 32 units
+    lr: float = 1e-3                 # Adam, as in Sensoy et al.
+    batch_size: int = 32             # from B_HF, and as many again from B_PB
+    updates_per_label: int = 10
+    eps_pb: float = 0.5              # purified-buffer confidence threshold
+    purified_buffer: bool = True     # False: the "no PB" ablation
+    anneal_labels: int = 100         # lambda of eq. 4 rises 0 -> 1 over this many labels
+    temperature: float = 0.1         # behaviour policy softmax(p_good / T)
+    label_budget: int = 300          # K
+
+    def validate(self) -> None:
+        if not 0.0 <= self.eps_pb < 1.0:
+            raise ValueError(f"eps_pb must be in [0, 1), got {self.eps_pb}")
+        if self.temperature <= 0 or self.lr <= 0:
+            raise ValueError("temperature and lr must be > 0")
+        if self.batch_size < 1 or self.updates_per_label < 1 or self.label_budget < 0:
+            raise ValueError("batch_size and updates_per_label must be >= 1, label_budget >= 0")
+
+
+def make_net(obs_low, obs_high, n_actions: int, hidden: int, seed: int) -> edl.FeedbackNet:
+    """F-hat with initial weights drawn from `seed` alone (the global torch RNG is left as it was)."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        return edl.FeedbackNet(obs_low, obs_high, n_actions, hidden)
+
+
+class FeedbackBuffer:
+    """B_HF: every (s, a, f) received, with the state id kept for evaluation only."""
+
+    def __init__(self, obs_dim: int):
+        self.obs = np.zeros((0, obs_dim), np.float32)
+        self.actions = np.zeros(0, np.int64)
+        self.labels = np.zeros(0, np.int64)
+        self.state_ids = np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def add(self, obs, action: int, label: int, state_id: int) -> None:
+        self.obs = np.vstack([self.obs, np.asarray(obs, np.float32)[None]])
+        self.actions = np.append(self.actions, action)
+        self.labels = np.append(self.labels, label)
+        self.state_ids = np.append(self.state_ids, state_id)
+
+
+class HFLearner:
+    def __init__(self, config: HFConfig, obs_low, obs_high, n_actions: int, seed: int, truth=None):
+        config.validate()
+        self.config, self.seed, self.n_actions = config, int(seed), n_actions
+        self.truth = truth  # (states, actions) ground truth, only to report B_PB's accuracy
+        self.net = make_net(obs_low, obs_high, n_actions, config.hidden, seed)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr)
+        self.buffer = FeedbackBuffer(len(obs_low))
+        self.purified = np.zeros(0, np.int64)  # indices into the buffer: B_PB
+        self.version = 0
+        self.last_loss = float("nan")
+
+    @property
+    def labels(self) -> int:
+        return len(self.buffer)
+
+    def purify(self) -> np.ndarray:
+        """Indices of B_PB = {(s, a, f) in B_HF : F-hat(s, a) = f and c > eps_pb}."""
+        if not self.config.purified_buffer or not len(self.buffer):
+            return np.zeros(0, np.int64)
+        with torch.no_grad():
+            ev = self.net(torch.from_numpy(self.buffer.obs))[torch.arange(len(self.buffer)),
+                                                              torch.from_numpy(self.buffer.actions)]
+        predicted = (edl.p_good(ev) > 0.5).numpy().astype(np.int64)
+        conf = edl.confidence(ev).numpy()
+        return np.flatnonzero((predicted == self.buffer.labels) & (conf > self.config.eps_pb))
+
+    def add_label(self, obs, action: int, label: int, state_id: int) -> float:
+        """One iteration of Algorithm 1's inner loop after a label; returns the last loss."""
+        self.purified = self.purify()
+        self.buffer.add(obs, action, label, state_id)
+        self.last_loss = self.update()
+        self.version += 1
+        return self.last_loss
+
+    def update(self) -> float:
+        cfg, n = self.config, len(self.buffer)
+        lam = edl.annealing(n, cfg.anneal_labels)
+        loss = torch.tensor(float("nan"))
+        for u in range(cfg.updates_per_label):
+            rng = keyed_rng(self.seed, "hf_batch", n, u)
+            batch = rng.integers(n, size=min(cfg.batch_size, n))
+            if len(self.purified):
+                batch = np.concatenate([batch, rng.choice(self.purified, size=min(cfg.batch_size, len(self.purified)))])
+            evidence = self.net(torch.from_numpy(self.buffer.obs[batch]))
+            loss = edl.edl_loss(evidence, torch.from_numpy(self.buffer.actions[batch]),
+                                torch.from_numpy(self.buffer.labels[batch]), lam)
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+        return float(loss)
+
+    def purified_accuracy(self) -> float:
+        """Fraction of B_PB whose label matches the ground truth (NaN when empty or unknown)."""
+        if self.truth is None or not len(self.purified):
+            return float("nan")
+        idx = self.purified
+        truth = self.truth[self.buffer.state_ids[idx], self.buffer.actions[idx]]
+        return float(np.mean(truth == self.buffer.labels[idx].astype(bool)))
+
+    def weights(self) -> tuple:
+        return flatten(self.net)
+
+    def checkpoint(self) -> dict:
+        """Tensors and plain numbers only, so that it loads with torch.load(weights_only=True)."""
+        b = self.buffer
+        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(), "version": self.version,
+                "buffer_obs": torch.from_numpy(b.obs), "buffer_actions": torch.from_numpy(b.actions),
+                "buffer_labels": torch.from_numpy(b.labels), "buffer_state_ids": torch.from_numpy(b.state_ids),
+                "purified": torch.from_numpy(self.purified)}

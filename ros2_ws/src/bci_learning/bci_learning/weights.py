@@ -1,0 +1,40 @@
+"""Network weights as flat float32 arrays with names and shapes (never pickles)."""
+import numpy as np
+import torch
+
+
+class WeightsLayoutError(ValueError):
+    pass
+
+
+def flatten(module: torch.nn.Module) -> tuple:
+    """(names, shapes, data) of every tensor in the module's state_dict, in order."""
+    state = module.state_dict()
+    names = list(state)
+    shapes = [tuple(state[n].shape) for n in names]
+    data = np.concatenate([state[n].detach().cpu().numpy().astype(np.float32).ravel() for n in names])
+    return names, shapes, data
+
+
+def unflatten_into(module: torch.nn.Module, names, ndims, shapes_flat, data) -> None:
+    """Load flat arrays into `module`; refuses (and changes nothing) unless the layout matches."""
+    state = module.state_dict()
+    if list(names) != list(state):
+        raise WeightsLayoutError(f"parameter names {list(names)} do not match {list(state)}")
+    if len(ndims) != len(names) or sum(ndims) != len(shapes_flat):
+        raise WeightsLayoutError("ndims/shapes do not describe every parameter")
+    data = np.asarray(data, dtype=np.float32)
+    if not np.all(np.isfinite(data)):
+        raise WeightsLayoutError("weights contain NaN or inf")
+    new, offset, dim_at = {}, 0, 0
+    for name, nd in zip(names, ndims):
+        shape = tuple(int(s) for s in shapes_flat[dim_at:dim_at + nd])
+        dim_at += nd
+        if shape != tuple(state[name].shape):
+            raise WeightsLayoutError(f"{name}: shape {shape}, expected {tuple(state[name].shape)}")
+        size = int(np.prod(shape)) if shape else 1
+        new[name] = torch.from_numpy(data[offset:offset + size].reshape(shape).copy()).to(state[name].dtype)
+        offset += size
+    if offset != len(data):
+        raise WeightsLayoutError(f"{len(data)} values for {offset} parameters")
+    module.load_state_dict(new)
