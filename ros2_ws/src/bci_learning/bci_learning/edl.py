@@ -10,7 +10,9 @@ GOOD, BAD = 0, 1  # index of the evidence columns
 
 
 class FeedbackNet(nn.Module):
-    """One hidden layer of 32 units (paper), evidence = ReLU of the outputs (Sensoy et al.)."""
+    """One hidden layer of 32 units (paper). Evidence = softplus of the outputs: Sensoy et al.
+    also use ReLU, but a ReLU output that goes negative never gets a gradient again, and that
+    (state, action) could then never be learned from feedback."""
 
     def __init__(self, obs_low, obs_high, n_actions: int = 6, hidden: int = 32):
         super().__init__()
@@ -24,7 +26,7 @@ class FeedbackNet(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Evidence, shape (batch, n_actions, 2) with columns [good, bad]."""
         x = (obs - self.obs_center) / self.obs_scale
-        return torch.relu(self.body(x)).view(-1, self.n_actions, 2)
+        return nn.functional.softplus(self.body(x)).view(-1, self.n_actions, 2)
 
 
 def alpha(evidence: torch.Tensor) -> torch.Tensor:

@@ -111,7 +111,7 @@ class HFLearner:
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
-        return float(loss)
+        return float(loss.detach())
 
     def purified_accuracy(self) -> float:
         """Fraction of B_PB whose label matches the ground truth (NaN when empty or unknown)."""

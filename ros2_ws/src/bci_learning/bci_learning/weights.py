@@ -26,15 +26,17 @@ def unflatten_into(module: torch.nn.Module, names, ndims, shapes_flat, data) -> 
     data = np.asarray(data, dtype=np.float32)
     if not np.all(np.isfinite(data)):
         raise WeightsLayoutError("weights contain NaN or inf")
-    new, offset, dim_at = {}, 0, 0
+    shapes, dim_at = [], 0
     for name, nd in zip(names, ndims):
-        shape = tuple(int(s) for s in shapes_flat[dim_at:dim_at + nd])
+        shapes.append(tuple(int(s) for s in shapes_flat[dim_at:dim_at + nd]))
         dim_at += nd
-        if shape != tuple(state[name].shape):
-            raise WeightsLayoutError(f"{name}: shape {shape}, expected {tuple(state[name].shape)}")
-        size = int(np.prod(shape)) if shape else 1
+        if shapes[-1] != tuple(state[name].shape):
+            raise WeightsLayoutError(f"{name}: shape {shapes[-1]}, expected {tuple(state[name].shape)}")
+    sizes = [int(np.prod(shape)) for shape in shapes]
+    if sum(sizes) != len(data):
+        raise WeightsLayoutError(f"{len(data)} values for {sum(sizes)} parameters")
+    new, offset = {}, 0
+    for name, shape, size in zip(names, shapes, sizes):
         new[name] = torch.from_numpy(data[offset:offset + size].reshape(shape).copy()).to(state[name].dtype)
         offset += size
-    if offset != len(data):
-        raise WeightsLayoutError(f"{len(data)} values for {offset} parameters")
     module.load_state_dict(new)

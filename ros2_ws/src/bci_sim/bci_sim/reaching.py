@@ -46,6 +46,8 @@ class ReachingConfig:
     ik_iterations: int = 200
     ik_tolerance: float = 0.01
     arm_collisions: bool = False                       # True: arm links touching the wall collide too
+    boundary_collides: bool = True                     # leaving the workspace (or IK's reach) ends the
+                                                       # episode as a collision; False: the arm stays put
     reward: str = "sparse"                             # "sparse" or "rich"
     step_reward: float = -0.05
     goal_reward: float = 10.0
@@ -121,7 +123,7 @@ class ReachingTable:
         return cls(**values)
 
 def transitions(config: ReachingConfig, free_to_stand: np.ndarray) -> np.ndarray:
-    """next_state[s, a]: a move off the grid or into an unreachable cell leaves s unchanged."""
+    """next_state[s, a]: a move off the grid or into an unreachable cell leaves s where it is."""
     cells = np.stack(np.unravel_index(np.arange(config.n_states), config.shape), -1)
     targets = cells[:, None, :] + AXES[None]
     inside = np.all((targets >= 0) & (targets < np.asarray(config.shape)), axis=-1)
@@ -188,19 +190,16 @@ class ReachingEnv(gym.Env):
         self.episode_return = 0.0
 
     # -- the two backends answer the same three questions -------------------------------
-    def _next(self, s: int, a: int) -> int:
+    def _move(self, s: int, a: int) -> tuple:
+        """(next state, collided): blocked moves stay put; they collide if boundary_collides."""
         if self.world is None:
-            return int(self.table.next_state[s, a])
+            t = int(self.table.next_state[s, a])
+            return t, bool(self.table.collision[t]) or (t == s and self.config.boundary_collides)
         cell = np.add(self.config.index_cell(s), AXES[a])
-        if np.any(cell < 0) or np.any(cell >= self.config.shape):
-            return s
-        t = self.config.cell_index(cell)
-        return t if self.world.probe(tuple(cell)).reachable else s
-
-    def _collides(self, s: int) -> bool:
-        if self.world is None:
-            return bool(self.table.collision[s])
-        return self.world.probe(self.config.index_cell(s)).collision
+        inside = np.all(cell >= 0) and np.all(cell < self.config.shape)
+        if not inside or not self.world.probe(tuple(cell)).reachable:
+            return s, self.config.boundary_collides
+        return self.config.cell_index(cell), self.world.probe(tuple(cell)).collision
 
     def observe(self, s: int) -> np.ndarray:
         if self.world is None:
@@ -231,9 +230,9 @@ class ReachingEnv(gym.Env):
         if not 0 <= a < 6:
             raise ValueError(f"action must be in 0..5, got {action!r}")
         cfg = self.config
-        self.state = self._next(self.state, a)
+        self.state, collided = self._move(self.state, a)
         self.steps += 1
-        if self._collides(self.state):
+        if collided:
             outcome, reward = OUTCOME_COLLISION, cfg.collision_reward
         elif self.state == self.goal_state:
             outcome, reward = OUTCOME_GOAL, cfg.goal_reward
@@ -274,9 +273,11 @@ class ReachingEnv(gym.Env):
             idx = np.flatnonzero(alive)
             if not len(idx):
                 break
-            states[idx] = t.next_state[states[idx], np.asarray(act(t.observation[states[idx]]), np.int64)]
+            before = states[idx]
+            states[idx] = t.next_state[before, np.asarray(act(t.observation[before]), np.int64)]
             steps[idx] += 1
-            hit, goal = t.collision[states[idx]], states[idx] == self.goal_state
+            hit = t.collision[states[idx]] | ((states[idx] == before) & self.config.boundary_collides)
+            goal = states[idx] == self.goal_state
             success[idx[goal & ~hit]] = True
             alive[idx[hit | goal]] = False
         optimal = t.dist[starts]

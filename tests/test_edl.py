@@ -1,0 +1,106 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+from bci_learning import edl
+from bci_learning.hf_learning import HFConfig, HFLearner
+from bci_learning.policies import HFPolicy
+from bci_learning.weights import WeightsLayoutError, flatten, unflatten_into
+
+LOW, HIGH = np.zeros(9), np.ones(9)
+
+
+def test_loss_matches_hand_computed_values():
+    evidence = torch.tensor([[[1.0, 0.0]]])           # one action: e_good = 1, e_bad = 0 -> alpha = (2, 1)
+    action = torch.tensor([0])
+    # good label: E[-log p_g] = digamma(3) - digamma(2) = 1/2; alpha~ = (1, 1) so the KL term is 0
+    assert float(edl.edl_loss(evidence, action, torch.tensor([1]), lam=1.0)) == pytest.approx(0.5)
+    # bad label: digamma(3) - digamma(1) = 3/2; KL(Dir(2, 1) || Dir(1, 1)) = ln 2 - 1/2
+    assert float(edl.edl_loss(evidence, action, torch.tensor([0]), lam=1.0)) == pytest.approx(1.5 + math.log(2) - 0.5)
+    assert float(edl.edl_loss(evidence, action, torch.tensor([0]), lam=0.0)) == pytest.approx(1.5)
+
+
+def test_loss_trains_only_the_queried_action():
+    evidence = torch.tensor([[[1.0, 0.0], [5.0, 5.0]]], requires_grad=True)
+    edl.edl_loss(evidence, torch.tensor([0]), torch.tensor([1]), lam=1.0).backward()
+    assert torch.all(evidence.grad[0, 1] == 0) and torch.any(evidence.grad[0, 0] != 0)
+
+
+def test_confidence_and_p_good():
+    ev = torch.tensor([[0.0, 0.0], [1.0, 0.0], [6.0, 2.0]])
+    assert edl.confidence(ev).tolist() == pytest.approx([0.0, 1 / 3, 0.8])   # eq. 3
+    assert edl.p_good(ev).tolist() == pytest.approx([0.5, 2 / 3, 0.7])
+
+
+def test_annealing_rises_from_zero_to_one():
+    assert [edl.annealing(n, 100) for n in (0, 50, 100, 500)] == [0.0, 0.5, 1.0, 1.0]
+
+
+def test_purified_buffer_keeps_only_confident_agreeing_labels():
+    learner = HFLearner(HFConfig(eps_pb=0.5, updates_per_label=10, lr=1e-2), LOW, HIGH, 6, seed=0)
+    obs = np.full(9, 0.5, np.float32)
+    for i in range(60):  # the same (s, a) labelled good 60 times makes F-hat confident that it is good
+        learner.add_label(obs, 2, 1, state_id=0)
+    learner.buffer.add(obs, 2, 0, state_id=0)  # a contradicting label must stay out of B_PB
+    purified = learner.purify()
+    assert len(purified) == 60 and 60 not in purified
+    with torch.no_grad():
+        assert float(edl.confidence(learner.net(torch.from_numpy(obs[None]))[0, 2])) > 0.5
+    off = HFLearner(HFConfig(purified_buffer=False), LOW, HIGH, 6, seed=0)
+    off.buffer.add(obs, 2, 1, 0)
+    assert len(off.purify()) == 0
+
+
+def test_purified_accuracy_uses_the_ground_truth():
+    truth = np.zeros((1, 6), bool)
+    truth[0, 2] = True
+    learner = HFLearner(HFConfig(updates_per_label=1), LOW, HIGH, 6, seed=0, truth=truth)
+    learner.buffer.add(np.zeros(9), 2, 1, 0)
+    learner.buffer.add(np.zeros(9), 3, 1, 0)
+    learner.purified = np.array([0, 1])
+    assert learner.purified_accuracy() == 0.5
+
+
+def test_learning_is_deterministic_per_seed():
+    runs = []
+    for _ in range(2):
+        learner = HFLearner(HFConfig(), LOW, HIGH, 6, seed=4)
+        rng = np.random.default_rng(0)
+        for i in range(20):
+            learner.add_label(rng.random(9), int(rng.integers(6)), int(rng.integers(2)), 0)
+        runs.append(learner.weights()[2])
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_weights_round_trip_and_bad_layouts_change_nothing():
+    learner = HFLearner(HFConfig(), LOW, HIGH, 6, seed=1)
+    names, shapes, data = flatten(learner.net)
+    ndims, flat_shapes = [len(s) for s in shapes], [d for s in shapes for d in s]
+    policy = HFPolicy(LOW, HIGH, 6, seed=2)
+    before = flatten(policy.net)[2].copy()
+    for bad in ((names[::-1], ndims, flat_shapes, data), (names, ndims, flat_shapes, data[:-1]),
+                (names, ndims, [1] * len(flat_shapes), data), (names, ndims, flat_shapes, data * np.nan)):
+        with pytest.raises(WeightsLayoutError):
+            policy.load(7, *bad)
+        assert np.array_equal(flatten(policy.net)[2], before) and policy.version == 0
+    policy.load(7, names, ndims, flat_shapes, data)
+    assert np.array_equal(flatten(policy.net)[2], data) and policy.version == 7
+
+
+def test_policy_confidence_is_that_of_the_chosen_action():
+    policy = HFPolicy(LOW, HIGH, 6, seed=0)
+    obs = np.full(9, 0.3, np.float32)
+    action, conf, probs = policy.act(obs, seed=0, episode=0, step=0)
+    ev = policy.evidence(obs)[0]
+    assert conf == pytest.approx(float(edl.confidence(ev)[action]))
+    assert probs.sum() == pytest.approx(1.0)
+    assert policy.greedy(obs[None])[0] == int(edl.p_good(ev).argmax())
+    assert policy.act(obs, 0, 0, 0) == (action, conf, pytest.approx(probs))
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="eps_pb"):
+        HFConfig(eps_pb=1.0).validate()
+    with pytest.raises(ValueError):
+        unflatten_into(torch.nn.Linear(2, 2), ["weight"], [2], [2, 2], [0.0] * 4)
