@@ -1,0 +1,187 @@
+#!/usr/bin/env python3
+"""Experiments of the paper, run with the in-process driver (the graph's cores, no DDS).
+
+    python scripts/experiment.py hf            # accuracy 0.6 / 1000 labels and 0.7 / 300 labels,
+                                               # full / no AQ / no PB, 10 seeds -> docs/RESULTS.md
+    python scripts/experiment.py hf --quick    # a small version (CI): checks that it runs
+    python scripts/experiment.py grid          # the eps_AQ x eps_PB grid search
+    python scripts/experiment.py hf --json     # print the table's figures as JSON
+
+CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here.
+"""
+import argparse
+import csv
+import json
+import multiprocessing
+import os
+import pathlib
+import sys
+import time
+from dataclasses import replace
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+if "BCI_ENV" not in os.environ:  # re-enter through the workspace environment
+    os.environ["BCI_ENV"] = "1"
+    cmd = f'source "{ROOT}/scripts/env.sh" && exec python "{pathlib.Path(__file__).resolve()}" "$@"'
+    os.execvp("bash", ["bash", "-c", cmd, "experiment.py", *sys.argv[1:]])
+
+import numpy as np  # noqa: E402
+
+SETTINGS = {0.6: 1000, 0.7: 300}  # simulated accuracy C -> label budget K (paper)
+VARIANTS = ("full", "no_aq", "no_pb")
+
+
+def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s):
+    from bci_learning.driver import HFRunConfig
+    from bci_learning.gating import GateConfig
+    from bci_learning.hf_learning import HFConfig
+    gate = GateConfig(eps_aq=eps_aq, active_query=variant != "no_aq", human_pace_s=human_pace_s)
+    hf = HFConfig(label_budget=labels, eps_pb=eps_pb, purified_buffer=variant != "no_pb")
+    return HFRunConfig(seed=seed, accuracy=accuracy, gate=gate, hf=hf, max_steps=50 * labels)
+
+
+def one_run(job: dict) -> dict:
+    import torch
+    from bci_learning.driver import run_hf
+    torch.set_num_threads(1)
+    t0 = time.time()
+    config = configs(**job)
+    r = run_hf(config)
+    return {**job, "spl": r.spl, "labels_used": r.labels, "queries": r.queries, "steps": r.steps,
+            "queries_per_step": r.queries / max(r.steps, 1), "human_time_s": r.queries * job["human_pace_s"],
+            "purified_size": r.purified_size, "purified_accuracy": r.purified_accuracy,
+            "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
+
+
+def run_all(jobs, workers):
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        return pool.map(one_run, jobs, chunksize=1)
+
+
+def mean_std(values):
+    v = np.asarray([x for x in values if x == x], float)  # NaN-free
+    return (float(v.mean()), float(v.std())) if len(v) else (float("nan"), float("nan"))
+
+
+def table(rows) -> list:
+    out = []
+    for acc in sorted({r["accuracy"] for r in rows}):
+        for variant in VARIANTS:
+            group = [r for r in rows if r["accuracy"] == acc and r["variant"] == variant]
+            if not group:
+                continue
+            entry = {"accuracy": acc, "labels": group[0]["labels"], "variant": variant, "seeds": len(group)}
+            for key in ("spl", "purified_accuracy", "queries", "steps", "queries_per_step", "human_time_s"):
+                entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
+            entry["success_seeds"] = sum(r["spl"] > 0 for r in group)
+            entry["wall_s"] = sum(r["wall_s"] for r in group)
+            out.append(entry)
+    return out
+
+
+def plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    accs = sorted({r["accuracy"] for r in rows})
+    fig, axes = plt.subplots(1, len(accs), figsize=(6 * len(accs), 4), squeeze=False)
+    for ax, acc in zip(axes[0], accs):
+        for variant in VARIANTS:
+            group = [r for r in rows if r["accuracy"] == acc and r["variant"] == variant]
+            if not group:
+                continue
+            xs = sorted({n for r in group for n, _ in r["curve"]})
+            ys = np.array([[dict(r["curve"]).get(x, r["curve"][-1][1]) for x in xs] for r in group])
+            mean, third = ys.mean(0), ys.std(0) / 3
+            ax.plot(xs, mean, label=variant.replace("_", " "))
+            ax.fill_between(xs, mean - third, mean + third, alpha=0.2)
+        ax.set(title=f"pi_HF, accuracy {acc}", xlabel="labels", ylabel="SPL (greedy, all starts)", ylim=(-0.02, 1))
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_csv(rows, path):
+    keys = [k for k in rows[0] if k != "curve"]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in keys})
+
+
+def markdown(summary, command, machine_s) -> str:
+    lines = ["| C | K | variant | seeds | pi_HF SPL | seeds with SPL > 0 | B_PB accuracy | queries | steps |"
+             " queries/step | human time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for e in summary:
+        lines.append(f"| {e['accuracy']} | {e['labels']} | {e['variant'].replace('_', ' ')} | {e['seeds']} | "
+                     f"{e['spl']:.3f} ± {e['spl_std']:.3f} | {e['success_seeds']} | "
+                     f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f} | {e['queries']:.0f} | "
+                     f"{e['steps']:.0f} | {e['queries_per_step']:.3f} | {e['human_time_s']:.0f} |")
+    return (f"Command: `{command}`; {machine_s:.0f} s of compute in all.\n\n" + "\n".join(lines) + "\n")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("what", choices=["hf", "grid"])
+    p.add_argument("--quick", action="store_true", help="2 seeds, 30 labels: checks that it runs")
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
+    p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
+    p.add_argument("--human-pace", type=float, default=1.0)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--out", default=str(ROOT / "docs"))
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+    from bci_learning.gating import GateConfig
+    from bci_learning.hf_learning import HFConfig
+    eps_aq = GateConfig().eps_aq if args.eps_aq is None else args.eps_aq
+    eps_pb = HFConfig().eps_pb if args.eps_pb is None else args.eps_pb
+    seeds = range(2 if args.quick else args.seeds)
+    settings = {acc: 30 for acc in SETTINGS} if args.quick else SETTINGS
+    out = pathlib.Path(args.out)
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
+    t0 = time.time()
+    if args.what == "hf":
+        jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
+                     human_pace_s=args.human_pace) for acc, k in settings.items() for v in VARIANTS for s in seeds]
+        rows = run_all(jobs, args.workers)
+        summary = table(rows)
+        name = "hf_quick" if args.quick else "hf"
+        write_csv(rows, out / "results" / f"{name}.csv")
+        plot(rows, out / "results" / f"{name}.png")
+        text = markdown(summary, command, time.time() - t0)
+        if args.json:
+            print(json.dumps(summary, indent=2))
+        else:
+            print(text)
+        if not args.quick:
+            section = (f"## pi_HF: active query and purified buffer (stage 2)\n\n![SPL vs labels](results/hf.png)\n\n"
+                       f"{text}\nSPL of greedy pi_HF over all 81 start cells after the last label (mean ± std over "
+                       f"seeds); B_PB accuracy against the oracle's ground truth; human time = queries x "
+                       f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. Per-run figures: "
+                       f"[results/hf.csv](results/hf.csv).\n")
+            (out / "RESULTS.md").write_text("# Results\n\n" + section)
+        return 0
+    # grid: eps_AQ x eps_PB for the full method, 3 seeds each
+    grid = [(a, b) for a in (0.3, 0.4, 0.5, 0.6, 0.7) for b in (0.4, 0.5, 0.6)]
+    jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=a, eps_pb=b, human_pace_s=args.human_pace)
+            for acc, k in settings.items() for a, b in grid for s in range(2 if args.quick else 3)]
+    rows = run_all(jobs, args.workers)
+    best = {}
+    for acc in settings:
+        scores = {(a, b): mean_std(r["spl"] for r in rows if r["accuracy"] == acc and (r["eps_aq"], r["eps_pb"]) == (a, b))[0]
+                  for a, b in grid}
+        best[acc] = max(scores, key=lambda ab: (scores[ab], -ab[0]))
+        print(f"accuracy {acc}: best eps_AQ, eps_PB = {best[acc]} (SPL {scores[best[acc]]:.3f})")
+    write_csv(rows, out / "results" / ("grid_quick.csv" if args.quick else "grid.csv"))
+    if args.json:
+        print(json.dumps({str(k): v for k, v in best.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
