@@ -38,6 +38,31 @@ def env_steps_per_s(backend: str, n: int, seed: int = 0) -> float:
     return rate
 
 
+def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
+    """F-hat update time per label (Algorithm 1's inner loop) and pi_HF inference per step."""
+    import torch
+    from bci_learning.hf_learning import HFConfig, HFLearner
+    from bci_learning.policies import HFPolicy
+    from bci_sim.reaching import ReachingEnv
+    torch.set_num_threads(1)  # as in the nodes
+    env = ReachingEnv()
+    low, high = env.observation_bounds()
+    rng = np.random.default_rng(0)
+    states = rng.choice(np.flatnonzero(env.table.reachable), labels)
+    learner = HFLearner(HFConfig(), low, high, 6, seed=0, truth=env.table.optimal)
+    t0 = time.perf_counter()
+    for s in states:
+        learner.add_label(env.table.observation[s], int(rng.integers(6)), int(rng.integers(2)), int(s))
+    update_ms = (time.perf_counter() - t0) / labels * 1e3
+    policy = HFPolicy(low, high, 6)
+    observations = env.table.observation[rng.choice(np.flatnonzero(env.table.reachable), steps)]
+    t0 = time.perf_counter()
+    for i, obs in enumerate(observations):
+        policy.act(obs, 0, 0, i)
+    return {"hf_update_ms_per_label": update_ms,
+            "hf_inference_ms_per_step": (time.perf_counter() - t0) / steps * 1e3}
+
+
 def stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
@@ -78,6 +103,7 @@ def main() -> int:
     figures = {"env_table_steps_per_s": env_steps_per_s("table", args.env_steps),
                "env_pybullet_steps_per_s": env_steps_per_s("pybullet", args.pybullet_steps)}
     figures["env_table_speedup"] = figures["env_table_steps_per_s"] / figures["env_pybullet_steps_per_s"]
+    figures.update(hf_timings())
     figures.update(graph_figures(args.graph_steps))
     met = {k: (figures[k] <= v if k.endswith("_ms") else figures[k] >= v) for k, v in TARGETS.items()}
     if args.json:
@@ -89,7 +115,10 @@ def main() -> int:
          met["env_table_steps_per_s"]),
         ("env core, pybullet every step", f"{figures['env_pybullet_steps_per_s']:,.0f} steps/s", "-", None),
         ("table speed-up (same run)", f"{figures['env_table_speedup']:,.0f} x", "-", None),
-        (f"graph, non-query steps ({figures['graph_steps']} steps)", f"{figures['graph_steps_per_s']:,.0f} steps/s",
+        ("F-hat update per label (300 labels, 10 updates each)", f"{figures['hf_update_ms_per_label']:.2f} ms",
+         "-", None),
+        ("pi_HF inference per step", f"{figures['hf_inference_ms_per_step']:.3f} ms", "-", None),
+        (f"graph, non-query steps with pi_HF ({figures['graph_steps']} steps)", f"{figures['graph_steps_per_s']:,.0f} steps/s",
          ">= 300 steps/s", met["graph_steps_per_s"]),
         ("graph step latency p50", f"{figures['graph_step_latency_p50_ms']:.2f} ms", "<= 3 ms",
          met["graph_step_latency_p50_ms"]),
@@ -110,8 +139,12 @@ Machine: {machine()}.
 - The env figures step the same seeded random actions through `ReachingEnv` with the
   cached pybullet table and with pybullet asked at every step (IK, collision, six rays),
   one after the other in the same process.
+- F-hat's update time is one label of Algorithm 1 (purify B_HF, add, 10 Adam steps on
+  batches from B_HF and B_PB) averaged over the first 300 labels; inference is one
+  `HFPolicy.act` (EDL forward, softmax, keyed draw), one thread, as in the nodes.
 - The graph figures come from a real run (`scripts/launch.py --eps-aq 0 --steps N`: sim,
-  actor, arbiter, oracle and recorder as separate processes over Fast DDS, localhost) and are
+  actor running pi_HF, arbiter, oracle, HF learner, evaluator and recorder as separate
+  processes over Fast DDS, localhost; eps_AQ = 0 so no step is a query) and are
   read back from its MCAP: throughput from the arbiter's action stamps, latency from the
   sim publishing s_t to it publishing s_t+1 (sim -> actor -> arbiter -> sim).
 """

@@ -69,6 +69,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
     feedback = [m for _, m in topics.get("feedback", [])]
     actions = [m for _, m in topics.get("action", [])]
     labelled = [f for f in feedback if f.label >= 0]
+    evals = [m for _, m in topics.get("eval", [])]
+    hf_stats = [m for _, m in topics.get("hf/stats", [])]
     last = episodes[-10:]
     times = [t for msgs in topics.values() for t, _ in msgs]
     return {
@@ -86,5 +88,9 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "episode_timeouts": sum(e.outcome == 3 for e in episodes),
         "mean_spl": sum(e.spl for e in episodes) / len(episodes) if episodes else math.nan,
         "mean_spl_last_10": sum(e.spl for e in last) / len(last) if last else math.nan,
+        "hf_spl": evals[-1].spl if evals else math.nan,
+        "hf_spl_labels": evals[-1].labels if evals else 0,
+        "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
+        "purified_accuracy": hf_stats[-1].purified_accuracy if hf_stats else math.nan,
         "topics": {k: len(v) for k, v in sorted(topics.items())},
     }
