@@ -18,6 +18,7 @@ from .weights import flatten
 class HFConfig:
     hidden: int = 32                 # paper: one hidden layer of 32 units
     lr: float = 1e-3                 # Adam, as in Sensoy et al.
+    weight_decay: float = 0.0        # L2 on F-hat's weights: limits evidence far from the labels
     batch_size: int = 32             # from B_HF, and as many again from B_PB
     updates_per_label: int = 10
     eps_pb: float = 0.5              # purified-buffer confidence threshold
@@ -45,20 +46,26 @@ def make_net(obs_low, obs_high, n_actions: int, hidden: int, seed: int) -> edl.F
 class FeedbackBuffer:
     """B_HF: every (s, a, f) received, with the state id kept for evaluation only."""
 
-    def __init__(self, obs_dim: int):
-        self.obs = np.zeros((0, obs_dim), np.float32)
-        self.actions = np.zeros(0, np.int64)
-        self.labels = np.zeros(0, np.int64)
-        self.state_ids = np.zeros(0, np.int64)
+    def __init__(self, obs_dim: int, capacity: int = 1024):
+        self.size = 0
+        self._obs = np.zeros((capacity, obs_dim), np.float32)
+        self._ints = np.zeros((capacity, 3), np.int64)  # action, label, state id
 
     def __len__(self) -> int:
-        return len(self.actions)
+        return self.size
+
+    obs = property(lambda self: self._obs[:self.size])
+    actions = property(lambda self: self._ints[:self.size, 0])
+    labels = property(lambda self: self._ints[:self.size, 1])
+    state_ids = property(lambda self: self._ints[:self.size, 2])
 
     def add(self, obs, action: int, label: int, state_id: int) -> None:
-        self.obs = np.vstack([self.obs, np.asarray(obs, np.float32)[None]])
-        self.actions = np.append(self.actions, action)
-        self.labels = np.append(self.labels, label)
-        self.state_ids = np.append(self.state_ids, state_id)
+        if self.size == len(self._obs):  # grow by doubling: amortised O(1) per label
+            self._obs = np.concatenate([self._obs, np.zeros_like(self._obs)])
+            self._ints = np.concatenate([self._ints, np.zeros_like(self._ints)])
+        self._obs[self.size] = obs
+        self._ints[self.size] = (action, label, state_id)
+        self.size += 1
 
 
 class HFLearner:
@@ -67,7 +74,7 @@ class HFLearner:
         self.config, self.seed, self.n_actions = config, int(seed), n_actions
         self.truth = truth  # (states, actions) ground truth, only to report B_PB's accuracy
         self.net = make_net(obs_low, obs_high, n_actions, config.hidden, seed)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         self.buffer = FeedbackBuffer(len(obs_low))
         self.purified = np.zeros(0, np.int64)  # indices into the buffer: B_PB
         self.version = 0
@@ -128,6 +135,6 @@ class HFLearner:
         """Tensors and plain numbers only, so that it loads with torch.load(weights_only=True)."""
         b = self.buffer
         return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(), "version": self.version,
-                "buffer_obs": torch.from_numpy(b.obs), "buffer_actions": torch.from_numpy(b.actions),
-                "buffer_labels": torch.from_numpy(b.labels), "buffer_state_ids": torch.from_numpy(b.state_ids),
+                "buffer_obs": torch.from_numpy(b.obs.copy()), "buffer_actions": torch.from_numpy(b.actions.copy()),
+                "buffer_labels": torch.from_numpy(b.labels.copy()), "buffer_state_ids": torch.from_numpy(b.state_ids.copy()),
                 "purified": torch.from_numpy(self.purified)}
