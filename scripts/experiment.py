@@ -162,8 +162,9 @@ def main() -> int:
             section = (f"## pi_HF: active query and purified buffer (stage 2)\n\n![SPL vs labels](results/hf.png)\n\n"
                        f"{text}\nSPL of greedy pi_HF over all 81 start cells after the last label (mean ± std over "
                        f"seeds); B_PB accuracy against the oracle's ground truth; human time = queries x "
-                       f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. Per-run figures: "
-                       f"[results/hf.csv](results/hf.csv).\n")
+                       f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
+                       f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
+                       f"its queries are below K. Per-run figures: [results/hf.csv](results/hf.csv).\n")
             (out / "RESULTS.md").write_text("# Results\n\n" + section)
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each

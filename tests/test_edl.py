@@ -88,6 +88,20 @@ def test_weights_round_trip_and_bad_layouts_change_nothing():
     assert np.array_equal(flatten(policy.net)[2], data) and policy.version == 7
 
 
+def test_numpy_inference_equals_the_torch_forward():
+    learner = HFLearner(HFConfig(), LOW, HIGH, 6, seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        learner.add_label(rng.random(9), int(rng.integers(6)), int(rng.integers(2)), 0)
+    policy = HFPolicy(LOW, HIGH, 6)
+    names, shapes, data = flatten(learner.net)
+    policy.load(1, names, [len(s) for s in shapes], [d for s in shapes for d in s], data)
+    obs = rng.random((50, 9)).astype(np.float32) * 3 - 1
+    with torch.no_grad():
+        expected = learner.net(torch.from_numpy(obs)).numpy()
+    assert np.allclose(policy.evidence(obs), expected, atol=1e-5)
+
+
 def test_policy_confidence_is_that_of_the_chosen_action():
     policy = HFPolicy(LOW, HIGH, 6, seed=0)
     obs = np.full(9, 0.3, np.float32)

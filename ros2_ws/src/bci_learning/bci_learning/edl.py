@@ -1,8 +1,11 @@
 """F-hat, the Evidential Deep Learning feedback model of the paper (core: no rclpy).
 
+alpha, p_good and confidence work on torch tensors and numpy arrays alike.
+
 For a state s, F-hat outputs evidence e_ig, e_ib >= 0 that action a_i is good / bad;
 alpha_i = e_i + 1 parameterises a Dirichlet (a Beta) over [p_ig, p_ib] (paper eq. 2).
 """
+import numpy as np
 import torch
 from torch import nn
 
@@ -29,17 +32,26 @@ class FeedbackNet(nn.Module):
         return nn.functional.softplus(self.body(x)).view(-1, self.n_actions, 2)
 
 
-def alpha(evidence: torch.Tensor) -> torch.Tensor:
+def evidence_numpy(params: dict, obs: np.ndarray) -> np.ndarray:
+    """FeedbackNet.forward in numpy from its state_dict, for the actors' hot path (a torch
+    call costs ~0.3 ms a step); tests/test_edl.py checks that both give the same evidence."""
+    x = (np.asarray(obs, np.float32).reshape(-1, len(params["obs_center"])) - params["obs_center"]) / params["obs_scale"]
+    hidden = np.maximum(x @ params["body.0.weight"].T + params["body.0.bias"], 0.0)
+    out = hidden @ params["body.2.weight"].T + params["body.2.bias"]
+    return np.logaddexp(0.0, out).reshape(len(x), -1, 2)  # softplus
+
+
+def alpha(evidence):
     return evidence + 1.0
 
 
-def p_good(evidence: torch.Tensor) -> torch.Tensor:
+def p_good(evidence):
     """Mean of the Dirichlet: alpha_g / (alpha_g + alpha_b)."""
     a = alpha(evidence)
     return a[..., GOOD] / a.sum(-1)
 
 
-def confidence(evidence: torch.Tensor) -> torch.Tensor:
+def confidence(evidence):
     """c_i = (e_ig + e_ib) / (e_ig + e_ib + 2), paper eq. 3."""
     total = evidence.sum(-1)
     return total / (total + 2.0)
@@ -72,6 +84,8 @@ def annealing(labels_seen: int, anneal_labels: int) -> float:
     return min(1.0, labels_seen / anneal_labels) if anneal_labels > 0 else 1.0
 
 
-def behaviour_probs(good: torch.Tensor, temperature: float) -> torch.Tensor:
+def behaviour_probs(good: np.ndarray, temperature: float) -> np.ndarray:
     """pi_HF(.|s) for acting: softmax(p_good / temperature); its argmax is eq. 1's pi_HF(s)."""
-    return torch.softmax(good / temperature, dim=-1)
+    z = np.asarray(good, np.float64) / temperature
+    z = np.exp(z - z.max(-1, keepdims=True))
+    return z / z.sum(-1, keepdims=True)

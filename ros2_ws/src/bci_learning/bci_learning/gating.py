@@ -110,8 +110,8 @@ class Arbiter:
         if self.pending and (self.pending.episode, self.pending.step) != (episode, step):
             self.pending = None
         if self.early and (self.early.episode, self.early.step) == (episode, step):
-            self.pending, self.early = self.early, None
-            return self._release(now)
+            early, self.early = self.early, None
+            return self.on_proposal(early, now)  # checked now as if it had come after its state
         return []
 
     def on_proposal(self, p: Proposal, now: float) -> list:

@@ -1,6 +1,5 @@
 """Behaviour policies the actor runs (core: no rclpy)."""
 import numpy as np
-import torch
 from bci_sim.seeding import keyed_rng
 
 from . import edl
@@ -32,31 +31,39 @@ class UniformPolicy:
 
 
 class HFPolicy:
-    """pi_HF from F-hat: acts with softmax(p_good / T); its confidence is c of the chosen action."""
+    """pi_HF from F-hat: acts with softmax(p_good / T); its confidence is c of the chosen action.
+
+    Inference runs in numpy on the parameters; the torch module only checks the layout of
+    incoming weights (and keeps the old ones when it is wrong).
+    """
 
     policy_id = "hf"
 
     def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32, temperature: float = 0.1, seed: int = 0):
         self.net = make_net(obs_low, obs_high, n_actions, hidden, seed)  # same initial F-hat as the learner
+        self.params = self._numpy_params()
         self.temperature = temperature
         self.version = 0
 
-    def evidence(self, observations: np.ndarray) -> torch.Tensor:
-        with torch.no_grad():
-            return self.net(torch.as_tensor(np.asarray(observations, np.float32)).reshape(-1, self.net.obs_center.numel()))
+    def _numpy_params(self) -> dict:
+        return {k: v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
+
+    def evidence(self, observations: np.ndarray) -> np.ndarray:
+        return edl.evidence_numpy(self.params, observations)
 
     def act(self, observation: np.ndarray, seed: int, episode: int, step: int):
         ev = self.evidence(observation)[0]
-        probs = edl.behaviour_probs(edl.p_good(ev), self.temperature).numpy().astype(np.float64)
+        probs = edl.behaviour_probs(edl.p_good(ev), self.temperature)
         action = sample_action(probs, seed, episode, step)
         return action, float(edl.confidence(ev)[action]), probs
 
     def greedy(self, observations: np.ndarray) -> np.ndarray:
         """Eq. 1: pi_HF(s) = argmax_a F-hat(s, a), for a batch of states."""
-        return edl.p_good(self.evidence(observations)).argmax(-1).numpy()
+        return edl.p_good(self.evidence(observations)).argmax(-1)
 
     def load(self, version, names, ndims, shapes, data) -> None:
         unflatten_into(self.net, names, ndims, shapes, data)  # raises, and keeps the old weights, on a bad layout
+        self.params = self._numpy_params()
         self.version = int(version)
 
 
