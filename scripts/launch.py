@@ -322,7 +322,7 @@ def main(argv=None) -> int:
         return 1
     summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died"})
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps({k: v for k, v in summary.items() if k != "topics"}, indent=2))
+    print(json.dumps({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
     if failed or (reason and reason.startswith("the graph")):
         return 1

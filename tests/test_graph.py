@@ -150,3 +150,37 @@ def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     assert counters["hf_learner"]["bad_feedback"] >= 1
     assert counters["actor"]["bad_weights"] >= 1 and counters["evaluator"]["bad_weights"] >= 1
     assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
+
+
+def inspect(*args):
+    """scripts/inspect_log.py with no ROS environment at all: only the venv's Python."""
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_log.py"), *map(str, args)],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
+    run_dir, _ = runs["queries"]
+    p = inspect(run_dir, "--json", "--plot", tmp_path / "run.png", "--csv", tmp_path / "csv")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    topics = read_topics(run_dir)
+    assert s["labels"] == 6 == s["label_budget"] and s["queries"] == len(topics["query"])
+    assert s["steps"] == len(topics["action"]) and not s["truncated"] and s["seed"] == 3
+    assert {k: v["count"] for k, v in s["topics"].items()} == {k: len(v) for k, v in topics.items()}
+    assert [p["phase"] for p in s["phases"]] == ["hf", "done"]
+    assert s["human_time_s"] == pytest.approx(6 * 0.3)
+    assert (tmp_path / "run.png").stat().st_size > 10_000 and (tmp_path / "csv" / "spl.csv").exists()
+    both = inspect("compare", run_dir, runs["fast"][0], "--json")
+    assert set(json.loads(both.stdout)) == {"queries", "fast"}
+
+
+def test_inspector_reads_a_truncated_log_and_refuses_other_files(runs, tmp_path):
+    run_dir, _ = runs["queries"]
+    data = (run_dir / "run.mcap").read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[:len(data) // 2])
+    p = inspect(tmp_path / "cut.mcap")
+    assert p.returncode == 0 and "TRUNCATED" in p.stdout, p.stderr
+    (tmp_path / "notes.mcap").write_text("not a log")
+    p = inspect(tmp_path / "notes.mcap")
+    assert p.returncode == 2 and "not an MCAP file" in p.stderr

@@ -56,7 +56,7 @@ def test_log_is_a_rosbag2_bag(tmp_path):
         for channel in summary.channels.values():
             assert channel.message_encoding == "cdr"
             assert set(channel.metadata) == {"offered_qos_profiles", "topic_type_hash"}
-        assert [m.name for m in reader.iter_metadata()] == ["rosbag2"]
+        assert [m.name for m in reader.iter_metadata()] == ["rosbag2"]  # rosbag2's own record, last
     with Reader(tmp_path) as bag:
         assert bag.message_count == 6
         assert {c.msgtype for c in bag.connections} == {"bci_msgs/msg/State", "bci_msgs/msg/Query"}

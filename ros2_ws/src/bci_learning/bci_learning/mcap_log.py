@@ -126,6 +126,9 @@ class RunLog:
         self.first_ns = log_time_ns if self.first_ns is None else min(self.first_ns, log_time_ns)
         self.last_ns = log_time_ns if self.last_ns is None else max(self.last_ns, log_time_ns)
 
+    def add_metadata(self, name: str, values: dict) -> None:
+        self._writer.add_metadata(name, values)
+
     def flush(self) -> None:
         """Close the open chunk and push it to disk, so a killed recorder loses at most this."""
         self._writer.flush()

@@ -39,6 +39,9 @@ class RecorderNode(BciNode):
         self.declare_parameter("run_dir", "runs/latest")
         self.declare_parameter("flush_period_s", 1.0)
         self.log = RunLog(self.get_parameter("run_dir").value)
+        config = self.log.dir / "config.yaml"  # written by the launcher: the log carries its own config
+        if config.exists():
+            self.log.add_metadata("bci_run", {"config_yaml": config.read_text()})
         self.prefix = self.get_namespace().rstrip("/") + "/"
         self.subscriptions_by_topic, self.refused = {}, set()
         self.create_timer(0.1, self.discover)

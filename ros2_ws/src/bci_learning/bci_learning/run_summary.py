@@ -1,13 +1,34 @@
-"""Read a run's MCAP back and summarise it (core: no rclpy; decodes from the schemas)."""
+"""Read a run's MCAP back and summarise it (core: no rclpy; decodes from the schemas).
+
+Needs only the mcap libraries, so scripts/inspect_log.py runs without a ROS environment.
+"""
+from dataclasses import dataclass, field
 import math
 import pathlib
 import struct
 
+import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
+
+MAGIC = b"\x89MCAP0\r\n"
+PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
+
+
+class NotMcapError(ValueError):
+    pass
+
+
+@dataclass
+class Run:
+    path: pathlib.Path
+    topics: dict = field(default_factory=dict)    # relative topic -> [(log_time_ns, message)]
+    types: dict = field(default_factory=dict)     # relative topic -> schema name
+    metadata: dict = field(default_factory=dict)  # MCAP metadata records by name
+    truncated: bool = False                       # no summary section: the recorder did not finish
 
 
 def mcap_path(run) -> pathlib.Path:
@@ -15,82 +36,129 @@ def mcap_path(run) -> pathlib.Path:
     return path / "run.mcap" if path.is_dir() else path
 
 
-def read_messages(run, topics=None):
-    """Yield (topic, log_time_ns, message) from a run folder or .mcap file, in log-time order.
+def load_run(run, namespace: str = "/bci") -> Run:
+    """Every message of a run folder or .mcap file, by topic, in log-time order.
 
-    A log whose recorder was killed has no summary; then the chunks it flushed are read
-    in file order, up to where the file ends.
+    A log whose recorder was killed has no summary; then the records it flushed are read
+    in file order, up to where the file ends, and the run is marked truncated.
     """
-    with open(mcap_path(run), "rb") as f:
+    path = mcap_path(run)
+    with open(path, "rb") as f:
+        if f.read(len(MAGIC)) != MAGIC:
+            raise NotMcapError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
+        f.seek(0)
+        out = Run(path)
         try:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
-            records = list(reader.iter_decoded_messages(topics=topics, log_time_order=True))
+            records = list(reader.iter_decoded_messages(log_time_order=True))
+            out.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         except McapError:
             f.seek(0)
-            records = _read_unfinished(f, topics)
-    for _, channel, message, decoded in records:
-        yield channel.topic, message.log_time, decoded
+            records, out.metadata = _read_unfinished(f)
+            out.truncated = True
+    for schema, channel, message, decoded in records:
+        topic = channel.topic
+        name = topic[len(namespace) + 1:] if topic.startswith(namespace + "/") else topic
+        out.topics.setdefault(name, []).append((message.log_time, decoded))
+        out.types[name] = schema.name
+    return out
 
 
-def _read_unfinished(f, topics) -> list:
-    """Records of an MCAP without a summary, read one by one until the file ends."""
-    factory, schemas, channels, decoders, records = DecoderFactory(), {}, {}, {}, []
+def _read_unfinished(f) -> tuple:
+    """(records, metadata) of an MCAP without a summary, read until the file ends."""
+    factory, schemas, channels, decoders, records, metadata = DecoderFactory(), {}, {}, {}, [], {}
     try:
         for record in StreamReader(f, skip_magic=False).records:
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = record
+            elif isinstance(record, Metadata):
+                metadata[record.name] = dict(record.metadata)
             elif isinstance(record, Message) and record.channel_id in channels:
                 channel = channels[record.channel_id]
-                if topics is not None and channel.topic not in topics:
-                    continue
                 schema = schemas[channel.schema_id]
                 if channel.id not in decoders:
                     decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
                 records.append((schema, channel, record, decoders[channel.id](record.data)))
     except (McapError, struct.error):
         pass  # the file ends inside a record: keep everything before it
-    return records
+    return records, metadata
 
 
 def read_topics(run, namespace: str = "/bci") -> dict:
     """{relative topic: [(log_time_ns, message), ...]} for every topic of the run."""
+    return load_run(run, namespace).topics
+
+
+def _config(run: Run) -> dict:
+    text = run.metadata.get("bci_run", {}).get("config_yaml")
+    if text is None and (run.path.parent / "config.yaml").exists():
+        text = (run.path.parent / "config.yaml").read_text()
+    return yaml.safe_load(text) if text else {}
+
+
+def _counters(run: Run) -> dict:
+    """The last rejection counters each node published, and when it last reported."""
     out = {}
-    for topic, t, msg in read_messages(run):
-        name = topic[len(namespace) + 1:] if topic.startswith(namespace + "/") else topic
-        out.setdefault(name, []).append((t, msg))
+    for t, msg in run.topics.get("diagnostics", []):
+        for status in msg.status:
+            out[status.name.split("/")[-1]] = {"last_report_ns": t,
+                                               **{kv.key: int(kv.value) for kv in status.values}}
     return out
 
 
 def summarize(run, namespace: str = "/bci") -> dict:
-    topics = read_topics(run, namespace)
+    run = run if isinstance(run, Run) else load_run(run, namespace)
+    topics = run.topics
+    times = [t for msgs in topics.values() for t, _ in msgs]
+    t0, t1 = (min(times), max(times)) if times else (0, 0)
+    duration = (t1 - t0) * 1e-9
     episodes = [m for _, m in topics.get("episode", [])]
     feedback = [m for _, m in topics.get("feedback", [])]
     actions = [m for _, m in topics.get("action", [])]
     labelled = [f for f in feedback if f.label >= 0]
-    evals = [m for _, m in topics.get("eval", [])]
+    evals = [(t, m) for t, m in topics.get("eval", [])]
     hf_stats = [m for _, m in topics.get("hf/stats", [])]
     last = episodes[-10:]
-    times = [t for msgs in topics.values() for t, _ in msgs]
+    config = _config(run)
+    counters = _counters(run)
+    silent = sorted(n for n, c in counters.items() if (t1 - c["last_report_ns"]) * 1e-9 > 2.5)
     return {
-        "mcap": str(mcap_path(run)),
-        "messages": sum(len(v) for v in topics.values()),
-        "duration_s": (max(times) - min(times)) * 1e-9 if times else 0.0,
+        "mcap": str(run.path),
+        "truncated": run.truncated,
+        "seed": config.get("sim", {}).get("seed"),
+        "messages": len(times),
+        "duration_s": duration,
         "steps": len(actions),
         "queries": len(topics.get("query", [])),
         "labels": len(labelled),
+        "label_budget": config.get("hf_learner", {}).get("label_budget"),
         "labels_good": sum(f.label == 1 for f in labelled),
         "timeouts": sum(f.label < 0 for f in feedback),
+        "queries_per_step": len(topics.get("query", [])) / len(actions) if actions else math.nan,
+        "human_time_s": sum(a.pace_s for a in actions if a.queried),
         "episodes": len(episodes),
         "goals": sum(e.outcome == 1 for e in episodes),
         "collisions": sum(e.outcome == 2 for e in episodes),
         "episode_timeouts": sum(e.outcome == 3 for e in episodes),
         "mean_spl": sum(e.spl for e in episodes) / len(episodes) if episodes else math.nan,
         "mean_spl_last_10": sum(e.spl for e in last) / len(last) if last else math.nan,
-        "hf_spl": evals[-1].spl if evals else math.nan,
-        "hf_spl_labels": evals[-1].labels if evals else 0,
+        "hf_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "hf"), math.nan),
+        "rl_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "rl"), math.nan),
         "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
         "purified_accuracy": hf_stats[-1].purified_accuracy if hf_stats else math.nan,
-        "topics": {k: len(v) for k, v in sorted(topics.items())},
+        "phases": [{"t_s": (t - t0) * 1e-9, "phase": PHASES.get(m.phase, str(m.phase)), "reason": m.reason}
+                   for t, m in topics.get("phase", [])],
+        "curves": {
+            "spl": [{"policy": m.policy_id, "labels": m.labels, "steps": m.steps, "spl": m.spl,
+                     "success_rate": m.success_rate} for _, m in evals],
+            "purified": [{"labels": s.labels, "size": s.purified_size, "accuracy": s.purified_accuracy}
+                         for s in hf_stats],
+        },
+        "counters": {node: {k: v for k, v in c.items() if k != "last_report_ns" and v}
+                     for node, c in counters.items()},
+        "silent_nodes": silent,  # stopped reporting over 2.5 s before the log ends: died or hung
+        "topics": {k: {"type": run.types[k], "count": len(v), "rate_hz": len(v) / duration if duration else 0.0}
+                   for k, v in sorted(topics.items())},
     }
