@@ -3,7 +3,7 @@ import shutil
 
 import yaml
 from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, message_definition, type_hash
-from bci_learning.run_summary import read_messages
+from bci_learning.run_summary import load_run, read_topics
 from bci_msgs.msg import Query, State
 from mcap.reader import make_reader
 from rclpy.serialization import serialize_message
@@ -60,8 +60,8 @@ def test_log_is_a_rosbag2_bag(tmp_path):
     with Reader(tmp_path) as bag:
         assert bag.message_count == 6
         assert {c.msgtype for c in bag.connections} == {"bci_msgs/msg/State", "bci_msgs/msg/Query"}
-    steps = [m.step for topic, _, m in read_messages(tmp_path) if topic == "/bci/state"]
-    assert steps == list(range(5))
+    assert [m.step for _, m in read_topics(tmp_path)["state"]] == list(range(5))
+    assert not load_run(tmp_path).truncated
 
 
 def test_killed_recorder_leaves_a_readable_log(tmp_path):
@@ -69,5 +69,7 @@ def test_killed_recorder_leaves_a_readable_log(tmp_path):
     log.flush()
     log.write("/bci/state", serialize_message(State(step=99)), 3_000)  # still in memory when killed
     shutil.copy(tmp_path / "live" / "run.mcap", tmp_path / "killed.mcap")
-    got = [(topic, getattr(m, "step", None)) for topic, _, m in read_messages(tmp_path / "killed.mcap")]
-    assert got == [("/bci/state", i) for i in range(4)] + [("/bci/query", 0)]
+    run = load_run(tmp_path / "killed.mcap")
+    assert run.truncated
+    assert [m.step for _, m in run.topics["state"]] == list(range(4))  # step 99 was never flushed
+    assert [m.query_id for _, m in run.topics["query"]] == [7]
