@@ -5,7 +5,7 @@
 
 Each run gets runs/<id>/ (run.mcap + metadata.yaml, config.yaml, params.yaml, logs/,
 summary.json), its own ROS_DOMAIN_ID and localhost-only discovery unless told otherwise.
-The launcher stops the graph when the arbiter announces the end of the phase, on Ctrl-C,
+The launcher stops the graph when the phase ends (K labels, or the step budget), on Ctrl-C,
 or when any node dies (then it names the node, shows its last log lines, exits 1).
 """
 import argparse
