@@ -66,6 +66,8 @@ def parse_args(argv):
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
     p.add_argument("--domain-id", type=int, default=None, help="join this ROS domain (default: a free one)")
     p.add_argument("--network", action="store_true", help="discover peers on the subnet, not only localhost")
+    p.add_argument("--foxglove", type=int, default=0, metavar="PORT",
+                   help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p.parse_args(argv)
@@ -98,6 +100,8 @@ def resolve_config(args) -> dict:
             part.validate()
         except ValueError as err:
             raise ConfigError(f"{name}: {err}") from None
+    if not 0 <= args.foxglove <= 65535:
+        raise ConfigError(f"--foxglove {args.foxglove}: not a port number")
     if args.eval_every < 1:
         raise ConfigError(f"--eval-every {args.eval_every}: must be >= 1")
     run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
@@ -112,7 +116,8 @@ def resolve_config(args) -> dict:
         "oracle": {**common, "accuracy": args.accuracy},
         "hf_learner": {**common, "run_dir": run_dir, **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
         "evaluator": {"task": args.task, "eval_every": args.eval_every, "hidden": hf.hidden},
-        "recorder": {"run_dir": run_dir},
+        "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove,
+                     "foxglove_host": "0.0.0.0" if args.network else "127.0.0.1"},
     }
 
 

@@ -184,3 +184,45 @@ def test_inspector_reads_a_truncated_log_and_refuses_other_files(runs, tmp_path)
     (tmp_path / "notes.mcap").write_text("not a log")
     p = inspect(tmp_path / "notes.mcap")
     assert p.returncode == 2 and "not an MCAP file" in p.stderr
+
+
+def free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_foxglove_live_view_serves_the_running_graph(tmp_path):
+    import asyncio
+
+    import websockets
+    port = free_port()
+    proc = launch(tmp_path, "live", "--labels", "0", "--steps", "1000", "--eps-aq", "0", "--foxglove", str(port))
+
+    async def watch():
+        for _ in range(200):  # the recorder starts the server once the graph is up
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"])
+                break
+            except OSError:
+                await asyncio.sleep(0.1)
+        async with ws:
+            channels, binary = {}, 0
+            while binary < 5 or "/bci/state" not in channels.values():
+                frame = await asyncio.wait_for(ws.recv(), 20)
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg["op"] == "advertise":
+                        channels.update({c["id"]: c["topic"] for c in msg["channels"]})
+                        if "/bci/state" in channels.values():
+                            sid = next(i for i, t in channels.items() if t == "/bci/state")
+                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": sid}]}))
+                else:
+                    binary += frame[0] == 1  # opcode 1: a message on a subscribed channel
+            return channels
+
+    channels = asyncio.run(watch())
+    proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    assert {"/bci/state", "/bci/action", "/bci/proposal"} <= set(channels.values())

@@ -2,13 +2,15 @@
 
 Topics are discovered as publishers appear and subscribed with the QoS they offer, in
 raw mode: the recorder stores the CDR bytes as they came and never deserialises them.
+With `foxglove_port` set it also serves the same bytes live to the Foxglove app over the
+Foxglove WebSocket protocol (foxglove-sdk), with the same ros2msg schemas as the log.
 """
 import importlib
 
 from bci_sim.node_utils import BciNode, run
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .mcap_log import RunLog
+from .mcap_log import RunLog, message_definition
 
 INFINITE_SEC, INFINITE_NSEC = 2147483647, 4294967295
 
@@ -38,11 +40,20 @@ class RecorderNode(BciNode):
         super().__init__("recorder", ["bad_topic"])
         self.declare_parameter("run_dir", "runs/latest")
         self.declare_parameter("flush_period_s", 1.0)
+        self.declare_parameter("foxglove_port", 0)          # 0: no live view
+        self.declare_parameter("foxglove_host", "127.0.0.1")
         self.log = RunLog(self.get_parameter("run_dir").value)
         config = self.log.dir / "config.yaml"  # written by the launcher: the log carries its own config
         if config.exists():
             self.log.add_metadata("bci_run", {"config_yaml": config.read_text()})
         self.prefix = self.get_namespace().rstrip("/") + "/"
+        self.live, self.live_channels = None, {}
+        port = self.get_parameter("foxglove_port").value
+        if port:
+            import foxglove
+            self.foxglove = foxglove
+            self.live = foxglove.start_server(name="bci", host=self.get_parameter("foxglove_host").value, port=port)
+            self.get_logger().info(f"Foxglove live view on ws://{self.get_parameter('foxglove_host').value}:{port}")
         self.subscriptions_by_topic, self.refused = {}, set()
         self.create_timer(0.1, self.discover)
         self.create_timer(self.get_parameter("flush_period_s").value, self.log.flush)
@@ -64,6 +75,10 @@ class RecorderNode(BciNode):
                 self.refused.add(topic)
                 self.counters.reject("bad_topic", f"not recording {topic}: {err}")
                 continue
+            if self.live is not None:
+                schema = self.foxglove.Schema(name=self.log.topics[topic]["type"], encoding="ros2msg",
+                                              data=message_definition(types[0]).encode())
+                self.live_channels[topic] = self.foxglove.Channel(topic, schema=schema, message_encoding="cdr")
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 msg_class, topic, self.writer_for(topic), self.subscriber_qos(publishers), raw=True)
 
@@ -78,12 +93,17 @@ class RecorderNode(BciNode):
 
     def writer_for(self, topic: str):
         def write(data: bytes, info) -> None:
-            self.log.write(topic, data, self.get_clock().now().nanoseconds, info["source_timestamp"])
+            now = self.get_clock().now().nanoseconds
+            self.log.write(topic, data, now, info["source_timestamp"])
+            if topic in self.live_channels:
+                self.live_channels[topic].log(bytes(data), log_time=now)
         return write
 
     def on_shutdown(self) -> None:
         super().on_shutdown()
         self.log.close()
+        if self.live is not None:
+            self.live.stop()
         self.get_logger().info(f"wrote {sum(t['count'] for t in self.log.topics.values())} messages "
                                f"on {len(self.log.topics)} topics to {self.log.path}")
 
