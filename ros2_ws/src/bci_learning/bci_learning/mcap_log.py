@@ -99,7 +99,7 @@ class RunLog:
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="bci_learning recorder")
-        self._schemas, self._channels, self.topics = {}, {}, {}
+        self._schemas, self._channels, self.topics, self.definitions = {}, {}, {}, {}
         self.first_ns, self.last_ns = None, None
         self.closed = False
 
@@ -109,7 +109,8 @@ class RunLog:
         pkg, name = split_type(type_name)
         full = f"{pkg}/msg/{name}"
         if full not in self._schemas:
-            self._schemas[full] = self._writer.register_schema(full, "ros2msg", message_definition(full).encode())
+            self.definitions[full] = message_definition(full)
+            self._schemas[full] = self._writer.register_schema(full, "ros2msg", self.definitions[full].encode())
         digest = type_hash(full)
         qos_text = yaml.safe_dump(qos_profiles, default_flow_style=False).strip()
         self._channels[topic] = self._writer.register_channel(

@@ -10,7 +10,7 @@ import importlib
 from bci_sim.node_utils import BciNode, run
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .mcap_log import RunLog, message_definition
+from .mcap_log import RunLog
 
 INFINITE_SEC, INFINITE_NSEC = 2147483647, 4294967295
 
@@ -76,8 +76,8 @@ class RecorderNode(BciNode):
                 self.counters.reject("bad_topic", f"not recording {topic}: {err}")
                 continue
             if self.live is not None:
-                schema = self.foxglove.Schema(name=self.log.topics[topic]["type"], encoding="ros2msg",
-                                              data=message_definition(types[0]).encode())
+                full = self.log.topics[topic]["type"]
+                schema = self.foxglove.Schema(name=full, encoding="ros2msg", data=self.log.definitions[full].encode())
                 self.live_channels[topic] = self.foxglove.Channel(topic, schema=schema, message_encoding="cdr")
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 msg_class, topic, self.writer_for(topic), self.subscriber_qos(publishers), raw=True)
