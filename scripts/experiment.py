@@ -6,6 +6,8 @@
     python scripts/experiment.py hf --quick    # a small version (CI): checks that it runs
     python scripts/experiment.py grid          # the eps_AQ x eps_PB grid search
     python scripts/experiment.py hf --json     # print the table's figures as JSON
+    python scripts/experiment.py coverage --accuracy 0.85 --labels 700 --variant no_aq
+                                               # where greedy pi_HF is right: visited vs unvisited states
 
 CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here.
 """
@@ -51,6 +53,21 @@ def one_run(job: dict) -> dict:
             "queries_per_step": r.queries / max(r.steps, 1), "human_time_s": r.queries * job["human_pace_s"],
             "purified_size": r.purified_size, "purified_accuracy": r.purified_accuracy,
             "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
+
+
+def coverage(config) -> dict:
+    """After one run: is greedy pi_HF's action optimal, in the states the labels came from and
+    in the rest of the free grid? Separates fitting the feedback from exploring far enough."""
+    from bci_learning.driver import run_hf
+    from bci_sim.tasks import make_env
+    r = run_hf(config)
+    table = make_env(config.task).table
+    free = np.flatnonzero(table.reachable & ~table.collision & (table.dist < np.iinfo(np.int32).max))
+    right = table.optimal[free, r.policy.greedy(table.observation[free])]
+    visited = np.isin(free, r.learner.buffer.state_ids)
+    return {"accuracy": config.accuracy, "labels": r.labels, "spl": r.spl, "free_states": len(free),
+            "visited_states": int(visited.sum()), "greedy_right_visited": float(right[visited].mean()),
+            "greedy_right_unvisited": float(right[~visited].mean())}
 
 
 def run_all(jobs, workers):
@@ -125,7 +142,10 @@ def markdown(summary, command, machine_s) -> str:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "grid"])
+    p.add_argument("what", choices=["hf", "grid", "coverage"])
+    p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
+    p.add_argument("--labels", type=int, default=300, help="coverage: label budget")
+    p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
     p.add_argument("--quick", action="store_true", help="2 seeds, 30 labels: checks that it runs")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
@@ -145,6 +165,10 @@ def main() -> int:
     (out / "results").mkdir(parents=True, exist_ok=True)
     command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
     t0 = time.time()
+    if args.what == "coverage":
+        print(json.dumps(coverage(configs(args.accuracy, args.labels, args.variant, 0, eps_aq, eps_pb,
+                                          args.human_pace)), indent=2))
+        return 0
     if args.what == "hf":
         jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
                      human_pace_s=args.human_pace) for acc, k in settings.items() for v in VARIANTS for s in seeds]

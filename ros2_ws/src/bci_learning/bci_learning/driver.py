@@ -37,6 +37,7 @@ class HFRunResult:
     purified_accuracy: float
     spl: float                      # final greedy pi_HF SPL over the start set
     learner: HFLearner
+    policy: HFPolicy                # pi_HF with the last weights, as the actor holds it
 
 
 def run_hf(config: HFRunConfig) -> HFRunResult:
@@ -82,7 +83,7 @@ def run_hf(config: HFRunConfig) -> HFRunResult:
             break
     spl, _ = _evaluate(env, policy)
     return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.steps, len(learner.purified),
-                       learner.purified_accuracy(), spl, learner)
+                       learner.purified_accuracy(), spl, learner, policy)
 
 
 def _evaluate(env, policy) -> tuple:
