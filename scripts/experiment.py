@@ -7,7 +7,7 @@
     python scripts/experiment.py grid          # the eps_AQ x eps_PB grid search
     python scripts/experiment.py hf --json     # print the table's figures as JSON
     python scripts/experiment.py coverage --accuracy 0.85 --labels 700 --variant no_aq
-                                               # where greedy pi_HF is right: visited vs unvisited states
+                                               # where greedy pi_HF is right: labelled states vs the rest
 
 CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here.
 """
@@ -56,18 +56,19 @@ def one_run(job: dict) -> dict:
 
 
 def coverage(config) -> dict:
-    """After one run: is greedy pi_HF's action optimal, in the states the labels came from and
-    in the rest of the free grid? Separates fitting the feedback from exploring far enough."""
+    """After one run: is greedy pi_HF's action optimal in the states the labels came from, and
+    in the rest of the free grid? Separates fitting the feedback from asking in enough places."""
     from bci_learning.driver import run_hf
     from bci_sim.tasks import make_env
     r = run_hf(config)
     table = make_env(config.task).table
     free = np.flatnonzero(table.reachable & ~table.collision & (table.dist < np.iinfo(np.int32).max))
     right = table.optimal[free, r.policy.greedy(table.observation[free])]
-    visited = np.isin(free, r.learner.buffer.state_ids)
-    return {"accuracy": config.accuracy, "labels": r.labels, "spl": r.spl, "free_states": len(free),
-            "visited_states": int(visited.sum()), "greedy_right_visited": float(right[visited].mean()),
-            "greedy_right_unvisited": float(right[~visited].mean())}
+    labelled = np.isin(free, r.learner.buffer.state_ids)
+    return {"accuracy": config.accuracy, "labels": r.labels, "steps": r.steps, "spl": r.spl,
+            "free_states": len(free), "labelled_states": int(labelled.sum()),
+            "greedy_right_labelled": float(right[labelled].mean()),
+            "greedy_right_elsewhere": float(right[~labelled].mean())}
 
 
 def run_all(jobs, workers):
