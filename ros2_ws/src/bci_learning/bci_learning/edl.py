@@ -25,6 +25,9 @@ class FeedbackNet(nn.Module):
         self.register_buffer("obs_scale", torch.clamp((high - low) / 2, min=1e-6))
         self.n_actions = n_actions
         self.body = nn.Sequential(nn.Linear(len(low), hidden), nn.ReLU(), nn.Linear(hidden, 2 * n_actions))
+        # an untrained F-hat must know nothing: softplus(-3) ~ 0.05 evidence, c ~ 0.05 (with a zero
+        # bias softplus gives ln 2 per output and c ~ 0.4 before any label, above typical eps_AQ)
+        nn.init.constant_(self.body[2].bias, -3.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Evidence, shape (batch, n_actions, 2) with columns [good, bad]."""
