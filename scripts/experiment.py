@@ -22,10 +22,9 @@ import time
 from dataclasses import replace
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-if "BCI_ENV" not in os.environ:  # re-enter through the workspace environment
-    os.environ["BCI_ENV"] = "1"
-    cmd = f'source "{ROOT}/scripts/env.sh" && exec python "{pathlib.Path(__file__).resolve()}" "$@"'
-    os.execvp("bash", ["bash", "-c", cmd, "experiment.py", *sys.argv[1:]])
+from workspace import reenter  # noqa: E402
+
+reenter(__file__)
 
 import numpy as np  # noqa: E402
 

@@ -1,5 +1,4 @@
 """evaluator: greedy pi_HF from every start cell after each `eval_every` labels -> `eval`."""
-import torch
 from bci_msgs.msg import Evaluation, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
@@ -36,5 +35,4 @@ class EvaluatorNode(BciNode):
 
 
 def main(args=None):
-    torch.set_num_threads(1)
     run(EvaluatorNode, args)
