@@ -12,7 +12,9 @@ from bci_sim.tasks import make_env
 
 from . import gating
 from .hf_learning import HFConfig, HFLearner
-from .policies import HFPolicy
+from .policies import HFPolicy, RLPolicy, UniformPolicy
+from .ppo import PPOConfig, PPOLearner
+from .rollouts import GuidedActor
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,71 @@ def run_hf(config: HFRunConfig) -> HFRunResult:
     spl, _ = _evaluate(env, policy)
     return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.steps, len(learner.purified),
                        learner.purified_accuracy(), spl, learner, policy)
+
+
+@dataclass(frozen=True)
+class RLRunConfig:
+    task: str = "reaching"
+    seed: int = 0
+    reward: str = "sparse"           # "sparse" or "rich" (paper, Experiments)
+    actors: int = 1
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    eval_every: int = 5_000          # evaluate greedy pi_RL every this many RL steps
+
+
+@dataclass
+class RLRunResult:
+    curve: list                     # (RL steps, SPL, success rate) of greedy pi_RL
+    spl: float                      # final greedy pi_RL SPL over the start set
+    steps: int
+    episodes: int
+    guided_goals: int               # episodes that reached the goal while pi_HF acted
+    rl_goals: int                   # ... and while pi_RL acted
+    learner: PPOLearner
+    policy: RLPolicy
+
+
+def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
+    """Stage 3 of Algorithm 1 with K actors stepped in turn; hf_policy None: no guidance (RL sparse/rich)."""
+    cfg = config.ppo
+    envs = [make_env(config.task, seed=config.seed * 1000 + k, reward=config.reward) for k in range(config.actors)]
+    low, high = envs[0].observation_bounds()
+    n_actions = envs[0].action_space.n
+    learner = PPOLearner(cfg, low, high, n_actions, config.seed)
+    guided_steps = int(cfg.guided_fraction * cfg.total_steps) // config.actors if hf_policy is not None else 0
+    segment_steps = max(1, cfg.rollout_steps // config.actors)
+    actors = [GuidedActor(k, config.seed, hf_policy or UniformPolicy(low, high, n_actions),
+                          RLPolicy(low, high, n_actions, cfg.hidden, config.seed), guided_steps, segment_steps)
+              for k in range(config.actors)]
+    evaluator = RLPolicy(low, high, n_actions, cfg.hidden, config.seed)
+    curve = [(0, *_evaluate(envs[0], evaluator))]
+    goals = {True: 0, False: 0}
+    episodes = 0
+    states = [env.reset() + (0.0, False) for env in envs]  # (obs, info, reward, done)
+    while learner.steps < cfg.total_steps:
+        for k, (env, actor) in enumerate(zip(envs, actors)):
+            obs, info, reward, done = states[k]
+            was_guided = actor.guided
+            action, segment = actor.on_state(obs, reward, done, info["episode"], info["step"])
+            if segment is not None and learner.add(segment):
+                weights = _as_message(learner.weights())
+                for a in actors:
+                    a.rl_policy.load(learner.version, *weights)
+                if learner.steps // config.eval_every > curve[-1][0] // config.eval_every:
+                    evaluator.load(learner.version, *weights)
+                    curve.append((learner.steps, *_evaluate(envs[0], evaluator)))
+            if action is None:  # the episode ended in this state
+                episodes += 1
+                goals[not was_guided] += int(info["outcome"] == 1)
+                states[k] = env.reset() + (0.0, False)
+                continue
+            obs, reward, term, trunc, info = env.step(action)
+            states[k] = (obs, info, reward, term or trunc)
+    evaluator.load(learner.version, *_as_message(learner.weights()))
+    spl, success = _evaluate(envs[0], evaluator)
+    if curve[-1][0] != learner.steps:
+        curve.append((learner.steps, spl, success))
+    return RLRunResult(curve, spl, learner.steps, episodes, goals[False], goals[True], learner, evaluator)
 
 
 def _evaluate(env, policy) -> tuple:

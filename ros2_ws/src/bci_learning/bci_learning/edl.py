@@ -9,6 +9,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .weights import register_input_scaling, scale_input, scaled_input_numpy
+
 GOOD, BAD = 0, 1  # index of the evidence columns
 
 
@@ -19,26 +21,22 @@ class FeedbackNet(nn.Module):
 
     def __init__(self, obs_low, obs_high, n_actions: int = 6, hidden: int = 32):
         super().__init__()
-        low, high = torch.as_tensor(obs_low, dtype=torch.float32), torch.as_tensor(obs_high, dtype=torch.float32)
-        # inputs scaled to [-1, 1] by the task's observation bounds (constants, sent with the weights)
-        self.register_buffer("obs_center", (high + low) / 2)
-        self.register_buffer("obs_scale", torch.clamp((high - low) / 2, min=1e-6))
+        register_input_scaling(self, obs_low, obs_high)
         self.n_actions = n_actions
-        self.body = nn.Sequential(nn.Linear(len(low), hidden), nn.ReLU(), nn.Linear(hidden, 2 * n_actions))
+        self.body = nn.Sequential(nn.Linear(len(obs_low), hidden), nn.ReLU(), nn.Linear(hidden, 2 * n_actions))
         # an untrained F-hat must know nothing: softplus(-3) ~ 0.05 evidence, c ~ 0.05 (with a zero
         # bias softplus gives ln 2 per output and c ~ 0.4 before any label, above typical eps_AQ)
         nn.init.constant_(self.body[2].bias, -3.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Evidence, shape (batch, n_actions, 2) with columns [good, bad]."""
-        x = (obs - self.obs_center) / self.obs_scale
-        return nn.functional.softplus(self.body(x)).view(-1, self.n_actions, 2)
+        return nn.functional.softplus(self.body(scale_input(self, obs))).view(-1, self.n_actions, 2)
 
 
 def evidence_numpy(params: dict, obs: np.ndarray) -> np.ndarray:
     """FeedbackNet.forward in numpy from its state_dict, for the actors' hot path (a torch
     call costs ~0.3 ms a step); tests/test_edl.py checks that both give the same evidence."""
-    x = (np.asarray(obs, np.float32).reshape(-1, len(params["obs_center"])) - params["obs_center"]) / params["obs_scale"]
+    x = scaled_input_numpy(params, obs)
     hidden = np.maximum(x @ params["body.0.weight"].T + params["body.0.bias"], 0.0)
     out = hidden @ params["body.2.weight"].T + params["body.2.bias"]
     return np.logaddexp(0.0, out).reshape(len(x), -1, 2)  # softplus

@@ -2,14 +2,14 @@
 import numpy as np
 from bci_sim.seeding import keyed_rng
 
-from . import edl
+from . import edl, ppo
 from .hf_learning import make_net
-from .weights import unflatten_into
+from .weights import numpy_params, unflatten_into
 
 
-def sample_action(probs: np.ndarray, seed: int, episode: int, step: int) -> int:
-    """a_t ~ probs, drawn from the generator keyed by (seed, "actor", episode, step)."""
-    u = keyed_rng(seed, "actor", episode, step).random()
+def sample_action(probs: np.ndarray, seed: int, episode: int, step: int, actor: int = 0) -> int:
+    """a_t ~ probs, drawn from the generator keyed by (seed, "actor", actor, episode, step)."""
+    u = keyed_rng(seed, "actor", actor, episode, step).random()
     return int(min(np.searchsorted(np.cumsum(probs), u * probs.sum(), side="right"), len(probs) - 1))
 
 
@@ -22,9 +22,9 @@ class UniformPolicy:
         self.n_actions = n_actions
         self.version = 0
 
-    def act(self, observation: np.ndarray, seed: int, episode: int, step: int):
+    def act(self, observation: np.ndarray, seed: int, episode: int, step: int, actor: int = 0):
         probs = np.full(self.n_actions, 1.0 / self.n_actions)
-        return sample_action(probs, seed, episode, step), 0.0, probs
+        return sample_action(probs, seed, episode, step, actor), 0.0, probs
 
     def load(self, version, names, ndims, shapes, data) -> None:
         raise ValueError("the uniform policy has no weights")
@@ -41,20 +41,17 @@ class HFPolicy:
 
     def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32, temperature: float = 0.1, seed: int = 0):
         self.net = make_net(obs_low, obs_high, n_actions, hidden, seed)  # same initial F-hat as the learner
-        self.params = self._numpy_params()
+        self.params = numpy_params(self.net)
         self.temperature = temperature
         self.version = 0
-
-    def _numpy_params(self) -> dict:
-        return {k: v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
 
     def evidence(self, observations: np.ndarray) -> np.ndarray:
         return edl.evidence_numpy(self.params, observations)
 
-    def act(self, observation: np.ndarray, seed: int, episode: int, step: int):
+    def act(self, observation: np.ndarray, seed: int, episode: int, step: int, actor: int = 0):
         ev = self.evidence(observation)[0]
         probs = edl.behaviour_probs(edl.p_good(ev), self.temperature)
-        action = sample_action(probs, seed, episode, step)
+        action = sample_action(probs, seed, episode, step, actor)
         return action, float(edl.confidence(ev)[action]), probs
 
     def greedy(self, observations: np.ndarray) -> np.ndarray:
@@ -63,8 +60,34 @@ class HFPolicy:
 
     def load(self, version, names, ndims, shapes, data) -> None:
         unflatten_into(self.net, names, ndims, shapes, data)  # raises, and keeps the old weights, on a bad layout
-        self.params = self._numpy_params()
+        self.params = numpy_params(self.net)
         self.version = int(version)
 
 
-POLICIES = {"uniform": UniformPolicy, "hf": HFPolicy}
+class RLPolicy:
+    """pi_RL: samples from the PPO policy head; it never asks, so its confidence is 1."""
+
+    policy_id = "rl"
+
+    def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32, seed: int = 0, **_):
+        self.net = ppo.make_actor_critic(obs_low, obs_high, n_actions, hidden, seed)  # the learner's initial weights
+        self.params = numpy_params(self.net)
+        self.version = 0
+
+    def probs(self, observations: np.ndarray) -> np.ndarray:
+        return ppo.policy_numpy(self.params, observations)
+
+    def act(self, observation: np.ndarray, seed: int, episode: int, step: int, actor: int = 0):
+        probs = self.probs(observation)[0]
+        return sample_action(probs, seed, episode, step, actor), 1.0, probs
+
+    def greedy(self, observations: np.ndarray) -> np.ndarray:
+        return self.probs(observations).argmax(-1)
+
+    def load(self, version, names, ndims, shapes, data) -> None:
+        unflatten_into(self.net, names, ndims, shapes, data)
+        self.params = numpy_params(self.net)
+        self.version = int(version)
+
+
+POLICIES = {"uniform": UniformPolicy, "hf": HFPolicy, "rl": RLPolicy}

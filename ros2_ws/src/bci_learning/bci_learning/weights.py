@@ -7,6 +7,29 @@ class WeightsLayoutError(ValueError):
     pass
 
 
+def register_input_scaling(module: torch.nn.Module, obs_low, obs_high) -> None:
+    """Inputs scaled to [-1, 1] by the task's observation bounds: constants kept as buffers,
+    so they travel with the weights."""
+    low, high = torch.as_tensor(obs_low, dtype=torch.float32), torch.as_tensor(obs_high, dtype=torch.float32)
+    module.register_buffer("obs_center", (high + low) / 2)
+    module.register_buffer("obs_scale", torch.clamp((high - low) / 2, min=1e-6))
+
+
+def scale_input(module: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    return (obs - module.obs_center) / module.obs_scale
+
+
+def scaled_input_numpy(params: dict, obs) -> np.ndarray:
+    """scale_input in numpy from a state_dict, for a batch (or one) observation."""
+    obs = np.asarray(obs, np.float32).reshape(-1, len(params["obs_center"]))
+    return (obs - params["obs_center"]) / params["obs_scale"]
+
+
+def numpy_params(module: torch.nn.Module) -> dict:
+    """A copy of the state_dict as numpy arrays, for numpy inference."""
+    return {k: v.detach().cpu().numpy().copy() for k, v in module.state_dict().items()}
+
+
 def flatten(module: torch.nn.Module) -> tuple:
     """(names, shapes, data) of every tensor in the module's state_dict, in order."""
     state = module.state_dict()

@@ -1,0 +1,312 @@
+"""pi_RL: PPO with self-imitation from pi_HF's guided exploration (stage 3 of Algorithm 1; core).
+
+Off-policy steps. For the first `guided_fraction` of t_RL the behaviour policy is pi_HF.
+Those steps are not pi_RL's, so the PPO terms (clipped surrogate, value, entropy) use only
+the steps pi_RL chose (its importance ratio is taken against the log-probability the actor
+recorded, which also covers actors a few versions behind). Every finished episode, from
+either policy, goes to the self-imitation buffer B_RL; the filtered imitation loss
+(eqs. 5-7) is how pi_HF's good episodes reach pi_RL.
+
+Episode ends. A step ends the GAE recursion when the episode ended after it, whether at
+the goal, a collision or the step limit (the step count is not in the observation, so a
+value bootstrapped through the time limit would be one the network cannot represent).
+"""
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from .weights import flatten, register_input_scaling, scale_input, scaled_input_numpy
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    hidden: int = 32                 # pi_RL and V have pi_HF's architecture (paper)
+    learning_rate: float = 3e-4
+    rollout_steps: int = 512         # steps per PPO update, over all actors
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    update_epochs: int = 4
+    minibatches: int = 4
+    clip_coef: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    total_steps: int = 100_000       # t_RL
+    guided_fraction: float = 0.2     # pi_HF acts for the first 20% of t_RL (Algorithm 1)
+    sil_updates: int = 4             # imitation minibatches per PPO update
+    sil_batch: int = 128
+    sil_coef: float = 1.0            # weight of L^imit beside L^PPO
+    sil_capacity: int = 100_000      # (s, a, R) triples kept in B_RL, oldest dropped first
+    max_staleness: int = 4           # rollouts from weights older than this many versions are dropped
+
+    def validate(self) -> None:
+        if self.rollout_steps < self.minibatches:
+            raise ValueError(f"rollout_steps ({self.rollout_steps}) must be >= minibatches ({self.minibatches})")
+        if not 0.0 <= self.guided_fraction <= 1.0:
+            raise ValueError(f"guided_fraction must be in [0, 1], got {self.guided_fraction}")
+        if self.total_steps <= 0 or self.hidden <= 0:
+            raise ValueError("total_steps and hidden must be positive")
+
+    def guided(self, step: int) -> bool:
+        """Algorithm 1: pi_HF is the behaviour policy while t <= 0.2 t_RL."""
+        return step < self.guided_fraction * self.total_steps
+
+
+class ActorCritic(nn.Module):
+    """Separate one-hidden-layer policy and value networks, inputs scaled by the task bounds."""
+
+    def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32):
+        super().__init__()
+        register_input_scaling(self, obs_low, obs_high)
+        self.pi = nn.Sequential(nn.Linear(len(obs_low), hidden), nn.Tanh(), nn.Linear(hidden, n_actions))
+        self.v = nn.Sequential(nn.Linear(len(obs_low), hidden), nn.Tanh(), nn.Linear(hidden, 1))
+        for net, gain in ((self.pi, 0.01), (self.v, 1.0)):  # orthogonal init, small policy head (CleanRL)
+            nn.init.orthogonal_(net[0].weight, np.sqrt(2))
+            nn.init.zeros_(net[0].bias)
+            nn.init.orthogonal_(net[2].weight, gain)
+            nn.init.zeros_(net[2].bias)
+
+    def forward(self, obs: torch.Tensor) -> tuple:
+        """(logits, value) for a batch of observations."""
+        x = scale_input(self, obs)
+        return self.pi(x), self.v(x).squeeze(-1)
+
+
+def make_actor_critic(obs_low, obs_high, n_actions: int, hidden: int, seed: int) -> ActorCritic:
+    """Initial weights drawn from `seed` alone (the global torch RNG is left as it was)."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        return ActorCritic(obs_low, obs_high, n_actions, hidden)
+
+
+def policy_numpy(params: dict, obs: np.ndarray) -> np.ndarray:
+    """Action probabilities of ActorCritic in numpy from its state_dict (the actors' hot path)."""
+    x = scaled_input_numpy(params, obs)
+    logits = np.tanh(x @ params["pi.0.weight"].T + params["pi.0.bias"]) @ params["pi.2.weight"].T + params["pi.2.bias"]
+    z = np.exp(logits - logits.max(-1, keepdims=True))
+    return z / z.sum(-1, keepdims=True)
+
+
+# -- the loss terms -------------------------------------------------------------------------
+def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, last_value: float,
+        gamma: float, lam: float) -> tuple:
+    """Generalised advantage estimation (Schulman et al. 2016, eq. 16); returns (A, A + V)."""
+    advantages = np.zeros(len(rewards), np.float32)
+    running = 0.0
+    for t in reversed(range(len(rewards))):
+        next_value = last_value if t == len(rewards) - 1 else values[t + 1]
+        live = 1.0 - float(dones[t])
+        delta = rewards[t] + gamma * next_value * live - values[t]
+        running = delta + gamma * lam * live * running
+        advantages[t] = running
+    return advantages, advantages + values
+
+
+def clipped_surrogate_loss(new_logp, old_logp, advantages, clip: float) -> torch.Tensor:
+    """L^CLIP of PPO (Schulman et al. 2017, eq. 7), negated for minimisation."""
+    ratio = torch.exp(new_logp - old_logp)
+    return -torch.min(ratio * advantages, torch.clamp(ratio, 1 - clip, 1 + clip) * advantages).mean()
+
+
+def value_loss(values, returns) -> torch.Tensor:
+    return 0.5 * ((values - returns) ** 2).mean()
+
+
+def imitation_actor_loss(logp, returns, values) -> torch.Tensor:
+    """Paper eq. 6: -log pi(a|s) (R - V) 1[R > V], the advantage held constant."""
+    gap = (returns - values).detach()
+    return -(logp * gap * (gap > 0)).mean()
+
+
+def imitation_critic_loss(returns, values) -> torch.Tensor:
+    """Paper eq. 7: 1/2 ||R - V||^2 1[R > V]."""
+    gap = returns - values
+    return 0.5 * (gap ** 2 * (gap.detach() > 0)).mean()
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """R_t = sum_k gamma^(k-t) r_k over the rest of the episode (Algorithm 1)."""
+    out = np.zeros(len(rewards), np.float32)
+    running = 0.0
+    for t in reversed(range(len(rewards))):
+        running = rewards[t] + gamma * running
+        out[t] = running
+    return out
+
+
+# -- experience ---------------------------------------------------------------------------------
+@dataclass
+class Segment:
+    """Consecutive steps of one actor, as a Rollout message carries them."""
+    actor_id: str
+    policy_version: int
+    observations: np.ndarray         # (n, obs_dim)
+    actions: np.ndarray              # (n,) int
+    rewards: np.ndarray              # (n,)
+    dones: np.ndarray                # (n,) bool: the episode ended after this step
+    log_probs: np.ndarray            # (n,) behaviour log-probability of the action
+    from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
+    last_observation: np.ndarray     # (obs_dim,) after the last step
+
+
+class SegmentError(ValueError):
+    """A rollout that cannot be learned from; the message says why."""
+
+
+def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
+    n = len(seg.actions)
+    if n == 0:
+        raise SegmentError("empty rollout")
+    if seg.observations.shape != (n, obs_dim) or seg.last_observation.shape != (obs_dim,):
+        raise SegmentError(f"observations must be {n} x {obs_dim} and the last observation {obs_dim} values, got "
+                           f"{seg.observations.shape} and {seg.last_observation.shape}")
+    for name in ("rewards", "dones", "log_probs", "from_rl"):
+        if len(getattr(seg, name)) != n:
+            raise SegmentError(f"{name} has {len(getattr(seg, name))} entries for {n} actions")
+    if ((seg.actions < 0) | (seg.actions >= n_actions)).any():
+        raise SegmentError(f"actions must be in 0..{n_actions - 1}")
+    for name in ("observations", "rewards", "log_probs", "last_observation"):
+        if not np.isfinite(getattr(seg, name)).all():
+            raise SegmentError(f"{name} holds NaN or infinity")
+
+
+class SelfImitationBuffer:
+    """B_RL: (s, a, R) of every finished episode, assembled per actor from its segments."""
+
+    def __init__(self, obs_dim: int, capacity: int, gamma: float):
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.actions = np.zeros(capacity, np.int64)
+        self.returns = np.zeros(capacity, np.float32)
+        self.capacity, self.gamma = capacity, gamma
+        self.size, self.cursor, self.episodes = 0, 0, 0
+        self.open = {}  # actor_id -> (obs, actions, rewards) of its unfinished episode
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, seg: Segment) -> None:
+        obs, actions, rewards = self.open.pop(seg.actor_id, ([], [], []))
+        for t in range(len(seg.actions)):
+            obs.append(seg.observations[t])
+            actions.append(int(seg.actions[t]))
+            rewards.append(float(seg.rewards[t]))
+            if seg.dones[t]:
+                self._store(np.asarray(obs), np.asarray(actions), discounted_returns(np.asarray(rewards), self.gamma))
+                obs, actions, rewards = [], [], []
+        if actions:
+            self.open[seg.actor_id] = (obs, actions, rewards)
+
+    def _store(self, obs, actions, returns) -> None:
+        self.episodes += 1
+        idx = (self.cursor + np.arange(len(actions))) % self.capacity
+        self.obs[idx], self.actions[idx], self.returns[idx] = obs, actions, returns
+        self.cursor = int((self.cursor + len(actions)) % self.capacity)
+        self.size = min(self.capacity, self.size + len(actions))
+
+    def sample(self, rng: np.random.Generator, batch: int) -> tuple:
+        idx = rng.integers(self.size, size=min(batch, self.size))
+        return self.obs[idx], self.actions[idx], self.returns[idx]
+
+
+class PPOLearner:
+    """Consumes segments from any number of actors; updates once rollout_steps have arrived."""
+
+    def __init__(self, config: PPOConfig, obs_low, obs_high, n_actions: int, seed: int):
+        config.validate()
+        self.config = config
+        self.net = make_actor_critic(obs_low, obs_high, n_actions, config.hidden, seed)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.obs_dim, self.n_actions = len(obs_low), n_actions
+        self.rng = np.random.default_rng(seed)
+        self.sil = SelfImitationBuffer(self.obs_dim, config.sil_capacity, config.gamma)
+        self.pending = []
+        self.version = 0
+        self.steps = 0
+        self.stats = {}
+
+    def add(self, seg: Segment) -> bool:
+        """Take one segment; True when it completed a batch and an update ran."""
+        check_segment(seg, self.obs_dim, self.n_actions)
+        if self.version - seg.policy_version > self.config.max_staleness:
+            raise SegmentError(f"rollout from version {seg.policy_version} is more than "
+                               f"{self.config.max_staleness} versions behind {self.version}")
+        if seg.policy_version > self.version:
+            raise SegmentError(f"rollout from version {seg.policy_version}, which this learner has not published "
+                               f"(latest {self.version})")
+        self.sil.add(seg)
+        self.pending.append(seg)
+        self.steps += len(seg.actions)
+        if sum(len(s.actions) for s in self.pending) < self.config.rollout_steps:
+            return False
+        self.update()
+        return True
+
+    def _advantages(self) -> tuple:
+        obs, actions, logp, adv, ret, rl = [], [], [], [], [], []
+        with torch.no_grad():
+            for seg in self.pending:
+                values = self.net(torch.as_tensor(seg.observations))[1].numpy()
+                last = float(self.net(torch.as_tensor(seg.last_observation[None]))[1])
+                a, r = gae(seg.rewards, values, seg.dones, last, self.config.gamma, self.config.gae_lambda)
+                obs.append(seg.observations), actions.append(seg.actions), logp.append(seg.log_probs)
+                adv.append(a), ret.append(r), rl.append(seg.from_rl)
+        rl = np.concatenate(rl)
+        pick = lambda parts: np.concatenate(parts)[rl]
+        return pick(obs), pick(actions), pick(logp), pick(adv), pick(ret)
+
+    def update(self) -> dict:
+        cfg = self.config
+        obs, actions, old_logp, advantages, returns = (torch.as_tensor(x) for x in self._advantages())
+        self.pending = []
+        stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes}
+        if len(actions) >= cfg.minibatches:
+            stats.update(self._ppo_epochs(obs, actions.long(), old_logp, advantages, returns))
+        if len(self.sil):
+            stats.update(self._imitation_steps())
+        self.version += 1
+        self.stats = stats
+        return stats
+
+    def _step(self, loss: torch.Tensor) -> None:
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.net.parameters(), self.config.max_grad_norm)
+        self.optimizer.step()
+
+    def _ppo_epochs(self, obs, actions, old_logp, advantages, returns) -> dict:
+        cfg = self.config
+        size = len(actions) // cfg.minibatches
+        for _ in range(cfg.update_epochs):
+            order = torch.as_tensor(self.rng.permutation(len(actions)))
+            for start in range(0, size * cfg.minibatches, size):
+                mb = order[start:start + size]
+                logits, values = self.net(obs[mb])
+                dist = torch.distributions.Categorical(logits=logits)
+                adv = advantages[mb]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8) if len(mb) > 1 else adv
+                pg = clipped_surrogate_loss(dist.log_prob(actions[mb]), old_logp[mb], adv, cfg.clip_coef)
+                vf = value_loss(values, returns[mb])
+                entropy = dist.entropy().mean()
+                self._step(pg + cfg.vf_coef * vf - cfg.ent_coef * entropy)
+        return {"policy_loss": pg.item(), "value_loss": vf.item(), "entropy": entropy.item()}
+
+    def _imitation_steps(self) -> dict:
+        cfg = self.config
+        for _ in range(cfg.sil_updates):
+            obs, actions, returns = (torch.as_tensor(x) for x in self.sil.sample(self.rng, cfg.sil_batch))
+            logits, values = self.net(obs)
+            logp = torch.distributions.Categorical(logits=logits).log_prob(actions)
+            actor = imitation_actor_loss(logp, returns, values)
+            critic = imitation_critic_loss(returns, values)
+            self._step(cfg.sil_coef * (actor + critic))
+        return {"imitation_actor_loss": actor.item(), "imitation_critic_loss": critic.item(),
+                "imitation_active": float(((returns - values.detach()) > 0).float().mean())}
+
+    def weights(self) -> tuple:
+        return flatten(self.net)
+
+    def checkpoint(self) -> dict:
+        return {"config": asdict(self.config), "version": self.version, "steps": self.steps,
+                "net": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}

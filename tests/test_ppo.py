@@ -1,0 +1,137 @@
+"""PPO with self-imitation (bci_learning.ppo, rollouts, driver.run_rl): loss terms against
+hand-computed values, segment checks, B_RL assembly, guided exploration, determinism."""
+import numpy as np
+import pytest
+import torch
+from bci_learning import ppo
+from bci_learning.driver import RLRunConfig, run_rl
+from bci_learning.policies import RLPolicy, UniformPolicy
+from bci_learning.rollouts import GuidedActor
+from bci_learning.weights import numpy_params
+
+LOW, HIGH = np.zeros(3, np.float32), np.ones(3, np.float32)
+
+
+def segment(n=4, actor="0", version=0, dones=None, **over):
+    rng = np.random.default_rng(n)
+    seg = ppo.Segment(actor_id=actor, policy_version=version,
+                      observations=rng.random((n, 3), np.float32), actions=np.arange(n) % 2,
+                      rewards=np.full(n, -0.05, np.float32),
+                      dones=np.zeros(n, bool) if dones is None else np.asarray(dones, bool),
+                      log_probs=np.full(n, np.log(0.5), np.float32), from_rl=np.ones(n, bool),
+                      last_observation=rng.random(3, np.float32))
+    for k, v in over.items():
+        setattr(seg, k, v)
+    return seg
+
+
+def test_gae_by_hand():
+    rewards, values, dones = np.array([1.0, 0.0, 2.0]), np.array([0.5, 0.2, 0.1]), np.array([False, True, False])
+    gamma, lam = 0.9, 0.5
+    adv, ret = ppo.gae(rewards, values, dones, last_value=1.0, gamma=gamma, lam=lam)
+    d2 = 2.0 + 0.9 * 1.0 - 0.1                  # bootstraps from last_value
+    d1 = 0.0 - 0.2                               # episode ended after step 1: no bootstrap
+    d0 = 1.0 + 0.9 * 0.2 - 0.5
+    assert adv == pytest.approx([d0 + gamma * lam * d1, d1, d2], abs=1e-6)
+    assert ret == pytest.approx(adv + values, abs=1e-6)
+
+
+def test_discounted_returns():
+    assert ppo.discounted_returns(np.array([-0.05, -0.05, 10.0]), 0.5) == pytest.approx(
+        [-0.05 - 0.025 + 2.5, -0.05 + 5.0, 10.0])
+
+
+def test_clipped_surrogate_clips_the_ratio():
+    adv = torch.tensor([1.0, -1.0])
+    old = torch.log(torch.tensor([0.5, 0.5]))
+    new = torch.log(torch.tensor([1.0, 1.0]))    # ratio 2 for both
+    # positive advantage: min(2, 1.2) * 1 = 1.2; negative: min(-2, -1.2) = -2
+    assert float(ppo.clipped_surrogate_loss(new, old, adv, 0.2)) == pytest.approx(-(1.2 - 2.0) / 2)
+
+
+def test_imitation_losses_only_where_return_beats_value():
+    returns = torch.tensor([2.0, 0.0])
+    values = torch.tensor([1.0, 1.0], requires_grad=True)
+    logp = torch.log(torch.tensor([0.25, 0.25])).requires_grad_()
+    actor = ppo.imitation_actor_loss(logp, returns, values)
+    critic = ppo.imitation_critic_loss(returns, values)
+    assert actor.item() == pytest.approx(-np.log(0.25) * 1.0 / 2)   # eq. 6, second sample masked
+    assert critic.item() == pytest.approx(0.5 * 1.0 / 2)             # eq. 7
+    (actor + critic).backward()
+    assert logp.grad[1] == 0 and values.grad[1] == 0                  # R < V: nothing learned
+    assert values.grad[0] < 0                                         # V pulled up towards R
+
+
+@pytest.mark.parametrize("change, message", [
+    (dict(actions=np.array([0, 1, 7, 0])), "actions must be in"),
+    (dict(rewards=np.array([0.0, np.nan, 0.0, 0.0], np.float32)), "rewards holds NaN"),
+    (dict(log_probs=np.zeros(3, np.float32)), "log_probs has 3 entries"),
+    (dict(observations=np.zeros((4, 2), np.float32)), "observations must be"),
+])
+def test_bad_segments_are_refused(change, message):
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=8), LOW, HIGH, 2, seed=0)
+    with pytest.raises(ppo.SegmentError, match=message):
+        learner.add(segment(**change))
+    assert learner.steps == 0 and len(learner.sil) == 0
+
+
+def test_versions_from_the_future_or_too_old_are_refused():
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=4, max_staleness=1), LOW, HIGH, 2, seed=0)
+    with pytest.raises(ppo.SegmentError, match="has not published"):
+        learner.add(segment(version=3))
+    for _ in range(3):
+        assert learner.add(segment(version=learner.version))
+    with pytest.raises(ppo.SegmentError, match="versions behind"):
+        learner.add(segment(version=0))
+
+
+def test_episodes_are_assembled_across_segments_per_actor():
+    buffer = ppo.SelfImitationBuffer(3, capacity=100, gamma=1.0)
+    buffer.add(segment(3, actor="a"))
+    buffer.add(segment(3, actor="b", dones=[False, False, True]))
+    assert buffer.episodes == 1 and len(buffer) == 3
+    buffer.add(segment(2, actor="a", dones=[False, True]))
+    assert buffer.episodes == 2 and len(buffer) == 8
+    assert buffer.returns[3:8] == pytest.approx([-0.25, -0.2, -0.15, -0.1, -0.05])
+
+
+def test_self_imitation_pulls_pi_rl_towards_a_good_episode():
+    """Only imitation runs (no pi_RL steps): pi_RL's probability of the rewarded actions rises."""
+    config = ppo.PPOConfig(rollout_steps=4, sil_updates=8, sil_batch=4, learning_rate=1e-2)
+    learner = ppo.PPOLearner(config, LOW, HIGH, 2, seed=0)
+    good = segment(4, dones=[False, False, False, True], rewards=np.array([0, 0, 0, 10.0], np.float32),
+                   from_rl=np.zeros(4, bool), actions=np.array([1, 1, 1, 1]))
+    before = ppo.policy_numpy(numpy_params(learner.net), good.observations)[:, 1].mean()
+    for _ in range(10):
+        good.policy_version = learner.version
+        learner.add(good)
+    after = ppo.policy_numpy(numpy_params(learner.net), good.observations)[:, 1].mean()
+    assert learner.stats["ppo_samples"] == 0 and after > before + 0.2
+
+
+def test_rl_policy_numpy_matches_torch():
+    policy = RLPolicy(LOW, HIGH, 4, hidden=8, seed=3)
+    obs = np.random.default_rng(0).random((5, 3), np.float32)
+    with torch.no_grad():
+        logits, _ = policy.net(torch.as_tensor(obs))
+    assert policy.probs(obs) == pytest.approx(torch.softmax(logits, -1).numpy(), abs=1e-6)
+
+
+def test_guided_actor_hands_over_from_pi_hf_to_pi_rl():
+    rl = RLPolicy(LOW, HIGH, 2, hidden=8, seed=0)
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(LOW, HIGH, 2), rl_policy=rl, guided_steps=3, segment_steps=5)
+    obs = np.full(3, 0.5, np.float32)
+    segments = []
+    for step in range(7):
+        action, seg = actor.on_state(obs, -0.05, False, 0, step)
+        segments += [seg] if seg is not None else []
+    (seg,) = segments
+    assert list(seg.from_rl) == [False, False, False, True, True] and len(seg.actions) == 5
+
+
+def test_run_rl_is_deterministic():
+    config = RLRunConfig(seed=2, actors=2, ppo=ppo.PPOConfig(total_steps=1024, rollout_steps=256), eval_every=512)
+    a, b = run_rl(config), run_rl(config)
+    assert a.curve == b.curve and a.episodes == b.episodes
+    assert np.array_equal(a.learner.weights()[2], b.learner.weights()[2])
+    assert a.steps >= 1024 and a.learner.version == a.steps // 256
