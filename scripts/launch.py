@@ -26,16 +26,32 @@ reenter(__file__)
 
 import yaml  # noqa: E402
 
-NODES = (  # (name, package, executable); the recorder starts first and stops last
-    ("recorder", "bci_learning", "recorder"),
+NAMESPACE = "/bci"
+HF_NODES = (  # (name, package, executable) in NAMESPACE
     ("sim", "bci_sim", "sim"),
     ("actor", "bci_learning", "actor"),
     ("arbiter", "bci_learning", "arbiter"),
     ("oracle", "bci_eeg", "oracle"),
     ("hf_learner", "bci_learning", "hf_learner"),
-    ("evaluator", "bci_learning", "evaluator"),
 )
-NAMESPACE = "/bci"
+# an RL actor's own topics stay in its namespace; these are shared by the whole graph
+SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights")
+
+
+def node_specs(config: dict) -> list:
+    """Every process of the run as (key, namespace, name, package, executable); the recorder
+    starts first and stops last. RL actor k is a sim + rl_actor pair in NAMESPACE/actor_k."""
+    specs = [("recorder", NAMESPACE, "recorder", "bci_learning", "recorder")]
+    if config["run"]["hf_phase"]:
+        specs += [(name, NAMESPACE, name, pkg, exe) for name, pkg, exe in HF_NODES]
+    specs.append(("evaluator", NAMESPACE, "evaluator", "bci_learning", "evaluator"))
+    if config["run"]["rl_steps"]:
+        specs.append(("ppo_learner", NAMESPACE, "ppo_learner", "bci_learning", "ppo_learner"))
+        for k in range(config["run"]["actors"]):
+            ns = f"{NAMESPACE}/actor_{k}"
+            specs += [(f"actor_{k}.sim", ns, "sim", "bci_sim", "sim"),
+                      (f"actor_{k}.actor", ns, "actor", "bci_learning", "rl_actor")]
+    return specs
 
 
 class ConfigError(ValueError):
@@ -49,6 +65,11 @@ def parse_args(argv):
     p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")
     p.add_argument("--labels", type=int, default=300, help="label budget K (0: no limit)")
     p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
+    p.add_argument("--rl-steps", type=int, default=100_000, help="t_RL of the PPO phase after K labels (0: none)")
+    p.add_argument("--actors", type=int, default=1, help="RL actor+sim pairs sending rollouts to the PPO learner")
+    p.add_argument("--no-hf", action="store_true", help="no HF phase: the RL sparse / RL rich baselines")
+    p.add_argument("--guided-fraction", type=float, default=0.2, help="share of t_RL that pi_HF acts (Algorithm 1)")
+    p.add_argument("--eval-every-rl", type=int, default=10, help="evaluate greedy pi_RL every this many PPO updates")
     p.add_argument("--eps-aq", type=float, default=0.5, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
     p.add_argument("--eps-pb", type=float, default=0.5, help="purified buffer threshold eps_PB")
@@ -76,6 +97,7 @@ def resolve_config(args) -> dict:
     """The whole run's configuration; every bad value is refused here, before any node starts."""
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
+    from bci_learning.ppo import PPOConfig
     from bci_sim.tasks import TASKS
 
     if args.task not in TASKS:
@@ -84,8 +106,12 @@ def resolve_config(args) -> dict:
         raise ConfigError("--feedback eeg: the EEG path is not available yet; use --feedback oracle")
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
-    if args.labels <= 0 and args.steps <= 0 and args.timeout <= 0:
+    if not args.no_hf and args.labels <= 0 and args.steps <= 0 and args.timeout <= 0:
         raise ConfigError("--labels, --steps and --timeout are all 0: the run would never end")
+    if args.no_hf and args.rl_steps <= 0:
+        raise ConfigError("--no-hf needs --rl-steps > 0: there would be nothing to run")
+    if args.actors < 1:
+        raise ConfigError(f"--actors {args.actors}: must be >= 1")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
     if args.human_pace < 0.8:
@@ -94,34 +120,50 @@ def resolve_config(args) -> dict:
                       feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True)
     hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,
                   label_budget=args.labels)
-    for name, part in (("arbiter", gate), ("hf_learner", hf)):
+    ppo = PPOConfig(total_steps=max(args.rl_steps, 1), guided_fraction=0.0 if args.no_hf else args.guided_fraction)
+    for name, part in (("arbiter", gate), ("hf_learner", hf), ("ppo_learner", ppo)):
         try:
             part.validate()
         except ValueError as err:
             raise ConfigError(f"{name}: {err}") from None
     if not 0 <= args.foxglove <= 65535:
         raise ConfigError(f"--foxglove {args.foxglove}: not a port number")
-    if args.eval_every < 1:
-        raise ConfigError(f"--eval-every {args.eval_every}: must be >= 1")
+    if args.eval_every < 1 or args.eval_every_rl < 1:
+        raise ConfigError("--eval-every and --eval-every-rl must be >= 1")
     run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
     run_dir = str(pathlib.Path(args.out, run_id).resolve())
     common = {"seed": args.seed, "task": args.task}
+    rl_actor = {**common, "actors": args.actors, "hidden": hf.hidden, "temperature": hf.temperature,
+                "guided": not args.no_hf, "total_steps": ppo.total_steps, "guided_fraction": ppo.guided_fraction,
+                "rollout_steps": ppo.rollout_steps}
+    actors = {}
+    for k in range(args.actors if args.rl_steps else 0):
+        # seeds as driver.run_rl gives them: actor k's episodes and draws are its own
+        actors[f"actor_{k}/sim"] = {"seed": args.seed * 1000 + k, "task": args.task, "reward": args.reward,
+                                    "urdf": args.urdf, "gui": False, "phase": "rl", "joint_state_rate": 0.0}
+        actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
-        "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback,
+        "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
+                "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id},
         "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui},
         "actor": {**common, "policy": "hf", "hidden": hf.hidden, "temperature": hf.temperature},
-        "arbiter": {k: getattr(gate, k) for k in gate.__dataclass_fields__},
+        "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},
         "oracle": {**common, "accuracy": args.accuracy},
-        "hf_learner": {**common, "run_dir": run_dir, **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
-        "evaluator": {"task": args.task, "eval_every": args.eval_every, "hidden": hf.hidden},
+        "hf_learner": {**common, "run_dir": run_dir, "rl_steps": args.rl_steps,
+                       **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
+        "evaluator": {"task": args.task, "eval_every": args.eval_every, "eval_every_rl": args.eval_every_rl,
+                      "hidden": hf.hidden},
+        "ppo_learner": {**common, "run_dir": run_dir, **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
+        **actors,
         "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove,
                      "foxglove_host": "0.0.0.0" if args.network else "127.0.0.1"},
     }
 
 
 def params_yaml(config: dict) -> dict:
-    return {f"{NAMESPACE}/{name}": {"ros__parameters": config[name]} for name, _, _ in NODES}
+    return {f"{ns}/{name}": {"ros__parameters": config[key.replace(".", "/")]}
+            for key, ns, name, _, _ in node_specs(config)}
 
 
 class DomainLease:
@@ -158,13 +200,15 @@ class Graph:
         self.logs = self.dir / "logs"
         self.procs = {}
 
-    def start(self, name, package, executable):
+    def start(self, key, namespace, name, package, executable):
         from ament_index_python.packages import get_package_prefix
         exe = pathlib.Path(get_package_prefix(package), "lib", package, executable)
-        log = open(self.logs / f"{name}.log", "w")
-        cmd = [str(exe), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-r", f"__node:={name}",
+        log = open(self.logs / f"{key}.log", "w")
+        cmd = [str(exe), "--ros-args", "-r", f"__ns:={namespace}", "-r", f"__node:={name}",
                "--params-file", str(self.dir / "params.yaml")]
-        self.procs[name] = (subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+        if namespace != NAMESPACE:
+            cmd += [arg for topic in SHARED_TOPICS for arg in ("-r", f"{topic}:={NAMESPACE}/{topic}")]
+        self.procs[key] = (subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                              start_new_session=True, preexec_fn=set_pdeathsig), log)
 
     def dead(self):
@@ -203,25 +247,32 @@ class Monitor:
         rclpy.init(args=[])
         self.node = rclpy.create_node("launcher", namespace=NAMESPACE)
         self.phase_pub = self.node.create_publisher(Phase, "phase", LATCHED_QOS)
-        self.done_reason = None
-        self.stats, self.hf, self.eval = None, None, None
+        self.done_reason, self.rl_started = None, False
+        self.stats, self.hf, self.rl, self.eval, self.rl_eval = None, None, None, None, None
         self.node.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.node.create_subscription(LearnerStats, "arbiter/stats", lambda m: setattr(self, "stats", m), LATCHED_QOS)
         self.node.create_subscription(LearnerStats, "hf/stats", lambda m: setattr(self, "hf", m), LATCHED_QOS)
-        self.node.create_subscription(Evaluation, "eval", lambda m: setattr(self, "eval", m), STREAM_QOS)
+        self.node.create_subscription(LearnerStats, "rl/stats", lambda m: setattr(self, "rl", m), LATCHED_QOS)
+        self.node.create_subscription(Evaluation, "eval", self.on_eval, STREAM_QOS)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
+    def on_eval(self, msg):
+        setattr(self, "eval" if msg.policy_id == "hf" else "rl_eval", msg)
+
     def on_phase(self, msg):
         if msg.phase == self.Phase.PHASE_DONE:
             self.done_reason = msg.reason or "done"
+        elif msg.phase == self.Phase.PHASE_RL and not self.rl_started:
+            self.rl_started = True
+            print(f"[launch] phase RL started ({msg.reason})", flush=True)
 
-    def graph_ready(self, names) -> bool:
+    def graph_ready(self, paths) -> bool:
         """Every node is up and the recorder listens on every topic that has a publisher."""
-        present = {n for n, ns in self.node.get_node_names_and_namespaces() if ns == NAMESPACE}
-        if not set(names) <= present:
+        present = {f"{ns}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
+        if not set(paths) <= present:
             return False
         for topic, _ in self.node.get_topic_names_and_types():
             if not topic.startswith(NAMESPACE + "/") or not self.node.get_publishers_info_by_topic(topic):
@@ -230,13 +281,16 @@ class Monitor:
                 return False
         return True
 
-    def start_phase(self):
-        msg = self.Phase(phase=self.Phase.PHASE_HF, reason="graph ready")
+    def start_phase(self, phase):
+        msg = self.Phase(phase=phase, reason="graph ready")
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.phase_pub.publish(msg)
 
     def progress(self) -> str:
-        s, hf, ev = self.stats, self.hf, self.eval
+        s, hf, ev, rl, rl_ev = self.stats, self.hf, self.eval, self.rl, self.rl_eval
+        if rl is not None and rl.steps:
+            spl = f"pi_RL SPL {rl_ev.spl:.2f} @ {rl_ev.steps}" if rl_ev else "pi_RL SPL -"
+            return f"RL steps {rl.steps}  updates {rl.version}  {spl}"
         if s is None:
             return "waiting for the first step"
         timeouts = int(s.values[0]) if len(s.values) else 0
@@ -276,11 +330,12 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
     failed, reason = None, None
     try:
-        for name, package, exe in NODES:
-            graph.start(name, package, exe)
-            print(f"[launch] started {name} (pid {graph.procs[name][0].pid})")
+        specs = node_specs(config)
+        for spec in specs:
+            graph.start(*spec)
+            print(f"[launch] started {spec[0]} (pid {graph.procs[spec[0]][0].pid})")
         t0 = time.time()
-        while not monitor.graph_ready([n for n, _, _ in NODES]):
+        while not monitor.graph_ready([f"{ns}/{name}" for _, ns, name, _, _ in specs]):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
                 reason = "the graph did not come up in 60 s" if not (failed or interrupted.is_set()) else None
@@ -288,8 +343,9 @@ def main(argv=None) -> int:
             time.sleep(0.1)
         if not failed and not interrupted.is_set() and reason is None:
             time.sleep(0.5)  # let the nodes' own endpoints finish matching
-            monitor.start_phase()
-            print(f"[launch] graph up in {time.time() - t0:.1f} s; phase HF started")
+            first = "HF" if config["run"]["hf_phase"] else "RL"
+            monitor.start_phase(getattr(monitor.Phase, f"PHASE_{first}"))
+            print(f"[launch] graph up in {time.time() - t0:.1f} s; phase {first} started")
             t_start, last_print = time.time(), 0.0
             while True:
                 if monitor.done_reason:
@@ -312,7 +368,7 @@ def main(argv=None) -> int:
         print(f"[launch] stopping: {reason or (failed and f'{failed[0]} died')}")
         time.sleep(0.3)  # in-flight messages reach the recorder
         monitor.close()
-        graph.stop([n for n, _, _ in NODES if n != "recorder"])
+        graph.stop([key for key in graph.procs if key != "recorder"])
         graph.stop(["recorder"])
     if failed:
         code = graph.procs[failed[0]][0].returncode

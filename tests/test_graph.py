@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
+from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -24,12 +25,15 @@ def launch(out, run_id, *args):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Two runs side by side, in their own ROS domains: every step a query, and no query at all."""
+    """Runs side by side, in their own ROS domains: every step a query, no query at all, and
+    a short HF phase followed by PPO with two actors."""
     out = tmp_path_factory.mktemp("runs")
     procs = {
-        "queries": launch(out, "queries", "--labels", "6", "--no-aq", "--human-pace", "0.3",
+        "queries": launch(out, "queries", "--labels", "6", "--rl-steps", "0", "--no-aq", "--human-pace", "0.3",
                           "--feedback-timeout", "1.0", "--seed", "3"),
-        "fast": launch(out, "fast", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
+        "fast": launch(out, "fast", "--rl-steps", "0", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
+        "rl": launch(out, "rl", "--labels", "6", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
+                     "--rl-steps", "3000", "--actors", "2", "--eval-every-rl", "2", "--seed", "6"),
     }
     logs = {name: p.communicate(timeout=240)[0] for name, p in procs.items()}
     for name, p in procs.items():
@@ -120,7 +124,7 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path):
 
 
 def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
-    proc = launch(tmp_path, "faults", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
+    proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
                   "--feedback-timeout", "0.5", "--seed", "1")
     lines, pids, domain = [], {}, None
     while "phase HF started" not in "".join(lines):
@@ -198,7 +202,7 @@ def test_foxglove_live_view_serves_the_running_graph(tmp_path):
 
     import websockets
     port = free_port()
-    proc = launch(tmp_path, "live", "--labels", "0", "--steps", "1000", "--eps-aq", "0", "--foxglove", str(port))
+    proc = launch(tmp_path, "live", "--rl-steps", "0", "--labels", "0", "--steps", "1000", "--eps-aq", "0", "--foxglove", str(port))
 
     async def watch():
         for _ in range(200):  # the recorder starts the server once the graph is up
@@ -226,3 +230,26 @@ def test_foxglove_live_view_serves_the_running_graph(tmp_path):
     proc.communicate(timeout=120)
     assert proc.returncode == 0
     assert {"/bci/state", "/bci/action", "/bci/proposal"} <= set(channels.values())
+
+
+def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
+    run_dir, log = runs["rl"]
+    assert "phase RL started (label budget of 6 reached)" in log
+    topics = read_topics(run_dir)
+    assert [m.phase for _, m in topics["phase"]][-2:] == [Phase.PHASE_RL, Phase.PHASE_DONE]
+    rollouts = [m for _, m in topics["rollout"]]
+    assert {m.actor_id for m in rollouts} == {"0", "1"}
+    for actor in ("0", "1"):  # pi_HF acts for each actor's share of 20% of t_RL, then pi_RL
+        behaviour = [b for m in rollouts if m.actor_id == actor for b in m.behaviour]
+        assert behaviour[:300] == ["hf"] * 300 and set(behaviour[300:]) == {"rl"}
+    stats = [m for _, m in topics["rl/stats"]]
+    assert stats[-1].steps >= 3000 and stats[-1].done
+    versions = [m.version for _, m in topics["rl/weights"]]
+    assert versions == sorted(versions) and versions[-1] == stats[-1].version
+    rl_evals = [m for _, m in topics["eval"] if m.policy_id == "rl"]
+    assert rl_evals and rl_evals[-1].steps == stats[-1].steps
+    # each actor's sim only moved in the RL phase, on its own topics
+    assert topics["actor_0/state"] and topics["actor_1/state"]
+    first_rl_state = min(t for name in ("actor_0/state", "actor_1/state") for t, _ in topics[name])
+    rl_start = next(t for t, m in topics["phase"] if m.phase == Phase.PHASE_RL)
+    assert first_rl_state >= rl_start

@@ -135,3 +135,22 @@ def test_run_rl_is_deterministic():
     assert a.curve == b.curve and a.episodes == b.episodes
     assert np.array_equal(a.learner.weights()[2], b.learner.weights()[2])
     assert a.steps >= 1024 and a.learner.version == a.steps // 256
+
+
+def test_rollout_messages_round_trip_and_bad_ones_are_refused():
+    from bci_learning.ppo_learner_node import segment_from_message
+    from bci_learning.rl_actor_node import rollout_message
+    seg = segment(5, dones=[False, False, True, False, False])
+    back = segment_from_message(rollout_message(seg))
+    for name in ("observations", "actions", "rewards", "dones", "log_probs", "from_rl", "last_observation"):
+        assert np.array_equal(getattr(back, name), getattr(seg, name)), name
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
+    short = rollout_message(seg)
+    short.observations = short.observations[:-1]
+    with pytest.raises(ppo.SegmentError, match="observation values"):
+        segment_from_message(short)
+    nan = rollout_message(seg)
+    nan.rewards[1] = float("nan")
+    with pytest.raises(ppo.SegmentError, match="NaN"):
+        learner.add(segment_from_message(nan))
+    assert learner.steps == 0

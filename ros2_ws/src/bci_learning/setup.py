@@ -26,6 +26,8 @@ setup(
             "recorder = bci_learning.recorder_node:main",
             "hf_learner = bci_learning.hf_learner_node:main",
             "evaluator = bci_learning.evaluator_node:main",
+            "ppo_learner = bci_learning.ppo_learner_node:main",
+            "rl_actor = bci_learning.rl_actor_node:main",
         ],
     },
 )

@@ -17,6 +17,7 @@ class ArbiterNode(BciNode):
         defaults = gating.GateConfig()
         for name in defaults.__dataclass_fields__:
             self.declare_parameter(name, getattr(defaults, name))
+        self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows the HF phase
         config = gating.GateConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
         config.validate()
         self.gate = gating.Arbiter(config)
@@ -62,7 +63,7 @@ class ArbiterNode(BciNode):
         self.apply(self.gate.on_learner, s.labels, s.version, s.done, self.now())
 
     def on_phase(self, msg: Phase) -> None:
-        if msg.phase == Phase.PHASE_DONE and not self.gate.finished:
+        if msg.phase in (Phase.PHASE_RL, Phase.PHASE_DONE) and not self.gate.finished:
             self.gate.end_phase()
             self.publish_stats()
 
@@ -89,7 +90,8 @@ class ArbiterNode(BciNode):
             self.feedback_pub.publish(msg)
         elif isinstance(effect, gating.Finish):
             self.get_logger().info(f"phase done: {effect.reason}")
-            msg = Phase(phase=Phase.PHASE_DONE, labels=self.gate.labels, reason=effect.reason)
+            after = Phase.PHASE_RL if self.get_parameter("rl_steps").value > 0 else Phase.PHASE_DONE
+            msg = Phase(phase=after, labels=self.gate.labels, reason=effect.reason)
             msg.header.stamp = stamp
             self.phase_pub.publish(msg)
 

@@ -10,6 +10,16 @@ from bci_sim.tasks import make_env
 from .hf_learning import HFConfig, HFLearner
 
 
+def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
+    """Written to a temporary file and renamed: a killed learner never leaves half a checkpoint."""
+    if not run_dir:
+        return
+    path = pathlib.Path(run_dir, name)
+    tmp = path.with_suffix(".tmp")
+    torch.save(checkpoint, tmp)
+    tmp.replace(path)
+
+
 def weights_message(policy_id: str, version: int, weights) -> Weights:
     names, shapes, data = weights
     return Weights(policy_id=policy_id, version=version, names=names, ndims=[len(s) for s in shapes],
@@ -23,6 +33,7 @@ class HFLearnerNode(BciNode):
         self.declare_parameter("seed", 0)
         self.declare_parameter("run_dir", "")
         self.declare_parameter("checkpoint_every", 50)
+        self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows; 0: the run ends with the HF phase
         defaults = HFConfig()
         for name in defaults.__dataclass_fields__:
             self.declare_parameter(name, getattr(defaults, name))
@@ -65,9 +76,13 @@ class HFLearnerNode(BciNode):
         if self.learner.labels % self.checkpoint_every == 0 or self.done:
             self.save_checkpoint()
         if self.done:
-            msg = Phase(phase=Phase.PHASE_DONE, labels=self.learner.labels, reason=f"label budget of {budget} reached")
-            msg.header.stamp = self.get_clock().now().to_msg()
-            self.phase_pub.publish(msg)
+            self.end_phase(f"label budget of {budget} reached")
+
+    def end_phase(self, reason: str) -> None:
+        rl = self.get_parameter("rl_steps").value > 0
+        msg = Phase(phase=Phase.PHASE_RL if rl else Phase.PHASE_DONE, labels=self.learner.labels, reason=reason)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.phase_pub.publish(msg)
 
     def publish(self) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -82,12 +97,7 @@ class HFLearnerNode(BciNode):
         self.stats_pub.publish(s)
 
     def save_checkpoint(self) -> None:
-        if not self.run_dir:
-            return
-        path = pathlib.Path(self.run_dir, "hf_checkpoint.pt")
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.learner.checkpoint(), tmp)
-        tmp.replace(path)
+        save_checkpoint(self.run_dir, "hf_checkpoint.pt", self.learner.checkpoint())
 
     def on_shutdown(self) -> None:
         super().on_shutdown()

@@ -101,10 +101,12 @@ def _config(run: Run) -> dict:
 def _counters(run: Run) -> dict:
     """The last rejection counters each node published, and when it last reported."""
     out = {}
-    for t, msg in run.topics.get("diagnostics", []):
-        for status in msg.status:
-            out[status.name.split("/")[-1]] = {"last_report_ns": t,
-                                               **{kv.key: int(kv.value) for kv in status.values}}
+    for topic in sorted(t for t in run.topics if t == "diagnostics" or t.endswith("/diagnostics")):
+        prefix = topic[:-len("diagnostics")]  # "actor_0/" for an RL actor's nodes
+        for t, msg in run.topics[topic]:
+            for status in msg.status:
+                out[prefix + status.name.split("/")[-1]] = {"last_report_ns": t,
+                                                            **{kv.key: int(kv.value) for kv in status.values}}
     return out
 
 
@@ -120,6 +122,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
     labelled = [f for f in feedback if f.label >= 0]
     evals = [(t, m) for t, m in topics.get("eval", [])]
     hf_stats = [m for _, m in topics.get("hf/stats", [])]
+    rl_stats = [m for _, m in topics.get("rl/stats", [])]
+    rl_episodes = [m for name, msgs in topics.items() if name.endswith("/episode") for _, m in msgs]
     last = episodes[-10:]
     config = _config(run)
     counters = _counters(run)
@@ -146,6 +150,10 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "mean_spl_last_10": sum(e.spl for e in last) / len(last) if last else math.nan,
         "hf_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "hf"), math.nan),
         "rl_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "rl"), math.nan),
+        "rl_steps": rl_stats[-1].steps if rl_stats else 0,
+        "rl_updates": rl_stats[-1].version if rl_stats else 0,
+        "rl_episodes": len(rl_episodes),
+        "rl_goals": {p: sum(e.outcome == 1 for e in rl_episodes if e.policy_id == p) for p in ("hf", "rl")},
         "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
         "purified_accuracy": hf_stats[-1].purified_accuracy if hf_stats else math.nan,
         "phases": [{"t_s": (t - t0) * 1e-9, "phase": PHASES.get(m.phase, str(m.phase)), "reason": m.reason}

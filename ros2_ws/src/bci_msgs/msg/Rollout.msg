@@ -1,4 +1,4 @@
-# A segment of experience from one actor, for the RL learner.
+# A segment of experience from one actor, for the RL learner (which computes values itself).
 std_msgs/Header header
 string actor_id
 uint32 policy_version         # version of the weights the segment was collected with
@@ -8,6 +8,5 @@ uint8[] actions               # n
 float32[] rewards             # n
 bool[] dones                  # n: episode ended after this step
 float32[] log_probs           # n: behaviour log-probability of the action
-float32[] values              # n: value estimate at the observation
 string[] behaviour            # n: policy that chose each action ("hf" or "rl")
 float32[] last_observation    # obs_dim: observation after the last step (for bootstrapping)

@@ -24,6 +24,7 @@ class SimNode(BciNode):
         self.declare_parameter("urdf", "xarm/xarm6_robot.urdf")
         self.declare_parameter("joint_state_rate", 30.0)
         self.declare_parameter("gui", False)
+        self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui")}
         self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
         # the pybullet scene the arm is shown in (GUI window when asked); the core never needs it
@@ -34,6 +35,7 @@ class SimNode(BciNode):
         self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.create_subscription(Action, "action", self.on_action, STREAM_QOS)
         self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
+        self.active_phase = {"hf": Phase.PHASE_HF, "rl": Phase.PHASE_RL}[self.get_parameter("phase").value]
         self.running = False
         self.current = None          # the last published State
         self.motion = None           # the animation timer while a queried action moves
@@ -41,10 +43,10 @@ class SimNode(BciNode):
         self.last_joints = 0.0
 
     def on_phase(self, msg: Phase) -> None:
-        if msg.phase in (Phase.PHASE_HF, Phase.PHASE_RL) and not self.running:
+        if msg.phase == self.active_phase and not self.running:
             self.running = True
             self.start_episode()
-        elif msg.phase == Phase.PHASE_DONE:
+        elif msg.phase != self.active_phase:
             self.running = False
 
     def start_episode(self) -> None:

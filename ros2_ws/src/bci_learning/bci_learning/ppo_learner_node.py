@@ -1,0 +1,90 @@
+"""ppo_learner: PPO with self-imitation on the rollouts of any number of actors; broadcasts
+versioned pi_RL weights and ends the run at t_RL steps. All learning is ppo.PPOLearner."""
+import pathlib
+
+import numpy as np
+import torch
+from bci_msgs.msg import LearnerStats, Phase, Rollout, Weights
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
+from bci_sim.tasks import make_env
+
+from .hf_learner_node import save_checkpoint, weights_message
+from .ppo import PPOConfig, PPOLearner, Segment, SegmentError
+
+
+def segment_from_message(msg: Rollout) -> Segment:
+    """Rollout -> Segment; shapes are checked by ppo.check_segment, not trusted."""
+    n, dim = len(msg.actions), int(msg.obs_dim)
+    obs = np.asarray(msg.observations, np.float32)
+    if dim == 0 or obs.size != n * dim:
+        raise SegmentError(f"{obs.size} observation values for {n} steps of {dim}")
+    return Segment(actor_id=msg.actor_id, policy_version=int(msg.policy_version), observations=obs.reshape(n, dim),
+                   actions=np.frombuffer(bytes(msg.actions), np.uint8).astype(np.int64),
+                   rewards=np.asarray(msg.rewards, np.float32), dones=np.asarray(msg.dones, bool),
+                   log_probs=np.asarray(msg.log_probs, np.float32),
+                   from_rl=np.asarray([b == "rl" for b in msg.behaviour], bool),
+                   last_observation=np.asarray(msg.last_observation, np.float32))
+
+
+class PPOLearnerNode(BciNode):
+    def __init__(self):
+        super().__init__("ppo_learner", ["bad_rollout", "stale_rollout"])
+        self.declare_parameter("task", "reaching")
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("run_dir", "")
+        self.declare_parameter("checkpoint_every", 20)  # updates
+        defaults = PPOConfig()
+        for name in defaults.__dataclass_fields__:
+            self.declare_parameter(name, getattr(defaults, name))
+        config = PPOConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+        env = make_env(self.get_parameter("task").value)
+        self.learner = PPOLearner(config, *env.observation_bounds(), env.action_space.n, self.get_parameter("seed").value)
+        self.run_dir = self.get_parameter("run_dir").value
+        self.checkpoint_every = self.get_parameter("checkpoint_every").value
+        self.done = False
+        self.weights_pub = self.create_publisher(Weights, "rl/weights", LATCHED_QOS)
+        self.stats_pub = self.create_publisher(LearnerStats, "rl/stats", LATCHED_QOS)
+        self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)
+        self.create_subscription(Rollout, "rollout", self.on_rollout, STREAM_QOS)
+        self.publish()
+
+    def on_rollout(self, msg: Rollout) -> None:
+        if self.done:
+            return
+        try:
+            updated = self.learner.add(segment_from_message(msg))
+        except SegmentError as err:
+            stale = "behind" in str(err)
+            self.counters.reject("stale_rollout" if stale else "bad_rollout", f"actor {msg.actor_id}: {err}")
+            return
+        if not updated:
+            return
+        self.done = self.learner.steps >= self.learner.config.total_steps
+        self.publish()
+        if self.learner.version % self.checkpoint_every == 0 or self.done:
+            save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
+        if self.done:
+            phase = Phase(phase=Phase.PHASE_DONE, reason=f"t_RL of {self.learner.config.total_steps} steps reached")
+            phase.header.stamp = self.get_clock().now().to_msg()
+            self.phase_pub.publish(phase)
+
+    def publish(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        names = sorted(self.learner.stats)
+        s = LearnerStats(learner="rl", version=self.learner.version, steps=self.learner.steps, done=self.done,
+                         loss=float(self.learner.stats.get("policy_loss", float("nan"))),
+                         names=names, values=[float(self.learner.stats[n]) for n in names])
+        s.header.stamp = stamp
+        self.stats_pub.publish(s)  # before the weights: the evaluator labels them with these steps
+        w = weights_message("rl", self.learner.version, self.learner.weights())
+        w.header.stamp = stamp
+        self.weights_pub.publish(w)
+
+    def on_shutdown(self) -> None:
+        super().on_shutdown()
+        save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
+
+
+def main(args=None):
+    torch.set_num_threads(1)
+    run(PPOLearnerNode, args)
