@@ -31,9 +31,12 @@ HF_NODES = (  # (name, package, executable) in NAMESPACE
     ("sim", "bci_sim", "sim"),
     ("actor", "bci_learning", "actor"),
     ("arbiter", "bci_learning", "arbiter"),
-    ("oracle", "bci_eeg", "oracle"),
     ("hf_learner", "bci_learning", "hf_learner"),
 )
+FEEDBACK_NODES = {  # what answers the arbiter's queries on feedback_raw: swapped with --feedback
+    "oracle": (("oracle", "bci_eeg", "oracle"),),
+    "eeg": (("eeg_source", "bci_eeg", "eeg_source"), ("eeg_decoder", "bci_eeg", "eeg_decoder")),
+}
 # an RL actor's own topics stay in its namespace; these are shared by the whole graph
 SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights")
 
@@ -43,7 +46,8 @@ def node_specs(config: dict) -> list:
     starts first and stops last. RL actor k is a sim + rl_actor pair in NAMESPACE/actor_k."""
     specs = [("recorder", NAMESPACE, "recorder", "bci_learning", "recorder")]
     if config["run"]["hf_phase"]:
-        specs += [(name, NAMESPACE, name, pkg, exe) for name, pkg, exe in HF_NODES]
+        nodes = HF_NODES + FEEDBACK_NODES[config["run"]["feedback"]]
+        specs += [(name, NAMESPACE, name, pkg, exe) for name, pkg, exe in nodes]
     specs.append(("evaluator", NAMESPACE, "evaluator", "bci_learning", "evaluator"))
     if config["run"]["rl_steps"]:
         specs.append(("ppo_learner", NAMESPACE, "ppo_learner", "bci_learning", "ppo_learner"))
@@ -63,6 +67,10 @@ def parse_args(argv):
     p.add_argument("--task", default="reaching", help="task to learn (reaching)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
     p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")
+    p.add_argument("--subject", default="S2", help="--feedback eeg: the simulated subject who watches (S1..S6)")
+    p.add_argument("--eeg-model", default=None, help="--feedback eeg: decoder from scripts/train_eeg.py "
+                                                      "(default: models/<subject>.pt)")
+    p.add_argument("--eeg-file", default=None, help="--feedback eeg: replay this BDF/EDF/FIF recording instead")
     p.add_argument("--labels", type=int, default=300, help="label budget K (0: no limit)")
     p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
     p.add_argument("--rl-steps", type=int, default=100_000, help="t_RL of the PPO phase after K labels (0: none)")
@@ -102,8 +110,22 @@ def resolve_config(args) -> dict:
 
     if args.task not in TASKS:
         raise ConfigError(f"--task {args.task!r}: known tasks are {', '.join(TASKS)}")
+    eeg = {}
     if args.feedback == "eeg":
-        raise ConfigError("--feedback eeg: the EEG path is not available yet; use --feedback oracle")
+        from bci_eeg.simulated_eeg import SUBJECTS
+        if args.eeg_file is None and args.subject not in SUBJECTS:
+            raise ConfigError(f"--subject {args.subject!r}: simulated subjects are {', '.join(sorted(SUBJECTS))}")
+        model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()
+        if not model.is_file():
+            raise ConfigError(f"--feedback eeg: no decoder at {model}; calibrate one first:\n"
+                              f"  python scripts/collect_offline.py --subject {args.subject} --out data/{args.subject}\n"
+                              f"  python scripts/train_eeg.py data/{args.subject} --out {model}")
+        if args.eeg_file is not None and not pathlib.Path(args.eeg_file).is_file():
+            raise ConfigError(f"--eeg-file {args.eeg_file}: no such file")
+        eeg = {"eeg_source": {"task": args.task, "subject": args.subject,
+                              "mode": "replay" if args.eeg_file else "simulated",
+                              "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else ""},
+               "eeg_decoder": {"model": str(model)}}
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
     if not args.no_hf and args.labels <= 0 and args.steps <= 0 and args.timeout <= 0:
@@ -144,12 +166,14 @@ def resolve_config(args) -> dict:
         actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
+                "subject": args.subject if args.feedback == "eeg" else None,
                 "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id},
         "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui},
         "actor": {**common, "policy": "hf", "hidden": hf.hidden, "temperature": hf.temperature},
         "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},
         "oracle": {**common, "accuracy": args.accuracy},
+        **eeg,
         "hf_learner": {**common, "run_dir": run_dir, "rl_steps": args.rl_steps,
                        **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
         "evaluator": {"task": args.task, "eval_every": args.eval_every, "eval_every_rl": args.eval_every_rl,

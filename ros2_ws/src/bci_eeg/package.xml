@@ -3,7 +3,7 @@
 <package format="3">
   <name>bci_eeg</name>
   <version>0.1.0</version>
-  <description>Feedback sources for the graph: the simulated noisy oracle (and the EEG path).</description>
+  <description>Feedback sources for the graph: the simulated noisy oracle, and the EEG path (simulated amplifier or file replay, MNE preprocessing, EEGNet ErrP decoder).</description>
   <maintainer email="bci@example.org">Active Brain-Guided RL team</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,10 @@
   <exec_depend>bci_msgs</exec_depend>
   <exec_depend>bci_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-mne</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-sklearn</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

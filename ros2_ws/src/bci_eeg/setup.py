@@ -17,11 +17,13 @@ setup(
     zip_safe=True,
     maintainer="Active Brain-Guided RL team",
     maintainer_email="bci@example.org",
-    description="Feedback sources for the graph: the simulated noisy oracle (and the EEG path).",
+    description="Feedback sources for the graph: the simulated noisy oracle, and the EEG path (simulated amplifier or file replay, MNE preprocessing, EEGNet ErrP decoder).",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "oracle = bci_eeg.oracle_node:main",
+            "eeg_source = bci_eeg.eeg_source_node:main",
+            "eeg_decoder = bci_eeg.eeg_decoder_node:main",
         ],
     },
 )

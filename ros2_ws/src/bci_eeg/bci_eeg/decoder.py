@@ -1,0 +1,168 @@
+"""The trained ErrP decoder: a classifier (EEGNet, or the classical xDAWN + tangent space +
+logistic regression) with the preprocessing and channel list it was trained with, saved
+as named tensors and plain values (loaded with weights_only=True, nothing unpickled), and
+the offline calibration that makes it (core: no rclpy)."""
+import pathlib
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from sklearn.metrics import accuracy_score, balanced_accuracy_score, roc_auc_score
+from sklearn.model_selection import StratifiedKFold
+
+from .eegnet import EEGNet, EEGNetConfig, predict_error_probability, train_eegnet
+from .preprocessing import Preprocessing, epochs_from_raw, epochs_to_arrays, filter_raw
+
+
+class DecoderMismatch(ValueError):
+    """The stream is not what the decoder was trained on."""
+
+
+XDAWN_FILTERS, XDAWN_ESTIMATOR = 4, "lwf"
+
+
+def xdawn_baseline():
+    """The classical ErrP pipeline: xDAWN covariances -> Riemannian tangent space -> logistic regression."""
+    from pyriemann.estimation import XdawnCovariances
+    from pyriemann.tangentspace import TangentSpace
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    return make_pipeline(XdawnCovariances(nfilter=XDAWN_FILTERS, estimator=XDAWN_ESTIMATOR),
+                         TangentSpace(metric="riemann"),
+                         LogisticRegression(C=1.0, class_weight="balanced", max_iter=1000))
+
+
+class XdawnClassifier:
+    """The fitted xDAWN pipeline as plain arrays: filters W, prototypes P, tangent-space
+    reference C_ref, logistic weights; predicts exactly as the sklearn pipeline does."""
+
+    def __init__(self, arrays: dict):
+        self.arrays = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in arrays.items()}
+
+    @classmethod
+    def fit(cls, X: np.ndarray, y: np.ndarray) -> "XdawnClassifier":
+        xcov, ts, lr = xdawn_baseline().fit(X.astype(np.float64), y).named_steps.values()
+        return cls({"filters": xcov.Xd_.filters_, "prototypes": xcov.P_, "reference": ts.reference_,
+                    "coef": lr.coef_[0], "intercept": lr.intercept_})
+
+    def p_error(self, X: np.ndarray) -> np.ndarray:
+        from pyriemann.geometry.covariance import covariances_EP
+        from pyriemann.geometry.tangentspace import tangent_space
+        a = {k: v.numpy() for k, v in self.arrays.items()}
+        covs = covariances_EP(a["filters"] @ X.astype(np.float64), a["prototypes"], estimator=XDAWN_ESTIMATOR)
+        z = tangent_space(covs, a["reference"], metric="riemann") @ a["coef"] + a["intercept"][0]
+        return 1.0 / (1.0 + np.exp(-z))
+
+    def state_dict(self) -> dict:
+        return self.arrays
+
+
+@dataclass
+class ErrPDecoder:
+    model: object                # EEGNet or XdawnClassifier
+    ch_names: list
+    sfreq: float
+    pre: Preprocessing = field(default_factory=Preprocessing)
+    net: EEGNetConfig = field(default_factory=EEGNetConfig)
+    metrics: dict = field(default_factory=dict)
+
+    def check_stream(self, ch_names, sfreq: float) -> None:
+        if list(ch_names) != list(self.ch_names):
+            missing = [c for c in self.ch_names if c not in ch_names]
+            raise DecoderMismatch(f"stream has {len(ch_names)} channels {list(ch_names)[:4]}..., the model was trained on "
+                                  f"{len(self.ch_names)} {self.ch_names[:4]}... (missing: {missing[:8]})")
+        if abs(float(sfreq) - self.sfreq) > 1e-3:
+            raise DecoderMismatch(f"stream at {sfreq:g} Hz, the model was trained at {self.sfreq:g} Hz")
+
+    @property
+    def kind(self) -> str:
+        return "eegnet" if isinstance(self.model, EEGNet) else "xdawn"
+
+    def p_error(self, epochs: np.ndarray) -> np.ndarray:
+        """P(ErrP) for (n, channels, times) preprocessed epochs."""
+        if isinstance(self.model, EEGNet):
+            return predict_error_probability(self.model, epochs)
+        return self.model.p_error(epochs)
+
+    def save(self, path) -> pathlib.Path:
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".part")
+        torch.save({"format": "bci_eeg.ErrPDecoder/1", "kind": self.kind, "state_dict": self.model.state_dict(),
+                    "ch_names": list(self.ch_names), "sfreq": float(self.sfreq), "preprocessing": self.pre.to_dict(),
+                    "eegnet": self.net.to_dict(), "metrics": self.metrics}, tmp)
+        tmp.replace(path)  # a failed save never leaves a partial model under the real name
+        return path
+
+    @classmethod
+    def load(cls, path) -> "ErrPDecoder":
+        path = pathlib.Path(path)
+        try:
+            blob = torch.load(path, weights_only=True)
+        except Exception as err:
+            raise ValueError(f"{path}: not a decoder checkpoint ({type(err).__name__}: {err})") from None
+        if not isinstance(blob, dict) or blob.get("format") != "bci_eeg.ErrPDecoder/1":
+            raise ValueError(f"{path}: not a bci_eeg ErrP decoder")
+        pre, net = Preprocessing(**blob["preprocessing"]), EEGNetConfig(**blob["eegnet"])
+        if blob["kind"] == "xdawn":
+            model = XdawnClassifier(blob["state_dict"])
+            if model.arrays["filters"].shape[1] != len(blob["ch_names"]):
+                raise ValueError(f"{path}: xDAWN filters for {model.arrays['filters'].shape[1]} channels, "
+                                 f"{len(blob['ch_names'])} channel names")
+        else:
+            model = EEGNet(len(blob["ch_names"]), pre.n_times(blob["sfreq"]), net)
+            model.load_state_dict(blob["state_dict"])  # raises on a wrong layout
+            model.eval()
+        return cls(model, blob["ch_names"], blob["sfreq"], pre, net, blob["metrics"])
+
+
+def epochs_from_recordings(raws, pre: Preprocessing = Preprocessing()) -> tuple:
+    """Every recording filtered and epoched the offline way -> (X, y, ch_names, sfreq)."""
+    xs, ys = [], []
+    ch_names, sfreq = raws[0].ch_names, raws[0].info["sfreq"]
+    for raw in raws:
+        if raw.ch_names != ch_names or raw.info["sfreq"] != sfreq:
+            raise DecoderMismatch("recordings differ in channels or sampling rate; calibrate on one setup")
+        X, y = epochs_to_arrays(epochs_from_raw(filter_raw(raw, pre), pre), pre)
+        xs.append(X), ys.append(y)
+    return np.concatenate(xs), np.concatenate(ys), list(ch_names), float(sfreq)
+
+
+def scores(y: np.ndarray, p_error: np.ndarray) -> dict:
+    pred = (p_error >= 0.5).astype(int)
+    return {"accuracy": float(accuracy_score(y, pred)), "balanced_accuracy": float(balanced_accuracy_score(y, pred)),
+            "roc_auc": float(roc_auc_score(y, p_error)) if len(set(y)) == 2 else float("nan")}
+
+
+def cross_validate(X: np.ndarray, y: np.ndarray, net: EEGNetConfig = EEGNetConfig(), folds: int = 5,
+                   seed: int = 0) -> dict:
+    """Out-of-fold scores of EEGNet and of the xDAWN baseline on the same stratified splits."""
+    p = {"eegnet": np.zeros(len(y)), "xdawn_ts_lr": np.zeros(len(y))}
+    seconds = {name: 0.0 for name in p}
+    for fold, (train, test) in enumerate(StratifiedKFold(folds, shuffle=True, random_state=seed).split(X, y)):
+        t = time.perf_counter()
+        p["eegnet"][test] = predict_error_probability(train_eegnet(X[train], y[train], net, seed + fold), X[test])
+        seconds["eegnet"] += time.perf_counter() - t
+        t = time.perf_counter()
+        p["xdawn_ts_lr"][test] = XdawnClassifier.fit(X[train], y[train]).p_error(X[test])
+        seconds["xdawn_ts_lr"] += time.perf_counter() - t
+    return {name: {**scores(y, p[name]), "train_s_per_fold": seconds[name] / folds} for name in p}
+
+
+CLASSIFIERS = ("eegnet", "xdawn")
+
+
+def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), folds: int = 5, seed: int = 0,
+              pre: Preprocessing = Preprocessing()) -> ErrPDecoder:
+    """Algorithm 1, first step: theta_EEG* from the offline epochs; metrics from cross-validation."""
+    if kind not in CLASSIFIERS:
+        raise ValueError(f"classifier {kind!r}: one of {', '.join(CLASSIFIERS)}")
+    X, y, ch_names, sfreq = epochs_from_recordings(raws, pre)
+    metrics = {"epochs": int(len(y)), "errors": int(y.sum()), "classifier": kind}
+    if folds > 1:
+        metrics["cv"] = cross_validate(X, y, net, folds, seed)
+    t = time.perf_counter()
+    model = train_eegnet(X, y, net, seed) if kind == "eegnet" else XdawnClassifier.fit(X, y)
+    metrics["train_s"] = time.perf_counter() - t
+    return ErrPDecoder(model, ch_names, sfreq, pre, net, metrics)

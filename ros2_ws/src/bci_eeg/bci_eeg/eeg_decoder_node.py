@@ -1,0 +1,83 @@
+"""eeg_decoder: decodes the ErrP of every queried action from `eeg/raw` and answers on
+`feedback_raw` where the oracle would (label, probability that the action was good,
+latency). All decoding is online.OnlineDecoder; this node converts."""
+import numpy as np
+import torch
+from bci_msgs.msg import EegChunk, Feedback, Query
+from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
+from rclpy.time import Time
+
+from .decoder import DecoderMismatch, ErrPDecoder
+from .online import Decoded, OnlineDecoder
+
+
+class EegDecoderNode(BciNode):
+    def __init__(self):
+        super().__init__("eeg_decoder", ["bad_chunk", "gap", "reordered", "rejected_epoch", "missed_epoch",
+                                         "bad_query"])
+        self.declare_parameter("model", "")
+        self.declare_parameter("threshold", 0.5)  # P(error) at or above which the action is labelled bad
+        path = self.get_parameter("model").value
+        if not path:
+            raise ValueError("parameter 'model' is empty: train one with scripts/train_eeg.py")
+        self.decoder = ErrPDecoder.load(path)
+        self.threshold = self.get_parameter("threshold").value
+        self.online = OnlineDecoder(self.decoder)
+        self.stream_checked = False
+        self.clock_ref = None    # (first_sample, stamp) of the first chunk: sample <-> time
+        self.queries = {}        # query id -> Query, until answered
+        self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
+        self.create_subscription(EegChunk, "eeg/raw", self.on_chunk, SENSOR_QOS)
+        self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
+        self.get_logger().info(f"decoder {path}: {len(self.decoder.ch_names)} channels at {self.decoder.sfreq:g} Hz")
+
+    def on_chunk(self, msg: EegChunk) -> None:
+        if not self.stream_checked:
+            try:
+                self.decoder.check_stream(msg.ch_names, msg.sfreq)
+            except DecoderMismatch as err:
+                self.get_logger().fatal(f"the EEG stream does not fit the model: {err}")
+                raise SystemExit(3)
+            self.stream_checked = True
+            self.clock_ref = (msg.first_sample, Time.from_msg(msg.header.stamp))
+            for q in self.queries.values():
+                self.apply(self.online.on_query(q.query_id, self.onset_sample(q)))
+        data = np.asarray(msg.data, np.float32)
+        if data.size != len(self.decoder.ch_names) * msg.n_samples:
+            self.counters.reject("bad_chunk", f"{data.size} values for {msg.n_samples} samples of "
+                                              f"{len(self.decoder.ch_names)} channels")
+            return
+        self.apply(self.online.on_chunk(msg.first_sample, data.reshape(len(self.decoder.ch_names), msg.n_samples)))
+
+    def onset_sample(self, q: Query) -> int:
+        first, stamp = self.clock_ref
+        return first + int(round((Time.from_msg(q.onset) - stamp).nanoseconds * 1e-9 * self.decoder.sfreq))
+
+    def on_query(self, q: Query) -> None:
+        if q.query_id in self.queries:
+            self.counters.reject("bad_query", f"query {q.query_id} twice")
+            return
+        self.queries[q.query_id] = q
+        if self.clock_ref is not None:
+            self.apply(self.online.on_query(q.query_id, self.onset_sample(q)))
+
+    def apply(self, results) -> None:
+        for r in results:
+            if not isinstance(r, Decoded):
+                self.counters.reject(r.counter, r.why)
+                self.queries.pop(r.query_id, None)
+                continue
+            q = self.queries.pop(r.query_id)
+            bad = r.p_error >= self.threshold
+            msg = Feedback(query_id=q.query_id, label=Feedback.LABEL_BAD if bad else Feedback.LABEL_GOOD,
+                           probability=1.0 - r.p_error, source="eeg", episode=q.episode, step=q.step,
+                           state_id=q.state_id, observation=q.observation, action=q.action)
+            now = self.get_clock().now()
+            msg.header.stamp = now.to_msg()
+            msg.latency_s = (now - Time.from_msg(q.onset)).nanoseconds * 1e-9
+            self.pub.publish(msg)
+
+
+def main(args=None):
+    torch.set_num_threads(1)
+    run(EegDecoderNode, args)

@@ -1,0 +1,113 @@
+"""Online ErrP decoding of a chunked stream (core: no rclpy).
+
+The stream is band-passed chunk by chunk with the offline filter (StreamFilter) into a
+ring buffer; a query's epoch is decoded as soon as the buffer holds its last sample, with
+preprocessing.epoch_from_window, i.e. exactly what the offline calibration computed.
+Samples that are missing (a gap), NaN, or inside the filter's settling time after either
+are marked invalid, and an epoch that touches one is rejected, as is one with a flat or
+saturated channel.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .decoder import ErrPDecoder
+from .preprocessing import StreamFilter, epoch_from_window
+
+SETTLE_S = 1.0          # samples after a gap or NaN are not trusted until the filter settles
+FLAT_V = 0.05e-6        # a channel whose epoch varies less than this is disconnected
+SATURATED_V = 500e-6    # ... or more than this, saturated / railing
+
+
+@dataclass(frozen=True)
+class Decoded:
+    query_id: int
+    p_error: float
+
+
+@dataclass(frozen=True)
+class Rejected:
+    counter: str        # the rejection counter to raise
+    why: str
+    query_id: int = -1  # the query whose epoch it was, when it was one
+
+
+class OnlineDecoder:
+    def __init__(self, decoder: ErrPDecoder, buffer_s: float = 10.0):
+        self.decoder = decoder
+        self.sfreq = decoder.sfreq
+        self.n_channels = len(decoder.ch_names)
+        self.size = int(buffer_s * self.sfreq)
+        self.data = np.zeros((self.n_channels, self.size), np.float32)
+        self.valid = np.zeros(self.size, bool)
+        self.filter = StreamFilter(self.sfreq, self.n_channels, decoder.pre)
+        self.next_sample = None      # index of the sample the stream should send next
+        self.untrusted_until = 0     # samples before this index are invalid (filter settling)
+        self.pending = {}            # query id -> onset sample
+        self.before = decoder.pre.samples_before(self.sfreq)
+        self.after = decoder.pre.samples_after(self.sfreq)
+
+    def on_chunk(self, first_sample: int, data: np.ndarray) -> list:
+        """Take one chunk (channels x samples, volts) -> Rejected and Decoded results."""
+        out = []
+        if data.ndim != 2 or data.shape[0] != self.n_channels or data.shape[1] == 0:
+            return [Rejected("bad_chunk", f"chunk of shape {data.shape}, need {self.n_channels} x n")]
+        if self.next_sample is not None and first_sample < self.next_sample:
+            return [Rejected("reordered", f"chunk starts at sample {first_sample}, {self.next_sample} expected: "
+                                          "old or repeated, dropped")]
+        if self.next_sample is not None and first_sample > self.next_sample:
+            out.append(Rejected("gap", f"samples {self.next_sample}..{first_sample - 1} never arrived"))
+            self._store(self.next_sample, np.zeros((self.n_channels, first_sample - self.next_sample)), False)
+            self._restart_filter(first_sample)
+        if self.next_sample is None:
+            self.untrusted_until = first_sample + int(SETTLE_S * self.sfreq)
+        finite = np.isfinite(data)
+        if not finite.all():
+            out.append(Rejected("bad_chunk", f"NaN or infinity in samples {first_sample}..{first_sample + data.shape[1] - 1}"))
+            data = np.where(finite, data, 0.0)
+            self._restart_filter(first_sample + data.shape[1])
+            self._store(first_sample, data, False)
+        else:
+            self._store(first_sample, self.filter(data), True)
+        self.next_sample = first_sample + data.shape[1]
+        return out + self.decode_ready()
+
+    def _restart_filter(self, from_sample: int) -> None:
+        self.filter = StreamFilter(self.sfreq, self.n_channels, self.decoder.pre)
+        self.untrusted_until = max(self.untrusted_until, from_sample + int(SETTLE_S * self.sfreq))
+
+    def _store(self, first_sample: int, data: np.ndarray, valid: bool) -> None:
+        idx = (first_sample + np.arange(data.shape[1])) % self.size
+        self.data[:, idx] = data
+        self.valid[idx] = valid & (first_sample + np.arange(data.shape[1]) >= self.untrusted_until)
+
+    def on_query(self, query_id: int, onset_sample: int) -> list:
+        self.pending[query_id] = onset_sample
+        return self.decode_ready()
+
+    def decode_ready(self) -> list:
+        out = []
+        if self.next_sample is None:
+            return out
+        for query_id, onset in sorted(self.pending.items()):
+            if onset + self.after >= self.next_sample:
+                continue  # its last sample has not arrived yet
+            del self.pending[query_id]
+            out.append(self._decode(query_id, onset))
+        return out
+
+    def _decode(self, query_id: int, onset: int):
+        start, stop = onset - self.before, onset + self.after + 1
+        if start < self.next_sample - self.size or start < 0:
+            return Rejected("missed_epoch", f"query {query_id}: its epoch is older than the buffer", query_id)
+        idx = np.arange(start, stop) % self.size
+        if not self.valid[idx].all():
+            return Rejected("rejected_epoch", f"query {query_id}: the epoch spans missing, NaN or unsettled "
+                                              "samples", query_id)
+        window = self.data[:, idx]
+        spread = window.max(1) - window.min(1)
+        if (spread < FLAT_V).any() or (np.abs(window) > SATURATED_V).any():
+            bad = [self.decoder.ch_names[i] for i in np.flatnonzero((spread < FLAT_V) | (np.abs(window) > SATURATED_V).any(1))]
+            return Rejected("rejected_epoch", f"query {query_id}: flat or saturated channels {bad[:8]}", query_id)
+        epoch = epoch_from_window(window, self.sfreq, self.decoder.pre)
+        return Decoded(query_id, float(self.decoder.p_error(epoch[None])[0]))

@@ -1,0 +1,102 @@
+"""ErrP preprocessing, one definition for the offline and the online path (core: no rclpy).
+
+Paper: band-pass 1-30 Hz, baseline -0.2..0 s, epochs 0..0.8 s after the action onset.
+The band-pass is a causal (forward) Butterworth IIR, so that a decoder filtering the live
+stream chunk by chunk computes exactly what `Raw.filter` computes over a recording; the
+epoch keeps the baseline interval for the correction, then only 0..0.8 s, decimated to
+128 Hz (the rate EEGNet expects; alias-free after the 30 Hz low-pass).
+
+Offline: Raw -> filter_raw -> epochs_from_raw (mne.Epochs) -> arrays.
+Online:  StreamFilter over the chunks -> epoch_from_window on the samples of one onset.
+"""
+from dataclasses import asdict, dataclass
+
+import mne
+import numpy as np
+from scipy.signal import sosfilt
+
+EVENT_ID = {"correct": 1, "error": 2}   # annotation texts of action onsets and their class codes
+
+
+@dataclass(frozen=True)
+class Preprocessing:
+    l_freq: float = 1.0
+    h_freq: float = 30.0
+    order: int = 4
+    baseline_s: float = 0.2        # baseline interval -0.2..0 s
+    epoch_s: float = 0.8           # epoch 0..0.8 s
+    target_sfreq: float = 128.0
+
+    def iir_params(self) -> dict:
+        return {"order": self.order, "ftype": "butter", "output": "sos"}
+
+    def decim(self, sfreq: float) -> int:
+        decim = sfreq / self.target_sfreq
+        if abs(decim - round(decim)) > 1e-6 or decim < 1:
+            raise ValueError(f"sampling rate {sfreq:g} Hz is not a multiple of {self.target_sfreq:g} Hz")
+        return int(round(decim))
+
+    def n_times(self, sfreq: float) -> int:
+        """Samples per epoch after decimation."""
+        return len(range(0, self.samples_after(sfreq) + 1, self.decim(sfreq)))
+
+    def samples_before(self, sfreq: float) -> int:
+        return int(round(self.baseline_s * sfreq))
+
+    def samples_after(self, sfreq: float) -> int:
+        return int(round(self.epoch_s * sfreq))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def design_sos(sfreq: float, pre: Preprocessing) -> np.ndarray:
+    """The band-pass in second-order sections, designed by MNE exactly as Raw.filter designs it."""
+    return mne.filter.create_filter(None, sfreq, pre.l_freq, pre.h_freq, method="iir",
+                                    iir_params=pre.iir_params(), phase="forward", verbose=False)["sos"]
+
+
+def filter_raw(raw: mne.io.BaseRaw, pre: Preprocessing) -> mne.io.BaseRaw:
+    return raw.copy().load_data().filter(pre.l_freq, pre.h_freq, picks="eeg", method="iir",
+                                         iir_params=pre.iir_params(), phase="forward", verbose=False)
+
+
+def epochs_from_raw(raw_filtered: mne.io.BaseRaw, pre: Preprocessing) -> mne.Epochs:
+    """Epochs -0.2..0.8 s around every annotated action onset, baseline-corrected, EEG only."""
+    events, _ = mne.events_from_annotations(raw_filtered, event_id=EVENT_ID, verbose=False)
+    if not len(events):
+        raise ValueError(f"no action onsets annotated as {sorted(EVENT_ID)}")
+    sfreq = raw_filtered.info["sfreq"]
+    return mne.Epochs(raw_filtered, events, event_id={k: v for k, v in EVENT_ID.items() if v in events[:, 2]},
+                      tmin=-pre.samples_before(sfreq) / sfreq, tmax=pre.samples_after(sfreq) / sfreq,
+                      baseline=(None, 0), picks="eeg", preload=True, reject_by_annotation=False, verbose=False)
+
+
+def epochs_to_arrays(epochs: mne.Epochs, pre: Preprocessing) -> tuple:
+    """(X: (n, channels, times) volts at the target rate from 0 s on, y: 1 = error)."""
+    sfreq = epochs.info["sfreq"]
+    data = epochs.get_data(copy=False)[:, :, pre.samples_before(sfreq)::pre.decim(sfreq)]
+    return data.astype(np.float32), (epochs.events[:, 2] == EVENT_ID["error"]).astype(np.int64)
+
+
+def epoch_from_window(window: np.ndarray, sfreq: float, pre: Preprocessing) -> np.ndarray:
+    """One epoch from filtered samples onset-0.2 s .. onset+0.8 s (channels x samples), as
+    epochs_from_raw + epochs_to_arrays would give it."""
+    before, after = pre.samples_before(sfreq), pre.samples_after(sfreq)
+    if window.shape[-1] != before + after + 1:
+        raise ValueError(f"window of {window.shape[-1]} samples, need {before + after + 1}")
+    baseline = window[:, :before + 1].mean(axis=1, keepdims=True)
+    return (window[:, before::pre.decim(sfreq)] - baseline).astype(np.float32)
+
+
+class StreamFilter:
+    """The band-pass applied chunk by chunk; its state carries over, so the output equals
+    filtering the whole stream at once."""
+
+    def __init__(self, sfreq: float, n_channels: int, pre: Preprocessing):
+        self.sos = design_sos(sfreq, pre)
+        self.state = np.zeros((self.sos.shape[0], n_channels, 2))
+
+    def __call__(self, chunk: np.ndarray) -> np.ndarray:
+        out, self.state = sosfilt(self.sos, chunk, axis=-1, zi=self.state)
+        return out

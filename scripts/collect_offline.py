@@ -1,0 +1,45 @@
+#!/usr/bin/env python3
+"""Record offline calibration sessions (paper: 20 one-minute sessions watching a random policy).
+
+    python scripts/collect_offline.py --subject S2 --sessions 20 --out data/S2
+
+Each session is one BDF file (64 channels, 2048 Hz, microvolts) whose annotations mark every
+action onset "correct" or "error" by the ground truth (shortest paths). The source is a
+simulated subject (bci_eeg.simulated_eeg.SUBJECTS); with a real amplifier, record the same
+annotations with the lab's acquisition software and train on those files instead.
+"""
+import argparse
+import pathlib
+import sys
+
+from workspace import reenter
+
+reenter(__file__)
+
+
+def main(argv=None) -> int:
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.simulated_eeg import SUBJECTS
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--subject", default="S2", choices=sorted(SUBJECTS))
+    p.add_argument("--sessions", type=int, default=20)
+    p.add_argument("--duration", type=float, default=60.0, help="seconds per session")
+    p.add_argument("--period", type=float, default=2.0, help="seconds between actions")
+    p.add_argument("--task", default="reaching")
+    p.add_argument("--out", default=None, help="folder for the BDF files (default: data/<subject>)")
+    args = p.parse_args(argv)
+    if args.sessions < 1 or args.period < 1.0 or args.duration < args.period + 2:
+        p.error("need >= 1 session, >= 1 s between actions (an epoch spans 1 s), sessions longer than that")
+    out = pathlib.Path(args.out or pathlib.Path("data", args.subject))
+    out.mkdir(parents=True, exist_ok=True)
+    subject = SUBJECTS[args.subject]
+    for session in range(args.sessions):
+        raw = simulate_session(subject, session, args.duration, args.period, args.task)
+        path = write_bdf(raw, out / f"{args.subject}_session{session:02d}.bdf")
+        errors = sum(a["description"] == "error" for a in raw.annotations)
+        print(f"{path}: {len(raw.annotations)} actions ({errors} bad)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""Train the ErrP decoder offline from calibration recordings (Algorithm 1, first step).
+
+    python scripts/train_eeg.py data/S2 --out models/S2.pt
+
+Reads every BDF/EDF/FIF file given (or in the folders given) with MNE, filters 1-30 Hz,
+epochs 0..0.8 s after each annotated action onset with baseline -0.2..0 s, decimates to
+128 Hz, reports 5-fold cross-validated accuracy, balanced accuracy and ROC AUC of EEGNet and
+of the xDAWN + tangent space + logistic regression baseline on the same splits, then trains
+the chosen classifier (--classifier, EEGNet by default) on all epochs and saves it with its
+preprocessing and channel list (--json: the report).
+"""
+import argparse
+import json
+import pathlib
+import sys
+
+from workspace import reenter
+
+reenter(__file__)
+
+
+def recordings(paths) -> list:
+    files = []
+    for p in map(pathlib.Path, paths):
+        files += sorted(f for f in p.iterdir() if f.suffix.lower() in (".bdf", ".edf", ".fif")) if p.is_dir() else [p]
+    return files
+
+
+def main(argv=None) -> int:
+    from bci_eeg.decoder import CLASSIFIERS, calibrate
+    from bci_eeg.eegnet import EEGNetConfig
+    from bci_eeg.recordings import RecordingError, read_recording
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("inputs", nargs="+", help="recordings, or folders of them")
+    p.add_argument("--out", required=True, help="model file to write (.pt)")
+    p.add_argument("--classifier", default="eegnet", choices=CLASSIFIERS, help="the model the decoder runs")
+    p.add_argument("--folds", type=int, default=5, help="cross-validation folds (0: none)")
+    p.add_argument("--epochs", type=int, default=EEGNetConfig.epochs, help="EEGNet training epochs at most")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    files = recordings(args.inputs)
+    if not files:
+        print("train_eeg.py: error: no BDF/EDF/FIF recordings in " + ", ".join(args.inputs), file=sys.stderr)
+        return 2
+    try:
+        raws = [read_recording(f) for f in files]
+    except RecordingError as err:
+        print(f"train_eeg.py: error: {err}; no model written", file=sys.stderr)
+        return 2
+    decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed)
+    decoder.metrics["recordings"] = [str(f) for f in files]
+    path = decoder.save(args.out)
+    m = decoder.metrics
+    if args.json:
+        print(json.dumps(m, indent=2))
+    else:
+        print(f"{m['epochs']} epochs ({m['errors']} after bad actions) from {len(files)} recordings")
+        for name, s in m.get("cv", {}).items():
+            print(f"  {name:12s} accuracy {s['accuracy']:.3f}  balanced {s['balanced_accuracy']:.3f}  "
+                  f"AUC {s['roc_auc']:.3f}  ({s['train_s_per_fold']:.1f} s per fold)")
+        if "cv" in m:
+            best = max(m["cv"], key=lambda n: m["cv"][n]["balanced_accuracy"])
+            print(f"  better on these splits: {best}")
+        print(f"{args.classifier} trained on all epochs in {m['train_s']:.1f} s -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

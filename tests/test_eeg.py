@@ -1,0 +1,164 @@
+"""The EEG path's cores: simulated subject, preprocessing against MNE run directly, BDF
+recordings, decoders (accuracy on held-out simulated epochs, save/load), online decoding."""
+import pathlib
+import subprocess
+import sys
+
+import mne
+import numpy as np
+import pytest
+from bci_eeg.decoder import DecoderMismatch, ErrPDecoder, XdawnClassifier, calibrate, epochs_from_recordings, scores
+from bci_eeg.eegnet import EEGNetConfig
+from bci_eeg.online import Decoded, OnlineDecoder, Rejected
+from bci_eeg.preprocessing import Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
+from bci_eeg.recordings import RecordingError, read_recording, simulate_session, write_bdf
+from bci_eeg.simulated_eeg import SFREQ, SUBJECTS, SimulatedAmplifier
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+PRE = Preprocessing()
+
+
+@pytest.fixture(scope="module")
+def sessions():
+    """Six one-minute calibration sessions of the easiest simulated subject."""
+    return [simulate_session(SUBJECTS["S1"], s) for s in range(6)]
+
+
+def test_simulated_amplifier_streams_volts_on_the_biosemi64_montage():
+    amp = SimulatedAmplifier(SUBJECTS["S2"])
+    assert amp.n_channels == 64 and amp.ch_names[:2] == ["Fp1", "AF7"] and "FCz" in amp.ch_names
+    x = amp.read(int(SFREQ) * 4)
+    assert x.shape == (64, 8192) and 5e-6 < x.std() < 50e-6  # tens of microvolts, in volts
+    again = SimulatedAmplifier(SUBJECTS["S2"])
+    assert np.array_equal(np.concatenate([again.read(32) for _ in range(256)], 1), x)  # chunking changes nothing
+
+
+def test_errp_is_fronto_central_and_only_after_bad_actions():
+    quiet = SUBJECTS["S1"].__class__("q", seed=1, errp_uv=10, background_uv=0, alpha_uv=0, sensor_uv=0,
+                                     evoked_fraction=1, amplitude_sd=0, jitter_ms=0)
+    amp = SimulatedAmplifier(quiet)
+    amp.mark(2048, error=True)
+    amp.mark(6144, error=False)
+    x = amp.read(8192) * 1e6
+    fcz, oz = amp.ch_names.index("FCz"), amp.ch_names.index("Oz")
+    err, ok = x[:, 2048:3686], x[:, 6144:7782]
+    assert abs(err[fcz]).max() > 9 and abs(err[fcz]).max() > 5 * abs(err[oz]).max()
+    assert np.argmax(err[fcz]) / SFREQ == pytest.approx(0.35, abs=0.02)      # the positivity
+    assert np.argmin(err[fcz, :int(0.3 * SFREQ)]) / SFREQ == pytest.approx(0.25, abs=0.02)  # the negativity
+    assert abs(ok[fcz]).max() < 0.4 * abs(err[fcz]).max()
+
+
+def test_offline_and_online_preprocessing_equal_mne_run_directly(sessions):
+    raw = sessions[0]
+    # MNE directly: IIR band-pass on the Raw, Epochs with baseline, then decimation to 128 Hz
+    direct = raw.copy().filter(1.0, 30.0, method="iir", iir_params=dict(order=4, ftype="butter", output="sos"),
+                               phase="forward", verbose=False)
+    events, _ = mne.events_from_annotations(direct, event_id={"correct": 1, "error": 2}, verbose=False)
+    reference = mne.Epochs(direct, events, tmin=-0.2, tmax=0.8, baseline=(None, 0), preload=True,
+                           verbose=False).get_data()[:, :, 410::16]
+    X, y = epochs_to_arrays(epochs_from_raw(direct, PRE), PRE)
+    assert X.shape == (len(events), 64, 103) and list(y) == list(events[:, 2] == 2)
+    np.testing.assert_allclose(X, reference, rtol=1e-5, atol=1e-12)
+    # online: the stream filtered chunk by chunk, each epoch cut from its window
+    filt = StreamFilter(SFREQ, 64, PRE)
+    data = raw.get_data()
+    stream = np.concatenate([filt(data[:, i:i + 32]) for i in range(0, data.shape[1], 32)], axis=1)
+    for k, onset in enumerate(events[:, 0]):
+        online = epoch_from_window(stream[:, onset - 410:onset + 1639], SFREQ, PRE)
+        np.testing.assert_allclose(online, reference[k], rtol=1e-4, atol=1e-10)
+
+
+def test_bdf_round_trip_keeps_signal_and_annotations(tmp_path, sessions):
+    raw = sessions[1]
+    path = write_bdf(raw, tmp_path / "s.bdf")
+    back = read_recording(path)
+    assert back.ch_names == raw.ch_names and back.info["sfreq"] == SFREQ
+    assert [a["description"] for a in back.annotations] == [a["description"] for a in raw.annotations]
+    np.testing.assert_allclose([a["onset"] for a in back.annotations], [a["onset"] for a in raw.annotations], atol=1e-3)
+    assert np.abs(back.get_data() - raw.get_data()).max() < 0.05e-6  # 24-bit resolution
+    assert back.get_montage() is not None
+
+
+def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):
+    path = write_bdf(sessions[2], tmp_path / "s.bdf")
+    data = path.read_bytes()
+    (tmp_path / "cut.bdf").write_bytes(data[:len(data) // 3])
+    with pytest.raises(RecordingError, match="cut.bdf"):
+        read_recording(tmp_path / "cut.bdf")
+    (tmp_path / "noise.bdf").write_bytes(b"not a bdf at all" * 100)
+    with pytest.raises(RecordingError, match="cannot be read"):
+        read_recording(tmp_path / "noise.bdf")
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_eeg.py"), str(tmp_path / "cut.bdf"),
+                        "--out", str(tmp_path / "m.pt")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "cut.bdf" in p.stderr and not (tmp_path / "m.pt").exists()
+
+
+def test_decoders_beat_chance_on_held_out_sessions(sessions):
+    X, y, _, _ = epochs_from_recordings(sessions[:4])
+    Xt, yt, _, _ = epochs_from_recordings(sessions[4:])
+    xdawn = scores(yt, XdawnClassifier.fit(X, y).p_error(Xt))
+    assert xdawn["balanced_accuracy"] > 0.7 and xdawn["roc_auc"] > 0.75
+    # the xDAWN pipeline as arrays predicts what the sklearn pipeline predicts
+    from bci_eeg.decoder import xdawn_baseline
+    sk = xdawn_baseline().fit(X.astype(np.float64), y).predict_proba(Xt.astype(np.float64))[:, 1]
+    np.testing.assert_allclose(XdawnClassifier.fit(X, y).p_error(Xt), sk, atol=1e-6)
+
+
+def test_eegnet_learns_an_errp_from_enough_epochs():
+    strong = SUBJECTS["S1"].__class__("strong", seed=9, errp_uv=12.0)
+    X, y, _, _ = epochs_from_recordings([simulate_session(strong, s) for s in range(8)])
+    from bci_eeg.eegnet import predict_error_probability, train_eegnet
+    model = train_eegnet(X[:180], y[:180], EEGNetConfig(epochs=60, min_epochs=60), seed=0)
+    assert scores(y[180:], predict_error_probability(model, X[180:]))["balanced_accuracy"] > 0.7
+
+
+def test_saved_decoder_loads_with_its_metadata_and_refuses_other_streams(tmp_path, sessions):
+    decoder = calibrate(sessions[:2], kind="xdawn", folds=0)
+    back = ErrPDecoder.load(decoder.save(tmp_path / "d.pt"))
+    assert back.kind == "xdawn" and back.ch_names == decoder.ch_names and back.sfreq == SFREQ
+    X, _, _, _ = epochs_from_recordings(sessions[2:3])
+    np.testing.assert_allclose(back.p_error(X), decoder.p_error(X))
+    with pytest.raises(DecoderMismatch, match="32 channels.*trained on 64"):
+        back.check_stream(decoder.ch_names[:32], SFREQ)
+    with pytest.raises(DecoderMismatch, match="1000 Hz.*2048 Hz"):
+        back.check_stream(decoder.ch_names, 1000.0)
+    (tmp_path / "junk.pt").write_bytes(b"\x00" * 64)
+    with pytest.raises(ValueError, match="not a decoder checkpoint"):
+        ErrPDecoder.load(tmp_path / "junk.pt")
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_online_decoder_equals_offline_and_rejects_broken_streams(sessions):
+    decoder = calibrate(sessions[:3], kind="xdawn", folds=0)
+    raw = sessions[3]
+    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
+    X, _, _, _ = epochs_from_recordings([raw])
+    offline = decoder.p_error(X)
+    online = OnlineDecoder(decoder, buffer_s=70)
+    data = raw.get_data().astype(np.float32)
+    results = []
+    for k, onset in enumerate(events[:, 0]):
+        results += online.on_query(k, int(onset))
+    for i in range(0, data.shape[1], 32):
+        results += online.on_chunk(i, data[:, i:i + 32])
+    decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
+    first = [k for k, onset in enumerate(events[:, 0]) if onset < 2 * SFREQ]  # inside the filter's settling time
+    assert sorted(decoded) == [k for k in range(len(events)) if k not in first]
+    np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
+
+    broken = OnlineDecoder(decoder, buffer_s=70)
+    onsets = {0: 20480, 1: 40960, 2: 61440}   # 10 s, 20 s, 30 s
+    out = [r for q, s in onsets.items() for r in broken.on_query(q, s)]
+    for i in range(0, 80000, 32):
+        chunk = data[:, i:i + 32].copy()
+        if 40000 <= i < 40064:
+            continue                      # a gap just before query 1's epoch
+        if 61440 <= i < 61472:
+            chunk[5, 3] = np.nan          # NaN inside query 2's epoch
+        out += broken.on_chunk(i, chunk)
+    out += broken.on_chunk(1024, data[:, 1024:1056])   # an old chunk again
+    counters = [r.counter for r in out if isinstance(r, Rejected)]
+    assert counters.count("gap") == 1 and counters.count("bad_chunk") == 1 and counters.count("reordered") == 1
+    assert {r.query_id for r in out if isinstance(r, Decoded)} == {0}
+    assert {r.query_id for r in out if isinstance(r, Rejected) and r.counter == "rejected_epoch"} == {1, 2}

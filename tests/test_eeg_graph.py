@@ -1,0 +1,65 @@
+"""--feedback eeg over the real graph: the simulated subject's EEG streamed through DDS,
+decoded by a decoder calibrated with the scripts, answering the arbiter's queries."""
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from bci_learning.run_summary import read_topics
+from bci_sim.tasks import make_env
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+SCRIPTS = ROOT / "scripts"
+
+
+def script(name, *args, timeout=300):
+    return subprocess.run([sys.executable, str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def decoder(tmp_path_factory):
+    """A decoder calibrated the way a user does it: collect_offline.py, then train_eeg.py."""
+    tmp = tmp_path_factory.mktemp("eeg")
+    p = script("collect_offline.py", "--subject", "S1", "--sessions", "4", "--out", tmp / "data")
+    assert p.returncode == 0, p.stderr
+    p = script("train_eeg.py", tmp / "data", "--classifier", "xdawn", "--folds", "2", "--out", tmp / "S1.pt", "--json")
+    assert p.returncode == 0, p.stderr
+    return tmp / "S1.pt"
+
+
+def test_eeg_feedback_answers_every_query(tmp_path, decoder):
+    p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--quiet", "--feedback", "eeg", "--subject", "S1",
+               "--eeg-model", decoder, "--labels", "8", "--no-aq", "--rl-steps", "0", "--seed", "2")
+    assert p.returncode == 0, p.stdout + p.stderr
+    topics = read_topics(tmp_path / "eeg")
+    raw = [m for _, m in topics["feedback_raw"]]
+    assert len(raw) >= 8 and {m.source for m in raw} == {"eeg"}
+    assert all(m.latency_s >= 0.8 for m in raw)          # decoded only once the 0.8 s epoch was in
+    labels = [m for _, m in topics["feedback"] if m.label >= 0]
+    assert len(labels) == 8 and {m.source for m in labels} == {"eeg"}
+    chunks = [m for _, m in topics["eeg/raw"]]
+    assert len(chunks[0].ch_names) == 64 and chunks[0].sfreq == 2048.0
+    starts = [m.first_sample for m in chunks]
+    assert starts == list(range(starts[0], starts[0] + 32 * len(chunks), 32))  # no chunk lost on the way
+    truth = make_env("reaching").table.optimal
+    assert np.mean([m.label == truth[m.state_id, m.action] for m in raw]) >= 0.5
+
+
+def test_missing_decoder_is_refused_with_the_commands_that_make_one(tmp_path):
+    p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--subject", "S3",
+               "--eeg-model", tmp_path / "none.pt", timeout=60)
+    assert p.returncode == 2 and "collect_offline.py --subject S3" in p.stderr and "train_eeg.py" in p.stderr
+
+
+def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
+    from bci_eeg.decoder import calibrate
+    from bci_eeg.recordings import simulate_session
+    from bci_eeg.simulated_eeg import SUBJECTS
+    raws = [simulate_session(SUBJECTS["S1"], s, duration_s=20).pick(list(range(32))) for s in range(2)]
+    path = calibrate(raws, kind="xdawn", folds=0).save(tmp_path / "32ch.pt")
+    p = script("launch.py", "--out", tmp_path, "--run-id", "bad", "--quiet", "--feedback", "eeg", "--subject", "S1",
+               "--eeg-model", path, "--labels", "5", "--rl-steps", "0", "--timeout", "60")
+    assert p.returncode == 1
+    assert "node 'eeg_decoder' exited" in p.stderr and "stream has 64 channels" in p.stderr and "32" in p.stderr
