@@ -8,6 +8,8 @@
     python scripts/experiment.py hf --json     # print the table's figures as JSON
     python scripts/experiment.py coverage --accuracy 0.85 --labels 700 --variant no_aq
                                                # where greedy pi_HF is right: labelled states vs the rest
+    python scripts/experiment.py paper         # the reaching figures: Active HF+RL, no AQ, no PB,
+                                               # RL sparse, RL rich; SPL vs RL steps, 10 seeds
 
 CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here.
 """
@@ -30,6 +32,7 @@ import numpy as np  # noqa: E402
 
 SETTINGS = {0.6: 1000, 0.7: 300}  # simulated accuracy C -> label budget K (paper)
 VARIANTS = ("full", "no_aq", "no_pb")
+RL_METHODS = ("active_hf_rl", "no_aq", "no_pb", "rl_sparse", "rl_rich")  # the paper's figure 3 and 4 lines
 
 
 def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s):
@@ -54,6 +57,92 @@ def one_run(job: dict) -> dict:
             "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
 
 
+def paper_run(job: dict) -> dict:
+    """One line of the paper's reaching figures: pi_HF (unless an RL baseline), then PPO + SIL."""
+    import torch
+    from bci_learning.driver import RLRunConfig, run_hf, run_rl
+    from bci_learning.ppo import PPOConfig
+    torch.set_num_threads(1)
+    t0 = time.time()
+    method, hf, hf_spl = job["method"], None, float("nan")
+    if method not in ("rl_sparse", "rl_rich"):
+        variant = {"active_hf_rl": "full"}.get(method, method)
+        r = run_hf(configs(job["accuracy"], job["labels"], variant, job["seed"], job["eps_aq"], job["eps_pb"], 1.0))
+        hf, hf_spl = r.policy, r.spl
+    rl = run_rl(RLRunConfig(seed=job["seed"], reward="rich" if method == "rl_rich" else "sparse",
+                            ppo=PPOConfig(total_steps=job["rl_steps"]), eval_every=job["eval_every"]), hf)
+    return {**job, "hf_spl": hf_spl, "rl_spl": rl.spl, "rl_steps_used": rl.steps, "episodes": rl.episodes,
+            "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
+            "curve": [(n, s) for n, s, _ in rl.curve]}
+
+
+def paper_plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    accs = sorted({r["accuracy"] for r in rows if r["method"] not in ("rl_sparse", "rl_rich")})
+    fig, axes = plt.subplots(1, len(accs), figsize=(6 * len(accs), 4), squeeze=False)
+    for ax, acc in zip(axes[0], accs):
+        for i, method in enumerate(RL_METHODS):
+            group = [r for r in rows if r["method"] == method and (r["accuracy"] == acc or method.startswith("rl_"))]
+            if not group:
+                continue
+            xs = sorted({n for r in group for n, _ in r["curve"]})
+            ys = np.array([np.interp(xs, *zip(*r["curve"])) for r in group])
+            mean, third = ys.mean(0), ys.std(0) / 3
+            line, = ax.plot(xs, mean, label=method.replace("_", " "), color=f"C{i}")
+            ax.fill_between(xs, mean - third, mean + third, alpha=0.2, color=f"C{i}")
+            hf = [r["hf_spl"] for r in group if r["hf_spl"] == r["hf_spl"]]
+            if hf:
+                ax.axhline(np.mean(hf), ls="--", lw=1, color=line.get_color())
+        ax.set(title=f"reaching, accuracy {acc}", xlabel="RL steps", ylabel="SPL (greedy pi_RL, all starts)",
+               ylim=(-0.02, 1.02))
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def paper_table(rows) -> list:
+    out = []
+    for method in RL_METHODS:
+        for acc in sorted({r["accuracy"] for r in rows if r["method"] == method}):
+            group = [r for r in rows if r["method"] == method and r["accuracy"] == acc]
+            entry = {"method": method, "accuracy": acc, "labels": group[0]["labels"], "seeds": len(group),
+                     "rl_steps": group[0]["rl_steps"], "seeds_spl_0.9": sum(r["rl_spl"] >= 0.9 for r in group),
+                     "guided_goals": float(np.mean([r["guided_goals"] for r in group])),
+                     "wall_s": sum(r["wall_s"] for r in group)}
+            for key in ("rl_spl", "hf_spl"):
+                entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
+            out.append(entry)
+    return out
+
+
+def paper_markdown(summary, command, machine_s) -> str:
+    lines = ["| method | C | K | seeds | final pi_RL SPL | seeds with SPL >= 0.9 | pi_HF SPL | goals while pi_HF acted |"
+             " RL steps | compute (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for e in summary:
+        rl_only = e["method"].startswith("rl_")
+        lines.append(f"| {e['method'].replace('_', ' ')} | {'-' if rl_only else e['accuracy']} | "
+                     f"{'-' if rl_only else e['labels']} | {e['seeds']} | {e['rl_spl']:.3f} ± {e['rl_spl_std']:.3f} | "
+                     f"{e['seeds_spl_0.9']} | {'-' if rl_only else format(e['hf_spl'], '.3f')} | "
+                     f"{'-' if rl_only else format(e['guided_goals'], '.1f')} | {e['rl_steps']} | {e['wall_s']:.0f} |")
+    return f"Command: `{command}`; {machine_s:.0f} s of wall time.\n\n" + "\n".join(lines) + "\n"
+
+
+def write_section(path: pathlib.Path, name: str, text: str) -> None:
+    """Replace one subcommand's section of RESULTS.md, keeping the others."""
+    begin, end = f"<!-- {name} -->", f"<!-- /{name} -->"
+    old = path.read_text() if path.exists() else "# Results\n"
+    block = f"{begin}\n{text}{end}\n"
+    if begin in old:
+        head, rest = old.split(begin, 1)
+        new = head + block + rest.split(end, 1)[1].lstrip("\n")
+    else:
+        new = old.rstrip("\n") + "\n\n" + block
+    path.write_text(new)
+
+
 def coverage(config) -> dict:
     """After one run: is greedy pi_HF's action optimal in the states the labels came from, and
     in the rest of the free grid? Separates fitting the feedback from asking in enough places."""
@@ -70,9 +159,9 @@ def coverage(config) -> dict:
             "greedy_right_elsewhere": float(right[~labelled].mean())}
 
 
-def run_all(jobs, workers):
+def run_all(jobs, workers, fn=one_run):
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        return pool.map(one_run, jobs, chunksize=1)
+        return pool.map(fn, jobs, chunksize=1)
 
 
 def mean_std(values):
@@ -142,7 +231,8 @@ def markdown(summary, command, machine_s) -> str:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "grid", "coverage"])
+    p.add_argument("what", choices=["hf", "grid", "coverage", "paper"])
+    p.add_argument("--rl-steps", type=int, default=100_000, help="paper: t_RL of every run")
     p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
     p.add_argument("--labels", type=int, default=300, help="coverage: label budget")
     p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
@@ -189,7 +279,28 @@ def main() -> int:
                        f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                        f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
                        f"its queries are below K. Per-run figures: [results/hf.csv](results/hf.csv).\n")
-            (out / "RESULTS.md").write_text("# Results\n\n" + section)
+            write_section(out / "RESULTS.md", "hf", section)
+        return 0
+    if args.what == "paper":
+        rl_steps = 2048 if args.quick else args.rl_steps
+        common = dict(eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps, eval_every=max(rl_steps // 20, 512))
+        jobs = [dict(method=m, accuracy=acc, labels=k, seed=s, **common)
+                for acc, k in settings.items() for m in RL_METHODS[:3] for s in seeds]
+        jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common) for m in RL_METHODS[3:] for s in seeds]
+        rows = run_all(jobs, args.workers, paper_run)
+        summary = paper_table(rows)
+        name = "paper_quick" if args.quick else "paper"
+        write_csv(rows, out / "results" / f"{name}.csv")
+        paper_plot(rows, out / "results" / f"{name}.png")
+        text = paper_markdown(summary, command, time.time() - t0)
+        print(json.dumps(summary, indent=2) if args.json else text)
+        if not args.quick:
+            write_section(out / "RESULTS.md", "paper", (
+                f"## Reaching: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps](results/paper.png)\n\n"
+                f"{text}\nSPL of greedy pi_RL over all 81 start cells after t_RL steps (mean ± std over seeds; "
+                f"the plot shows mean ± std/3 and pi_HF's mean SPL as dashed lines). pi_HF acts for the first 20% of "
+                f"t_RL; RL sparse and RL rich keep the self-imitation buffer too (paper). Per-run figures: "
+                f"[results/paper.csv](results/paper.csv).\n"))
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each
     grid = [(a, b) for a in (0.3, 0.4, 0.5, 0.6, 0.7) for b in (0.4, 0.5, 0.6)]

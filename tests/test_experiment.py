@@ -18,3 +18,16 @@ def test_quick_hf_experiment_writes_its_artefacts(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "results" / "hf_quick.csv")))
     assert len(rows) == 12
     assert (tmp_path / "results" / "hf_quick.png").stat().st_size > 10_000
+
+
+def test_quick_paper_experiment_writes_its_artefacts(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "paper", "--quick", "--json",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout[p.stdout.index("["):])
+    assert {e["method"] for e in summary} == {"active_hf_rl", "no_aq", "no_pb", "rl_sparse", "rl_rich"}
+    assert all(e["seeds"] == 2 and e["rl_steps"] == 2048 for e in summary)
+    rows = list(csv.DictReader(open(tmp_path / "results" / "paper_quick.csv")))
+    assert len(rows) == 16 and all(int(r["rl_steps_used"]) >= 2048 for r in rows)
+    assert (tmp_path / "results" / "paper_quick.png").stat().st_size > 10_000
+    assert not (tmp_path / "RESULTS.md").exists()  # a quick run never overwrites the reported figures
