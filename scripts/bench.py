@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
-"""Benchmarks: env core (cached table vs pybullet each step) and the graph's non-query steps.
+"""Benchmarks: env core, HF and PPO learners (beside Stable-Baselines3), the graph's steps in
+both phases, and the EEG path (training, decode latency, a long stream through DDS).
 
     python scripts/bench.py            # writes docs/BENCHMARKS.md
     python scripts/bench.py --json     # prints the same figures as JSON
 
 Targets (2-core machine): env core >= 50,000 steps/s; graph >= 300 non-query steps/s;
-p50 non-query step latency <= 3 ms.
+p50 non-query step latency <= 3 ms; PPO update >= SB3's; EEGNet training on ~600 epochs
+<= 60 s; EEG decode p99 <= 50 ms; no chunk lost in 10 minutes of 64 x 2048 Hz.
 """
 import argparse
 import json
@@ -20,7 +22,8 @@ import time
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TARGETS = {"env_table_steps_per_s": 50_000, "graph_steps_per_s": 300, "graph_step_latency_p50_ms": 3.0}
+TARGETS = {"env_table_steps_per_s": 50_000, "graph_steps_per_s": 300, "graph_step_latency_p50_ms": 3.0,
+           "ppo_vs_sb3": 1.0, "eeg_decode_latency_p99_ms": 50.0, "eegnet_train_s": 60.0}
 
 
 def env_steps_per_s(backend: str, n: int, seed: int = 0) -> float:
@@ -63,8 +66,73 @@ def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
             "hf_inference_ms_per_step": (time.perf_counter() - t0) / steps * 1e3}
 
 
+def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
+    """Learner update throughput (rollout samples per second of update), ours beside
+    Stable-Baselines3 PPO on the same env core, network (32 tanh units, separate pi / V),
+    rollout length, epochs and minibatch size; one thread each, measured in turn."""
+    import torch
+    from bci_learning.ppo import PPOConfig, PPOLearner, Segment
+    from bci_sim.reaching import ReachingEnv
+    from stable_baselines3 import PPO
+    torch.set_num_threads(1)
+    cfg = PPOConfig(rollout_steps=rollout, sil_updates=0)
+    env = ReachingEnv(seed=0)
+    low, high = env.observation_bounds()
+    rng = np.random.default_rng(0)
+    obs, actions, rewards, dones = [], [], [], []
+    o, _ = env.reset()
+    for _ in range(rollout):
+        a = int(rng.integers(6))
+        obs.append(o)
+        o, r, term, trunc, _ = env.step(a)
+        actions.append(a), rewards.append(r), dones.append(term or trunc)
+        if term or trunc:
+            o, _ = env.reset()
+    seg = Segment("0", 0, np.asarray(obs, np.float32), np.asarray(actions), np.asarray(rewards, np.float32),
+                  np.asarray(dones), np.full(rollout, np.log(1 / 6), np.float32), np.ones(rollout, bool),
+                  np.asarray(o, np.float32))
+
+    def ours(sil_updates):
+        learner = PPOLearner(PPOConfig(rollout_steps=rollout, sil_updates=sil_updates), low, high, 6, seed=0)
+        times = []
+        for _ in range(repeats):
+            seg.policy_version = learner.version
+            t0 = time.perf_counter()
+            learner.add(seg)
+            times.append(time.perf_counter() - t0)
+        return rollout / float(np.median(times))
+
+    import gymnasium
+
+    class NoInfo(gymnasium.Wrapper):  # SB3 reads info["episode"] as its own episode record
+        def reset(self, **kw):
+            return self.env.reset(**kw)[0], {}
+
+        def step(self, a):
+            return *self.env.step(a)[:4], {}
+
+    model = PPO("MlpPolicy", NoInfo(env), n_steps=rollout, batch_size=rollout // cfg.minibatches, n_epochs=cfg.update_epochs,
+                learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_coef,
+                ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, device="cpu", seed=0,
+                policy_kwargs=dict(net_arch=dict(pi=[cfg.hidden], vf=[cfg.hidden]), activation_fn=torch.nn.Tanh))
+    model.learn(rollout)  # fills the rollout buffer once
+    sb3 = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        model.train()
+        sb3.append(time.perf_counter() - t0)
+    figures = {"ppo_update_samples_per_s": ours(0), "sb3_update_samples_per_s": rollout / float(np.median(sb3)),
+               "ppo_sil_update_samples_per_s": ours(PPOConfig().sil_updates), "ppo_rollout": rollout}
+    figures["ppo_vs_sb3"] = figures["ppo_update_samples_per_s"] / figures["sb3_update_samples_per_s"]
+    return figures
+
+
+def seconds(t) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
 def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return seconds(msg.header.stamp)
 
 
 def graph_figures(steps: int) -> dict:
@@ -72,7 +140,7 @@ def graph_figures(steps: int) -> dict:
     from bci_learning.run_summary import read_topics
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, str(ROOT / "scripts" / "launch.py"), "--out", out, "--run-id", "bench", "--quiet",
-               "--eps-aq", "0", "--labels", "0", "--steps", str(steps)]
+               "--eps-aq", "0", "--labels", "0", "--steps", str(steps), "--rl-steps", "0"]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, timeout=600)
         topics = read_topics(pathlib.Path(out, "bench"))
     states = {(m.episode, m.step): stamp(m) for _, m in topics["state"]}
@@ -87,6 +155,74 @@ def graph_figures(steps: int) -> dict:
             "graph_step_latency_p99_ms": float(np.percentile(latency, 99) * 1e3)}
 
 
+def launch(out: str, *args) -> dict:
+    """Run scripts/launch.py to the end and read its MCAP back."""
+    from bci_learning.run_summary import read_topics
+    cmd = [sys.executable, str(ROOT / "scripts" / "launch.py"), "--out", out, "--run-id", "bench", "--quiet", *args]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, timeout=900)
+    return read_topics(pathlib.Path(out, "bench"))
+
+
+def graph_rl_figures(steps: int, actors: int) -> dict:
+    """RL steps per second through the graph: K actor+sim pairs sending rollouts to the PPO learner."""
+    with tempfile.TemporaryDirectory() as out:
+        topics = launch(out, "--no-hf", "--rl-steps", str(steps), "--actors", str(actors), "--eval-every-rl", "1000")
+    rollouts = topics["rollout"]
+    n = sum(len(m.actions) for _, m in rollouts[1:])  # steps collected after the first rollout arrived
+    return {f"graph_rl_steps_per_s_{actors}_actors": n / ((rollouts[-1][0] - rollouts[0][0]) * 1e-9)}
+
+
+def eeg_figures(stream_s: float, labels: int) -> dict:
+    """EEGNet training time on a full calibration set; decode latency in the graph; a long
+    64 x 2048 Hz stream through DDS, chunk by chunk."""
+    from bci_eeg.decoder import calibrate
+    from bci_eeg.recordings import simulate_session
+    from bci_eeg.simulated_eeg import SUBJECTS
+    figures = {}
+    raws = [simulate_session(SUBJECTS["S2"], s) for s in range(20)]
+    decoder = calibrate(raws, "eegnet", folds=0)
+    figures["eegnet_train_epochs"] = decoder.metrics["epochs"]
+    figures["eegnet_train_s"] = decoder.metrics["train_s"]
+    with tempfile.TemporaryDirectory() as out:
+        model = decoder.save(pathlib.Path(out, "S2.pt"))
+        topics = launch(out, "--feedback", "eeg", "--subject", "S2", "--eeg-model", str(model), "--labels", str(labels),
+                        "--no-aq", "--rl-steps", "0")
+    onsets = {m.query_id: seconds(m.onset) for _, m in topics["query"]}
+    latency = [t * 1e-9 - (onsets[m.query_id] + decoder.pre.epoch_s) for t, m in topics["feedback_raw"]]
+    figures["eeg_decode_latency_p50_ms"] = float(np.percentile(latency, 50) * 1e3)
+    figures["eeg_decode_latency_p99_ms"] = float(np.percentile(latency, 99) * 1e3)
+    figures["eeg_decoded"] = len(latency)
+    figures.update(eeg_stream(stream_s))
+    return figures
+
+
+def eeg_stream(seconds: float) -> dict:
+    """eeg_source alone streaming the simulated amplifier; a subscriber here counts every chunk."""
+    import rclpy
+    from ament_index_python.packages import get_package_prefix
+    from bci_msgs.msg import EegChunk
+    from bci_sim.node_utils import SENSOR_QOS
+    env = {**os.environ, "ROS_DOMAIN_ID": str(200 + os.getpid() % 30), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ.update(env)
+    exe = pathlib.Path(get_package_prefix("bci_eeg"), "lib", "bci_eeg", "eeg_source")
+    rclpy.init()
+    node = rclpy.create_node("bench_eeg", namespace="/bci")
+    starts = []
+    node.create_subscription(EegChunk, "eeg/raw", lambda m: starts.append(m.first_sample), SENSOR_QOS)
+    source = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/bci"], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while time.time() - t0 < seconds + 5:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    source.terminate()
+    source.wait()
+    node.destroy_node()
+    rclpy.shutdown()
+    expected = (starts[-1] - starts[0]) // 32 + 1 if starts else 0
+    return {"eeg_stream_s": seconds, "eeg_stream_chunks": len(starts), "eeg_stream_lost": expected - len(set(starts)),
+            "eeg_stream_out_of_order": int(np.sum(np.diff(starts) <= 0)) if starts else 0}
+
+
 def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
                platform.processor())
@@ -99,13 +235,21 @@ def main() -> int:
     p.add_argument("--env-steps", type=int, default=200_000)
     p.add_argument("--pybullet-steps", type=int, default=2_000)
     p.add_argument("--graph-steps", type=int, default=3_000)
+    p.add_argument("--rl-steps", type=int, default=20_000, help="graph RL steps per actor count")
+    p.add_argument("--eeg-labels", type=int, default=40, help="queries decoded for the latency figure")
+    p.add_argument("--stream-s", type=float, default=600.0, help="seconds of EEG streamed through DDS")
     args = p.parse_args()
     figures = {"env_table_steps_per_s": env_steps_per_s("table", args.env_steps),
                "env_pybullet_steps_per_s": env_steps_per_s("pybullet", args.pybullet_steps)}
     figures["env_table_speedup"] = figures["env_table_steps_per_s"] / figures["env_pybullet_steps_per_s"]
     figures.update(hf_timings())
     figures.update(graph_figures(args.graph_steps))
-    met = {k: (figures[k] <= v if k.endswith("_ms") else figures[k] >= v) for k, v in TARGETS.items()}
+    figures.update(ppo_throughput())
+    for actors in (1, 2):
+        figures.update(graph_rl_figures(args.rl_steps, actors))
+    figures.update(eeg_figures(args.stream_s, args.eeg_labels))
+    met = {k: (figures[k] <= v if k.endswith(("_ms", "_s")) else figures[k] >= v) for k, v in TARGETS.items()}
+    met["eeg_stream_lost"] = figures["eeg_stream_lost"] == 0 and figures["eeg_stream_out_of_order"] == 0
     if args.json:
         print(json.dumps({"machine": machine(), "figures": figures, "targets_met": met}, indent=2))
         return 0
@@ -123,6 +267,22 @@ def main() -> int:
         ("graph step latency p50", f"{figures['graph_step_latency_p50_ms']:.2f} ms", "<= 3 ms",
          met["graph_step_latency_p50_ms"]),
         ("graph step latency p99", f"{figures['graph_step_latency_p99_ms']:.2f} ms", "-", None),
+        (f"PPO learner update, rollout of {figures['ppo_rollout']}", f"{figures['ppo_update_samples_per_s']:,.0f} samples/s",
+         "-", None),
+        ("Stable-Baselines3 PPO train(), same settings", f"{figures['sb3_update_samples_per_s']:,.0f} samples/s", "-", None),
+        ("ours / SB3 (same run)", f"{figures['ppo_vs_sb3']:.2f} x", ">= 1.0", met["ppo_vs_sb3"]),
+        ("PPO + 4 self-imitation minibatches", f"{figures['ppo_sil_update_samples_per_s']:,.0f} samples/s", "-", None),
+        ("graph RL steps, 1 actor", f"{figures['graph_rl_steps_per_s_1_actors']:,.0f} steps/s", "-", None),
+        ("graph RL steps, 2 actors", f"{figures['graph_rl_steps_per_s_2_actors']:,.0f} steps/s", "-", None),
+        (f"EEGNet offline training, {figures['eegnet_train_epochs']} epochs", f"{figures['eegnet_train_s']:.1f} s",
+         "<= 60 s", met["eegnet_train_s"]),
+        (f"EEG decode latency p50 ({figures['eeg_decoded']} queries)", f"{figures['eeg_decode_latency_p50_ms']:.1f} ms",
+         "-", None),
+        ("EEG decode latency p99", f"{figures['eeg_decode_latency_p99_ms']:.1f} ms", "<= 50 ms",
+         met["eeg_decode_latency_p99_ms"]),
+        (f"64 x 2048 Hz through DDS for {figures['eeg_stream_s']:.0f} s",
+         f"{figures['eeg_stream_chunks']:,} chunks, {figures['eeg_stream_lost']} lost, "
+         f"{figures['eeg_stream_out_of_order']} out of order", "0 lost", met["eeg_stream_lost"]),
     ]
     table = "\n".join(f"| {name} | {value} | {target} | {'' if ok is None else ('yes' if ok else 'NO')} |"
                       for name, value, target, ok in rows)
@@ -147,6 +307,17 @@ Machine: {machine()}.
   processes over Fast DDS, localhost; eps_AQ = 0 so no step is a query) and are
   read back from its MCAP: throughput from the arbiter's action stamps, latency from the
   sim publishing s_t to it publishing s_t+1 (sim -> actor -> arbiter -> sim).
+- PPO throughput: rollout samples per second of one learner update (GAE, 4 epochs of 4
+  minibatches; 32 tanh units, separate pi and V), ours (`PPOLearner.add`, which also
+  computes the values and GAE) and SB3's `PPO.train()` on the same rollout length, epochs,
+  minibatch size and network, one thread each, median of 5, in the same process.
+- Graph RL steps: `launch.py --no-hf --rl-steps N --actors K`, steps of the rollouts
+  the learner received over the time between the first and the last one (MCAP log times).
+- EEG: EEGNet trained on 20 simulated one-minute sessions of subject S2 (early stopping,
+  one process, 2 threads); decode latency from the end of each epoch window (query onset
+  + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
+  the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
+  subscriber in the bench process.
 """
     path = ROOT / "docs" / "BENCHMARKS.md"
     path.parent.mkdir(exist_ok=True)

@@ -126,6 +126,10 @@ def imitation_critic_loss(returns, values) -> torch.Tensor:
     return 0.5 * (gap ** 2 * (gap.detach() > 0)).mean()
 
 
+def action_log_prob(log_probs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    return log_probs.gather(-1, actions[:, None]).squeeze(-1)
+
+
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
     """R_t = sum_k gamma^(k-t) r_k over the rest of the episode (Algorithm 1)."""
     out = np.zeros(len(rewards), np.float32)
@@ -217,7 +221,7 @@ class PPOLearner:
         config.validate()
         self.config = config
         self.net = make_actor_critic(obs_low, obs_high, n_actions, config.hidden, seed)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate, eps=1e-5, fused=True)
         self.obs_dim, self.n_actions = len(obs_low), n_actions
         self.rng = np.random.default_rng(seed)
         self.sil = SelfImitationBuffer(self.obs_dim, config.sil_capacity, config.gamma)
@@ -263,7 +267,7 @@ class PPOLearner:
         stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes}
         if len(actions) >= cfg.minibatches:
             stats.update(self._ppo_epochs(obs, actions.long(), old_logp, advantages, returns))
-        if len(self.sil):
+        if len(self.sil) and cfg.sil_updates:
             stats.update(self._imitation_steps())
         self.version += 1
         self.stats = stats
@@ -272,7 +276,7 @@ class PPOLearner:
     def _step(self, loss: torch.Tensor) -> None:
         self.optimizer.zero_grad()
         loss.backward()
-        nn.utils.clip_grad_norm_(self.net.parameters(), self.config.max_grad_norm)
+        nn.utils.clip_grad_norm_(self.net.parameters(), self.config.max_grad_norm, foreach=True)
         self.optimizer.step()
 
     def _ppo_epochs(self, obs, actions, old_logp, advantages, returns) -> dict:
@@ -283,12 +287,12 @@ class PPOLearner:
             for start in range(0, size * cfg.minibatches, size):
                 mb = order[start:start + size]
                 logits, values = self.net(obs[mb])
-                dist = torch.distributions.Categorical(logits=logits)
+                logp = torch.log_softmax(logits, -1)
                 adv = advantages[mb]
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8) if len(mb) > 1 else adv
-                pg = clipped_surrogate_loss(dist.log_prob(actions[mb]), old_logp[mb], adv, cfg.clip_coef)
+                pg = clipped_surrogate_loss(action_log_prob(logp, actions[mb]), old_logp[mb], adv, cfg.clip_coef)
                 vf = value_loss(values, returns[mb])
-                entropy = dist.entropy().mean()
+                entropy = -(logp.exp() * logp).sum(-1).mean()
                 self._step(pg + cfg.vf_coef * vf - cfg.ent_coef * entropy)
         return {"policy_loss": pg.item(), "value_loss": vf.item(), "entropy": entropy.item()}
 
@@ -297,7 +301,7 @@ class PPOLearner:
         for _ in range(cfg.sil_updates):
             obs, actions, returns = (torch.as_tensor(x) for x in self.sil.sample(self.rng, cfg.sil_batch))
             logits, values = self.net(obs)
-            logp = torch.distributions.Categorical(logits=logits).log_prob(actions)
+            logp = action_log_prob(torch.log_softmax(logits, -1), actions)
             actor = imitation_actor_loss(logp, returns, values)
             critic = imitation_critic_loss(returns, values)
             self._step(cfg.sil_coef * (actor + critic))
