@@ -8,8 +8,12 @@
     python scripts/experiment.py hf --json     # print the table's figures as JSON
     python scripts/experiment.py coverage --accuracy 0.85 --labels 700 --variant no_aq
                                                # where greedy pi_HF is right: labelled states vs the rest
+    python scripts/experiment.py capacity      # F-hat fitted to the ground truth of every state:
+                                               # can the network represent pi_HF at all?
     python scripts/experiment.py paper         # the reaching figures: Active HF+RL, no AQ, no PB,
                                                # RL sparse, RL rich; SPL vs RL steps, 10 seeds
+    python scripts/experiment.py subjects      # the EEG path per simulated subject S1..S6:
+                                               # calibration, decoded feedback, pi_HF, pi_RL
 
 CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here.
 """
@@ -76,6 +80,56 @@ def paper_run(job: dict) -> dict:
             "curve": [(n, s) for n, s, _ in rl.curve]}
 
 
+def subject_run(job: dict) -> dict:
+    """One simulated subject through all of Algorithm 1: 20 calibration sessions, the decoder
+    (the better of EEGNet and xDAWN by cross-validation), K labels decoded from its EEG
+    (online path), pi_HF, then PPO + SIL guided by it."""
+    import torch
+    from bci_eeg.decoder import calibrate, cross_validate, epochs_from_recordings
+    from bci_eeg.online import SimulatedEegJudge
+    from bci_eeg.recordings import simulate_session
+    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_learning.driver import RLRunConfig, run_hf, run_rl
+    from bci_learning.ppo import PPOConfig
+    from bci_sim.tasks import make_env
+    torch.set_num_threads(1)
+    t0 = time.time()
+    subject = SUBJECTS[job["subject"]]
+    raws = [simulate_session(subject, s) for s in range(job["sessions"])]
+    X, y, _, _ = epochs_from_recordings(raws)
+    cv = cross_validate(X, y, folds=job["folds"], seed=job["seed"])
+    kind = "eegnet" if cv["eegnet"]["balanced_accuracy"] >= cv["xdawn_ts_lr"]["balanced_accuracy"] else "xdawn"
+    decoder = calibrate(raws, kind, folds=0, seed=job["seed"])
+    truth = make_env("reaching").table.optimal
+    judge = SimulatedEegJudge(truth, subject, decoder)
+    hf = run_hf(configs(0.0, job["labels"], "full", job["seed"], job["eps_aq"], job["eps_pb"], 1.0), judge)
+    labelled = hf.learner.buffer
+    online_accuracy = float(np.mean(labelled.labels == truth[labelled.state_ids, labelled.actions]))
+    rl = run_rl(RLRunConfig(seed=job["seed"], ppo=PPOConfig(total_steps=job["rl_steps"]),
+                            eval_every=max(job["rl_steps"] // 10, 512)), hf.policy)
+    return {**job, "errp_uv": subject.errp_uv, "epochs": len(y), "decoder": kind,
+            **{f"{m}_{k}": v for m, scores in cv.items() for k, v in scores.items() if k != "train_s_per_fold"},
+            "online_label_accuracy": online_accuracy, "hf_spl": hf.spl, "purified_accuracy": hf.purified_accuracy,
+            "rl_spl": rl.spl, "guided_goals": rl.guided_goals, "wall_s": time.time() - t0}
+
+
+def subjects_markdown(rows, command, machine_s) -> str:
+    header = ["subject", "ErrP (uV)", "epochs", "EEGNet CV acc / bal. acc / AUC", "xDAWN CV acc / bal. acc / AUC",
+              "decoder", "decoded label accuracy (online)", "pi_HF SPL", "B_PB accuracy", "pi_RL SPL"]
+    cv = lambda r, m: f"{r[m + '_accuracy']:.2f} / {r[m + '_balanced_accuracy']:.2f} / {r[m + '_roc_auc']:.2f}"
+    body = [[r["subject"], f"{r['errp_uv']:g}", r["epochs"], cv(r, "eegnet"), cv(r, "xdawn_ts_lr"), r["decoder"],
+             f"{r['online_label_accuracy']:.2f}", f"{r['hf_spl']:.3f}", f"{r['purified_accuracy']:.2f}",
+             f"{r['rl_spl']:.3f}"] for r in rows]
+    return md_report(command, machine_s, header, body)
+
+
+def md_report(command: str, machine_s: float, header: list, body: list) -> str:
+    """The command line and wall time, then a markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in body]
+    return f"Command: `{command}`; {machine_s:.0f} s of wall time.\n\n" + "\n".join(lines) + "\n"
+
+
 def paper_plot(rows, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -119,15 +173,28 @@ def paper_table(rows) -> list:
 
 
 def paper_markdown(summary, command, machine_s) -> str:
-    lines = ["| method | C | K | seeds | final pi_RL SPL | seeds with SPL >= 0.9 | pi_HF SPL | goals while pi_HF acted |"
-             " RL steps | compute (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    header = ["method", "C", "K", "seeds", "final pi_RL SPL", "seeds with SPL >= 0.9", "pi_HF SPL",
+              "goals while pi_HF acted", "RL steps", "compute (s)"]
+    body = []
     for e in summary:
-        rl_only = e["method"].startswith("rl_")
-        lines.append(f"| {e['method'].replace('_', ' ')} | {'-' if rl_only else e['accuracy']} | "
-                     f"{'-' if rl_only else e['labels']} | {e['seeds']} | {e['rl_spl']:.3f} ± {e['rl_spl_std']:.3f} | "
-                     f"{e['seeds_spl_0.9']} | {'-' if rl_only else format(e['hf_spl'], '.3f')} | "
-                     f"{'-' if rl_only else format(e['guided_goals'], '.1f')} | {e['rl_steps']} | {e['wall_s']:.0f} |")
-    return f"Command: `{command}`; {machine_s:.0f} s of wall time.\n\n" + "\n".join(lines) + "\n"
+        hf = not e["method"].startswith("rl_")
+        body.append([e["method"].replace("_", " "), e["accuracy"] if hf else "-", e["labels"] if hf else "-", e["seeds"],
+                     f"{e['rl_spl']:.3f} ± {e['rl_spl_std']:.3f}", e["seeds_spl_0.9"],
+                     f"{e['hf_spl']:.3f}" if hf else "-", f"{e['guided_goals']:.1f}" if hf else "-", e["rl_steps"],
+                     f"{e['wall_s']:.0f}"])
+    return md_report(command, machine_s, header, body)
+
+
+def publish(out: pathlib.Path, name: str, quick: bool, rows, text: str, as_json, section=None, plot=None) -> None:
+    """CSV (and plot) of one experiment under results/, its table (or JSON) printed; a full
+    run also replaces its section of RESULTS.md (section: text -> markdown)."""
+    name = f"{name}_quick" if quick else name
+    write_csv(rows, out / "results" / f"{name}.csv")
+    if plot:
+        plot(rows, out / "results" / f"{name}.png")
+    print(json.dumps(as_json, indent=2) if as_json is not None else text)
+    if section and not quick:
+        write_section(out / "RESULTS.md", name, section(text))
 
 
 def write_section(path: pathlib.Path, name: str, text: str) -> None:
@@ -157,6 +224,37 @@ def coverage(config) -> dict:
             "free_states": len(free), "labelled_states": int(labelled.sum()),
             "greedy_right_labelled": float(right[labelled].mean()),
             "greedy_right_elsewhere": float(right[~labelled].mean())}
+
+
+def capacity(seed: int = 0, updates: int = 4000, batch: int = 256) -> dict:
+    """F-hat (same net, same loss eq. 4 at lambda = 1) trained on the oracle's ground truth for
+    every action of every free state: if greedy pi_HF then solves the task, the network can
+    represent it and what limits pi_HF is the feedback (how much, where, how noisy)."""
+    import torch
+    from bci_learning import edl
+    from bci_learning.hf_learning import HFConfig, make_net
+    from bci_learning.policies import HFPolicy
+    from bci_learning.weights import numpy_params
+    from bci_sim.tasks import make_env
+    env = make_env("reaching")
+    t = env.table
+    free = np.flatnonzero(t.reachable & ~t.collision & (t.dist < np.iinfo(np.int32).max))
+    states, actions = (a.ravel() for a in np.meshgrid(free, np.arange(6), indexing="ij"))
+    net = make_net(*env.observation_bounds(), 6, HFConfig().hidden, seed)
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
+    rng = np.random.default_rng(seed)
+    obs, good = torch.as_tensor(t.observation), torch.as_tensor(t.optimal).long()
+    for _ in range(updates):
+        i = rng.integers(len(states), size=batch)
+        loss = edl.edl_loss(net(obs[states[i]]), torch.as_tensor(actions[i]), good[states[i], actions[i]], 1.0)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    policy = HFPolicy(*env.observation_bounds(), 6)
+    policy.params = numpy_params(net)
+    greedy = policy.greedy(t.observation[free])
+    return {"free_states": len(free), "updates": updates, "greedy_optimal": float(t.optimal[free, greedy].mean()),
+            "spl": env.evaluate(policy.greedy)["spl"]}
 
 
 def run_all(jobs, workers, fn=one_run):
@@ -218,20 +316,19 @@ def write_csv(rows, path):
 
 
 def markdown(summary, command, machine_s) -> str:
-    lines = ["| C | K | variant | seeds | pi_HF SPL | seeds with SPL > 0 | B_PB accuracy | queries | steps |"
-             " queries/step | human time (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for e in summary:
-        lines.append(f"| {e['accuracy']} | {e['labels']} | {e['variant'].replace('_', ' ')} | {e['seeds']} | "
-                     f"{e['spl']:.3f} ± {e['spl_std']:.3f} | {e['success_seeds']} | "
-                     f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f} | {e['queries']:.0f} | "
-                     f"{e['steps']:.0f} | {e['queries_per_step']:.3f} | {e['human_time_s']:.0f} |")
-    return (f"Command: `{command}`; {machine_s:.0f} s of compute in all.\n\n" + "\n".join(lines) + "\n")
+    header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "B_PB accuracy", "queries", "steps",
+              "queries/step", "human time (s)"]
+    body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
+             e["success_seeds"], f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
+             f"{e['queries']:.0f}", f"{e['steps']:.0f}", f"{e['queries_per_step']:.3f}", f"{e['human_time_s']:.0f}"]
+            for e in summary]
+    return md_report(command, machine_s, header, body)
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "grid", "coverage", "paper"])
+    p.add_argument("what", choices=["hf", "grid", "coverage", "capacity", "paper", "subjects"])
+    p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
     p.add_argument("--rl-steps", type=int, default=100_000, help="paper: t_RL of every run")
     p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
     p.add_argument("--labels", type=int, default=300, help="coverage: label budget")
@@ -255,6 +352,9 @@ def main() -> int:
     (out / "results").mkdir(parents=True, exist_ok=True)
     command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
     t0 = time.time()
+    if args.what == "capacity":
+        print(json.dumps(capacity(), indent=2))
+        return 0
     if args.what == "coverage":
         print(json.dumps(coverage(configs(args.accuracy, args.labels, args.variant, 0, eps_aq, eps_pb,
                                           args.human_pace)), indent=2))
@@ -264,22 +364,30 @@ def main() -> int:
                      human_pace_s=args.human_pace) for acc, k in settings.items() for v in VARIANTS for s in seeds]
         rows = run_all(jobs, args.workers)
         summary = table(rows)
-        name = "hf_quick" if args.quick else "hf"
-        write_csv(rows, out / "results" / f"{name}.csv")
-        plot(rows, out / "results" / f"{name}.png")
-        text = markdown(summary, command, time.time() - t0)
-        if args.json:
-            print(json.dumps(summary, indent=2))
-        else:
-            print(text)
-        if not args.quick:
-            section = (f"## pi_HF: active query and purified buffer (stage 2)\n\n![SPL vs labels](results/hf.png)\n\n"
-                       f"{text}\nSPL of greedy pi_HF over all 81 start cells after the last label (mean ± std over "
-                       f"seeds); B_PB accuracy against the oracle's ground truth; human time = queries x "
-                       f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
-                       f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
-                       f"its queries are below K. Per-run figures: [results/hf.csv](results/hf.csv).\n")
-            write_section(out / "RESULTS.md", "hf", section)
+        publish(out, "hf", args.quick, rows, markdown(summary, command, time.time() - t0),
+                summary if args.json else None, lambda text: (
+                    f"## pi_HF: active query and purified buffer (stage 2)\n\n![SPL vs labels](results/hf.png)\n\n"
+                    f"{text}\nSPL of greedy pi_HF over all 81 start cells after the last label (mean ± std over "
+                    f"seeds); B_PB accuracy against the oracle's ground truth; human time = queries x "
+                    f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
+                    f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
+                    f"its queries are below K. Per-run figures: [results/hf.csv](results/hf.csv).\n"), plot)
+        return 0
+    if args.what == "subjects":
+        from bci_eeg.simulated_eeg import SUBJECTS
+        quick = dict(sessions=3, labels=10, rl_steps=1024, folds=2) if args.quick else \
+            dict(sessions=20, labels=300, rl_steps=args.rl_steps, folds=args.folds)
+        names = ["S1", "S6"] if args.quick else sorted(SUBJECTS)
+        jobs = [dict(subject=n, seed=0, eps_aq=eps_aq, eps_pb=eps_pb, **quick) for n in names]
+        rows = run_all(jobs, args.workers, subject_run)
+        publish(out, "subjects", args.quick, rows, subjects_markdown(rows, command, time.time() - t0),
+                rows if args.json else None, lambda text: (
+                    f"## The EEG path per simulated subject (stage 1 -> 3)\n\n{text}\nEach subject: "
+                    f"{quick['sessions']} one-minute calibration sessions watching a random policy (about 30 actions "
+                    f"each), {quick['folds']}-fold cross-validation of both decoders on the same splits, the better "
+                    f"one trained on all epochs; then {quick['labels']} labels decoded online from the subject's "
+                    f"simulated EEG (the eeg_decoder's code, in one process) for pi_HF, and {quick['rl_steps']} RL "
+                    f"steps guided by it. The paper's six real subjects decoded at 0.51-0.73; 4 of 6 succeeded.\n"))
         return 0
     if args.what == "paper":
         rl_steps = 2048 if args.quick else args.rl_steps
@@ -289,18 +397,13 @@ def main() -> int:
         jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common) for m in RL_METHODS[3:] for s in seeds]
         rows = run_all(jobs, args.workers, paper_run)
         summary = paper_table(rows)
-        name = "paper_quick" if args.quick else "paper"
-        write_csv(rows, out / "results" / f"{name}.csv")
-        paper_plot(rows, out / "results" / f"{name}.png")
-        text = paper_markdown(summary, command, time.time() - t0)
-        print(json.dumps(summary, indent=2) if args.json else text)
-        if not args.quick:
-            write_section(out / "RESULTS.md", "paper", (
-                f"## Reaching: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps](results/paper.png)\n\n"
-                f"{text}\nSPL of greedy pi_RL over all 81 start cells after t_RL steps (mean ± std over seeds; "
-                f"the plot shows mean ± std/3 and pi_HF's mean SPL as dashed lines). pi_HF acts for the first 20% of "
-                f"t_RL; RL sparse and RL rich keep the self-imitation buffer too (paper). Per-run figures: "
-                f"[results/paper.csv](results/paper.csv).\n"))
+        publish(out, "paper", args.quick, rows, paper_markdown(summary, command, time.time() - t0),
+                summary if args.json else None, lambda text: (
+                    f"## Reaching: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps]"
+                    f"(results/paper.png)\n\n{text}\nSPL of greedy pi_RL over all 81 start cells after t_RL steps "
+                    f"(mean ± std over seeds; the plot shows mean ± std/3 and pi_HF's mean SPL as dashed lines). "
+                    f"pi_HF acts for the first 20% of t_RL; RL sparse and RL rich keep the self-imitation buffer too "
+                    f"(paper). Per-run figures: [results/paper.csv](results/paper.csv).\n"), paper_plot)
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each
     grid = [(a, b) for a in (0.3, 0.4, 0.5, 0.6, 0.7) for b in (0.4, 0.5, 0.6)]

@@ -31,3 +31,25 @@ def test_quick_paper_experiment_writes_its_artefacts(tmp_path):
     assert len(rows) == 16 and all(int(r["rl_steps_used"]) >= 2048 for r in rows)
     assert (tmp_path / "results" / "paper_quick.png").stat().st_size > 10_000
     assert not (tmp_path / "RESULTS.md").exists()  # a quick run never overwrites the reported figures
+
+
+def test_quick_subjects_experiment_runs_the_eeg_path_end_to_end(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "subjects", "--quick", "--json",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    rows = json.loads(p.stdout[p.stdout.index("["):])
+    assert [r["subject"] for r in rows] == ["S1", "S6"]
+    for r in rows:
+        assert r["decoder"] in ("eegnet", "xdawn") and 0 <= r["online_label_accuracy"] <= 1
+    # the easy subject's decoded labels beat the hopeless one's
+    assert rows[0]["xdawn_ts_lr_roc_auc"] > rows[1]["xdawn_ts_lr_roc_auc"]
+
+
+def test_f_hat_can_represent_the_reaching_policy():
+    """Trained on the ground truth of every state, F-hat's greedy policy solves the task: what
+    limits pi_HF is the feedback, not the network (experiment.py capacity)."""
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "capacity"], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    result = json.loads(p.stdout[p.stdout.index("{"):])
+    assert result["greedy_optimal"] > 0.99 and result["spl"] > 0.9

@@ -111,3 +111,36 @@ class OnlineDecoder:
             return Rejected("rejected_epoch", f"query {query_id}: flat or saturated channels {bad[:8]}", query_id)
         epoch = epoch_from_window(window, self.sfreq, self.decoder.pre)
         return Decoded(query_id, float(self.decoder.p_error(epoch[None])[0]))
+
+
+class SimulatedEegJudge:
+    """The whole EEG path in one process, for sweeps: a simulated subject watches each queried
+    action (one every period_s of stream time), its EEG goes through OnlineDecoder exactly as
+    in eeg_decoder, and the decoded label answers the query. Same judge() as NoisyOracle."""
+
+    def __init__(self, good_actions: np.ndarray, subject, decoder: ErrPDecoder, period_s: float = 2.0,
+                 chunk: int = 256):
+        from .oracle import Judgement
+        from .simulated_eeg import SimulatedAmplifier
+        self.Judgement = Judgement
+        self.good = np.asarray(good_actions, bool)
+        self.amp = SimulatedAmplifier(subject, decoder.sfreq)
+        decoder.check_stream(self.amp.ch_names, self.amp.sfreq)
+        self.online = OnlineDecoder(decoder)
+        self.period, self.chunk = int(period_s * decoder.sfreq), chunk
+        self.next_onset = int(2 * SETTLE_S * decoder.sfreq)  # the first action after the filter settled
+        self.sent = 0
+
+    def judge(self, query_id: int, state_id: int, action: int):
+        truth = int(self.good[state_id, action])
+        onset, self.next_onset = self.next_onset, self.next_onset + self.period
+        self.amp.mark(onset, not truth)
+        results = self.online.on_query(query_id, onset)
+        while not any(r.query_id == query_id for r in results):
+            results += self.online.on_chunk(self.sent, self.amp.read(self.chunk))
+            self.sent += self.chunk
+        result = next(r for r in results if r.query_id == query_id)
+        if not isinstance(result, Decoded):
+            raise RuntimeError(f"query {query_id}: {result.why}")
+        label = int(result.p_error < 0.5)
+        return self.Judgement(label, 1.0 - result.p_error, truth)

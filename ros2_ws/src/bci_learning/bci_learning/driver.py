@@ -42,13 +42,15 @@ class HFRunResult:
     policy: HFPolicy                # pi_HF with the last weights, as the actor holds it
 
 
-def run_hf(config: HFRunConfig) -> HFRunResult:
+def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
+    """Stage 2 of Algorithm 1. judge: what answers the queries (default the noisy oracle at
+    config.accuracy; bci_eeg.online.SimulatedEegJudge for the EEG path)."""
     env = make_env(config.task, seed=config.seed)
     low, high = env.observation_bounds()
     n_actions = env.action_space.n
     learner = HFLearner(config.hf, low, high, n_actions, config.seed, truth=env.table.optimal)
     policy = HFPolicy(low, high, n_actions, config.hf.hidden, config.hf.temperature, config.seed)
-    oracle = NoisyOracle(env.table.optimal, config.accuracy, config.seed)
+    oracle = judge or NoisyOracle(env.table.optimal, config.accuracy, config.seed)
     gate = gating.Arbiter(replace(config.gate, wait_for_learner=True, n_actions=n_actions))
     curve = [(0, *_evaluate(env, policy))]
     now = 0.0
@@ -72,7 +74,8 @@ def run_hf(config: HFRunConfig) -> HFRunResult:
             effects += gate.on_proposal(propose(obs, info), now)
         elif isinstance(effect, gating.Ask):
             judgement = oracle.judge(effect.query_id, effect.state_id, effect.action)
-            effects += gate.on_feedback(effect.query_id, judgement.label, judgement.probability, "oracle", now)
+            effects += gate.on_feedback(effect.query_id, judgement.label, judgement.probability,
+                                        "oracle" if judge is None else "eeg", now)
         elif isinstance(effect, gating.Label) and effect.label != gating.LABEL_NONE:
             learner.add_label(effect.ask.observation, effect.ask.action, effect.label, effect.ask.state_id)
             policy.load(learner.version, *_as_message(learner.weights()))
