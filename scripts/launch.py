@@ -48,6 +48,8 @@ def node_specs(config: dict) -> list:
     if config["run"]["hf_phase"]:
         nodes = HF_NODES + FEEDBACK_NODES[config["run"]["feedback"]]
         specs += [(name, NAMESPACE, name, pkg, exe) for name, pkg, exe in nodes]
+    elif config["run"].get("serve_hf"):  # resumed: F-hat's weights for the guided steps that are left
+        specs.append(("hf_learner", NAMESPACE, "hf_learner", "bci_learning", "hf_learner"))
     specs.append(("evaluator", NAMESPACE, "evaluator", "bci_learning", "evaluator"))
     if config["run"]["rl_steps"]:
         specs.append(("ppo_learner", NAMESPACE, "ppo_learner", "bci_learning", "ppo_learner"))
@@ -97,6 +99,9 @@ def parse_args(argv):
     p.add_argument("--foxglove", type=int, default=0, metavar="PORT",
                    help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="continue that run's RL phase from its checkpoints, with its configuration, in a new run")
+    p.add_argument("--rl-checkpoint-every", type=int, default=20, help="PPO updates between RL checkpoints")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p.parse_args(argv)
 
@@ -178,11 +183,38 @@ def resolve_config(args) -> dict:
                        **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
         "evaluator": {"task": args.task, "eval_every": args.eval_every, "eval_every_rl": args.eval_every_rl,
                       "hidden": hf.hidden},
-        "ppo_learner": {**common, "run_dir": run_dir, **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
+        "ppo_learner": {**common, "run_dir": run_dir, "checkpoint_every": args.rl_checkpoint_every,
+                        **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
         **actors,
         "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove,
                      "foxglove_host": "0.0.0.0" if args.network else "127.0.0.1"},
     }
+
+
+def resumed_config(args) -> dict:
+    """The configuration of the run in --resume, moved to a new run directory that starts in
+    the RL phase from its checkpoints (F-hat's for the guided steps that are left)."""
+    import torch
+    old = pathlib.Path(args.resume).resolve()
+    if not (old / "config.yaml").is_file():
+        raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
+    config = yaml.safe_load((old / "config.yaml").read_text())
+    if not config["run"]["rl_steps"]:
+        raise ConfigError(f"--resume {args.resume}: that run had no RL phase")
+    hf, rl = old / "hf_checkpoint.pt", old / "rl_checkpoint.pt"
+    if config["run"]["hf_phase"] and not hf.is_file():
+        raise ConfigError(f"--resume {args.resume}: no hf_checkpoint.pt, its HF phase never ended; start it again")
+    start = int(torch.load(rl, weights_only=True)["steps"]) if rl.is_file() else 0
+    run_id = args.run_id or f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}"
+    run_dir = str(pathlib.Path(args.out, run_id).resolve())
+    config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old), hf_phase=False, serve_hf=hf.is_file())
+    config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
+    config["ppo_learner"].update(run_dir=run_dir, resume=str(rl) if rl.is_file() else "")
+    config["recorder"]["run_dir"] = run_dir
+    for key, params in config.items():
+        if key.endswith("/actor"):
+            params["start_steps"] = start
+    return config
 
 
 def params_yaml(config: dict) -> dict:
@@ -331,7 +363,7 @@ class Monitor:
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
-        config = resolve_config(args)
+        config = resumed_config(args) if args.resume else resolve_config(args)
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2

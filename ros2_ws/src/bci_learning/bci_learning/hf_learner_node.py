@@ -34,6 +34,7 @@ class HFLearnerNode(BciNode):
         self.declare_parameter("run_dir", "")
         self.declare_parameter("checkpoint_every", 50)
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows; 0: the run ends with the HF phase
+        self.declare_parameter("resume", "")   # an hf_checkpoint.pt to continue from
         defaults = HFConfig()
         for name in defaults.__dataclass_fields__:
             self.declare_parameter(name, getattr(defaults, name))
@@ -46,6 +47,9 @@ class HFLearnerNode(BciNode):
         self.run_dir = self.get_parameter("run_dir").value
         self.checkpoint_every = self.get_parameter("checkpoint_every").value
         self.seen_queries, self.timeouts, self.done = set(), 0, False
+        if self.get_parameter("resume").value:
+            self.learner.restore(torch.load(self.get_parameter("resume").value, weights_only=True))
+            self.done = True  # its phase is over: it only serves pi_HF's weights to the RL actors
         self.weights_pub = self.create_publisher(Weights, "hf/weights", LATCHED_QOS)
         self.stats_pub = self.create_publisher(LearnerStats, "hf/stats", LATCHED_QOS)
         self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)

@@ -138,3 +138,14 @@ class HFLearner:
                 "buffer_obs": torch.from_numpy(b.obs.copy()), "buffer_actions": torch.from_numpy(b.actions.copy()),
                 "buffer_labels": torch.from_numpy(b.labels.copy()), "buffer_state_ids": torch.from_numpy(b.state_ids.copy()),
                 "purified": torch.from_numpy(self.purified)}
+
+    def restore(self, checkpoint: dict) -> None:
+        """Continue from checkpoint() (loaded with torch.load(weights_only=True))."""
+        self.net.load_state_dict(checkpoint["net"])
+        self.optimizer.load_state_dict(checkpoint["optimizer"])
+        self.version = int(checkpoint["version"])
+        for obs, action, label, state_id in zip(checkpoint["buffer_obs"].numpy(), checkpoint["buffer_actions"].tolist(),
+                                                checkpoint["buffer_labels"].tolist(),
+                                                checkpoint["buffer_state_ids"].tolist()):
+            self.buffer.add(obs, action, label, state_id)
+        self.purified = checkpoint["purified"].numpy()

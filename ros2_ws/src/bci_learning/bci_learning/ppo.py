@@ -312,5 +312,22 @@ class PPOLearner:
         return flatten(self.net)
 
     def checkpoint(self) -> dict:
+        """Tensors and plain values only (torch.load(weights_only=True)); B_RL included, so a
+        resumed learner still imitates the episodes it had (the open ones are lost)."""
+        sil = self.sil
         return {"config": asdict(self.config), "version": self.version, "steps": self.steps,
-                "net": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
+                "net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "sil_obs": torch.from_numpy(sil.obs[:sil.size].copy()),
+                "sil_actions": torch.from_numpy(sil.actions[:sil.size].copy()),
+                "sil_returns": torch.from_numpy(sil.returns[:sil.size].copy()),
+                "sil_cursor": sil.cursor, "sil_episodes": sil.episodes}
+
+    def restore(self, checkpoint: dict) -> None:
+        self.net.load_state_dict(checkpoint["net"])
+        self.optimizer.load_state_dict(checkpoint["optimizer"])
+        self.version, self.steps = int(checkpoint["version"]), int(checkpoint["steps"])
+        n = len(checkpoint["sil_actions"])
+        self.sil.obs[:n] = checkpoint["sil_obs"].numpy()
+        self.sil.actions[:n] = checkpoint["sil_actions"].numpy()
+        self.sil.returns[:n] = checkpoint["sil_returns"].numpy()
+        self.sil.size, self.sil.cursor, self.sil.episodes = n, int(checkpoint["sil_cursor"]), int(checkpoint["sil_episodes"])

@@ -19,17 +19,20 @@ class RLActorNode(BciNode):
         for name, default in (("task", "reaching"), ("seed", 0), ("actor_index", 0), ("actors", 1), ("hidden", 32),
                               ("temperature", 0.1), ("guided", True), ("total_steps", PPOConfig.total_steps),
                               ("guided_fraction", PPOConfig.guided_fraction),
-                              ("rollout_steps", PPOConfig.rollout_steps)):
+                              ("rollout_steps", PPOConfig.rollout_steps), ("start_steps", 0)):
             self.declare_parameter(name, default)
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "actor_index", "actors", "hidden", "temperature",
-                                                       "guided", "total_steps", "guided_fraction", "rollout_steps")}
+                                                       "guided", "total_steps", "guided_fraction", "rollout_steps",
+                                                       "start_steps")}
         env = make_env(p["task"])
         low, high = env.observation_bounds()
         self.obs_dim = len(low)
         hf = HFPolicy(low, high, env.action_space.n, p["hidden"], p["temperature"], p["seed"]) if p["guided"] \
             else UniformPolicy(low, high, env.action_space.n)
         rl = RLPolicy(low, high, env.action_space.n, p["hidden"], p["seed"])
-        guided_steps = int(p["guided_fraction"] * p["total_steps"]) // p["actors"] if p["guided"] else 0
+        # this actor's share of the guided steps that are left (all of them, unless resumed)
+        guided_steps = max(0, int(p["guided_fraction"] * p["total_steps"]) - p["start_steps"]) // p["actors"] \
+            if p["guided"] else 0
         self.core = GuidedActor(p["actor_index"], p["seed"], hf, rl, guided_steps,
                                 max(1, p["rollout_steps"] // p["actors"]))
         self.actor_id = str(p["actor_index"])
