@@ -248,7 +248,8 @@ def main() -> int:
     for actors in (1, 2):
         figures.update(graph_rl_figures(args.rl_steps, actors))
     figures.update(eeg_figures(args.stream_s, args.eeg_labels))
-    met = {k: (figures[k] <= v if k.endswith(("_ms", "_s")) else figures[k] >= v) for k, v in TARGETS.items()}
+    lower_is_better = {"graph_step_latency_p50_ms", "eeg_decode_latency_p99_ms", "eegnet_train_s"}
+    met = {k: (figures[k] <= v if k in lower_is_better else figures[k] >= v) for k, v in TARGETS.items()}
     met["eeg_stream_lost"] = figures["eeg_stream_lost"] == 0 and figures["eeg_stream_out_of_order"] == 0
     if args.json:
         print(json.dumps({"machine": machine(), "figures": figures, "targets_met": met}, indent=2))

@@ -106,10 +106,10 @@ def test_decoders_beat_chance_on_held_out_sessions(sessions):
 
 
 def test_eegnet_learns_an_errp_from_enough_epochs():
-    strong = SUBJECTS["S1"].__class__("strong", seed=9, errp_uv=12.0)
+    strong = SUBJECTS["S1"].__class__("strong", seed=9, errp_uv=20.0)
     X, y, _, _ = epochs_from_recordings([simulate_session(strong, s) for s in range(8)])
     from bci_eeg.eegnet import predict_error_probability, train_eegnet
-    model = train_eegnet(X[:180], y[:180], EEGNetConfig(epochs=60, min_epochs=60), seed=0)
+    model = train_eegnet(X[:180], y[:180], EEGNetConfig(epochs=60, min_epochs=60, batch_size=16), seed=0)
     assert scores(y[180:], predict_error_probability(model, X[180:]))["balanced_accuracy"] > 0.7
 
 

@@ -39,14 +39,15 @@ class Subject:
                                     # cancels them all)
 
 
-# Presets whose EEGNet accuracy spans the paper's 0.51-0.73 (measured by scripts/train_eeg.py).
+# Presets from easy to hopeless; their decoders' accuracies are measured by `experiment.py subjects`
+# (docs/RESULTS.md) against the paper's 0.51-0.73.
 SUBJECTS = {s.name: s for s in (
-    Subject("S1", seed=101, errp_uv=7.0, jitter_ms=20.0),
-    Subject("S2", seed=102, errp_uv=6.0, jitter_ms=25.0),
-    Subject("S3", seed=103, errp_uv=5.0, jitter_ms=30.0, latency_ms=20.0),
-    Subject("S4", seed=104, errp_uv=4.0, jitter_ms=35.0),
-    Subject("S5", seed=105, errp_uv=2.5, jitter_ms=40.0),
-    Subject("S6", seed=106, errp_uv=1.5, jitter_ms=50.0, latency_ms=-20.0),
+    Subject("S1", seed=101, errp_uv=5.0, jitter_ms=20.0),
+    Subject("S2", seed=102, errp_uv=4.0, jitter_ms=25.0),
+    Subject("S3", seed=103, errp_uv=3.5, jitter_ms=30.0, latency_ms=20.0),
+    Subject("S4", seed=104, errp_uv=3.0, jitter_ms=35.0),
+    Subject("S5", seed=105, errp_uv=2.0, jitter_ms=40.0),
+    Subject("S6", seed=106, errp_uv=1.0, jitter_ms=50.0, latency_ms=-20.0),
 )}
 
 
