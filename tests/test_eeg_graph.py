@@ -63,3 +63,42 @@ def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
                "--eeg-model", path, "--labels", "5", "--rl-steps", "0", "--timeout", "60")
     assert p.returncode == 1
     assert "node 'eeg_decoder' exited" in p.stderr and "stream has 64 channels" in p.stderr and "32" in p.stderr
+
+
+def test_replay_streams_a_recording_and_its_annotations(tmp_path):
+    """eeg_source in replay mode at 4x real time: every sample of the file, in order, and
+    every annotation at its sample."""
+    import os
+    import time
+    import rclpy
+    from ament_index_python.packages import get_package_prefix
+    from bci_eeg.recordings import read_recording, simulate_session, write_bdf
+    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_msgs.msg import EegChunk, EegMarker
+    from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS
+    path = write_bdf(simulate_session(SUBJECTS["S2"], 0, duration_s=8), tmp_path / "rec.bdf")
+    recording = read_recording(path)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    rclpy.init()
+    node = rclpy.create_node("replay_check", namespace="/bci")
+    chunks, markers = [], []
+    node.create_subscription(EegChunk, "eeg/raw", chunks.append, SENSOR_QOS)
+    node.create_subscription(EegMarker, "eeg/markers", markers.append, STREAM_QOS)
+    exe = pathlib.Path(get_package_prefix("bci_eeg"), "lib", "bci_eeg", "eeg_source")
+    source = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/bci", "-p", "mode:=replay", "-p", f"file:={path}",
+                               "-p", "speed:=4.0"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 40
+        while sum(c.n_samples for c in chunks) < recording.n_times - 32 and time.time() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        source.terminate()
+        source.wait()
+        node.destroy_node()
+        rclpy.shutdown()
+    assert chunks and chunks[0].first_sample == 0  # nothing published before the subscriber matched is lost
+    data = np.concatenate([np.asarray(c.data, np.float32).reshape(64, c.n_samples) for c in chunks], axis=1)
+    np.testing.assert_allclose(data, recording.get_data()[:, :data.shape[1]], atol=1e-9)
+    assert [m.description for m in markers] == [a["description"] for a in recording.annotations]
+    assert [m.sample for m in markers] == [round(a["onset"] * 2048) for a in recording.annotations]

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Query.msg"
   "msg/Feedback.msg"
   "msg/EegChunk.msg"
+  "msg/EegMarker.msg"
   "msg/Weights.msg"
   "msg/Rollout.msg"
   "msg/EpisodeResult.msg"

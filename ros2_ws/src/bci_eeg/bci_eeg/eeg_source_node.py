@@ -1,9 +1,9 @@
 """eeg_source: streams EEG on `eeg/raw` in real time, in chunks stamped with the time of their
 first sample. mode "simulated": a simulated subject (simulated_eeg) who sees every queried
 action and produces an ErrP when the ground truth says it was bad; mode "replay": a
-recorded BDF/EDF/FIF file, at `speed` times real time."""
+recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`."""
 import numpy as np
-from bci_msgs.msg import EegChunk, Query
+from bci_msgs.msg import EegChunk, EegMarker, Query
 from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 from rclpy.time import Time
@@ -13,11 +13,14 @@ from .simulated_eeg import SUBJECTS, SimulatedAmplifier
 
 
 class RecordingStream:
-    """A recording read chunk by chunk, in volts (the same read() as SimulatedAmplifier)."""
+    """A recording read chunk by chunk, in volts (the same read() as SimulatedAmplifier), with
+    its annotations as (sample, description, duration) in time order."""
 
     def __init__(self, path):
         raw = read_recording(path)
         self.data, self.sfreq, self.ch_names = raw.get_data(picks="eeg"), raw.info["sfreq"], raw.ch_names
+        self.markers = sorted((int(round(a["onset"] * self.sfreq)), a["description"], float(a["duration"]))
+                              for a in raw.annotations)
         self.sample = 0
 
     def read(self, n: int) -> np.ndarray:
@@ -44,8 +47,11 @@ class EegSourceNode(BciNode):
         else:
             raise ValueError(f"mode {p['mode']!r}: 'simulated' or 'replay'")
         self.chunk, self.speed = int(p["chunk"]), float(p["speed"])
+        self.replay = p["mode"] == "replay"
         self.sfreq, self.ch_names = self.stream.sfreq, list(self.stream.ch_names)
         self.pub = self.create_publisher(EegChunk, "eeg/raw", SENSOR_QOS)
+        self.marker_pub = self.create_publisher(EegMarker, "eeg/markers", STREAM_QOS)
+        self.markers = list(getattr(self.stream, "markers", []))  # replay: published as their samples go out
         self.t0 = self.get_clock().now()
         self.sent = 0  # samples published
         self.create_timer(self.chunk / self.sfreq / self.speed / 2, self.tick)
@@ -62,6 +68,9 @@ class EegSourceNode(BciNode):
         self.stream.mark(sample, not self.good[q.state_id, q.action])
 
     def tick(self) -> None:
+        if self.replay and not self.sent and not self.pub.get_subscription_count():
+            self.t0 = self.get_clock().now()  # a replay starts when someone listens; a live amplifier does not wait
+            return
         due = int((self.get_clock().now() - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed)
         while due - self.sent >= self.chunk:
             data = self.stream.read(self.chunk)
@@ -73,6 +82,11 @@ class EegSourceNode(BciNode):
             msg.header.frame_id = "biosemi64"
             self.pub.publish(msg)
             self.sent += data.shape[1]
+            while self.markers and self.markers[0][0] < self.sent:
+                sample, description, duration = self.markers.pop(0)
+                marker = EegMarker(sample=sample, description=description, duration_s=duration)
+                marker.header.stamp = self.sample_time(sample).to_msg()
+                self.marker_pub.publish(marker)
 
 
 def rclpy_duration(seconds: float):
