@@ -33,13 +33,13 @@ class EegSourceNode(BciNode):
     def __init__(self):
         super().__init__("eeg_source", ["bad_query"])
         for name, default in (("mode", "simulated"), ("subject", "S2"), ("file", ""), ("chunk", 32), ("speed", 1.0),
-                              ("task", "reaching")):
+                              ("task", "reaching"), ("session", 1000)):
             self.declare_parameter(name, default)
-        p = {n: self.get_parameter(n).value for n in ("mode", "subject", "file", "chunk", "speed", "task")}
+        p = {n: self.get_parameter(n).value for n in ("mode", "subject", "file", "chunk", "speed", "task", "session")}
         if p["mode"] == "simulated":
             if p["subject"] not in SUBJECTS:
                 raise ValueError(f"subject {p['subject']!r}: known simulated subjects are {', '.join(sorted(SUBJECTS))}")
-            self.stream = SimulatedAmplifier(SUBJECTS[p["subject"]])
+            self.stream = SimulatedAmplifier(SUBJECTS[p["subject"]], p["session"])  # online: not a calibration session
             self.good = make_env(p["task"]).table.optimal
             self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
         elif p["mode"] == "replay":

@@ -119,12 +119,12 @@ class SimulatedEegJudge:
     in eeg_decoder, and the decoded label answers the query. Same judge() as NoisyOracle."""
 
     def __init__(self, good_actions: np.ndarray, subject, decoder: ErrPDecoder, period_s: float = 2.0,
-                 chunk: int = 256):
+                 chunk: int = 256, session: int = 1000):
         from .oracle import Judgement
         from .simulated_eeg import SimulatedAmplifier
         self.Judgement = Judgement
         self.good = np.asarray(good_actions, bool)
-        self.amp = SimulatedAmplifier(subject, decoder.sfreq)
+        self.amp = SimulatedAmplifier(subject, session, decoder.sfreq)  # not a calibration session
         decoder.check_stream(self.amp.ch_names, self.amp.sfreq)
         self.online = OnlineDecoder(decoder)
         self.period, self.chunk = int(period_s * decoder.sfreq), chunk

@@ -25,7 +25,7 @@ def simulate_session(subject: Subject, session: int, duration_s: float = 60.0, a
                      task: str = "reaching", chunk: int = 2048) -> mne.io.RawArray:
     """One session: a random policy acts every action_period_s; the simulated subject's EEG
     with an evoked response at every onset (an ErrP where the action was bad)."""
-    amp = SimulatedAmplifier(subject)
+    amp = SimulatedAmplifier(subject, session)
     env = make_env(task, seed=subject.seed * 1000 + session)
     rng = keyed_rng(subject.seed, "calibration_policy", session)
     n = int(duration_s * amp.sfreq)

@@ -42,12 +42,12 @@ class Subject:
 # Presets from easy to hopeless; their decoders' accuracies are measured by `experiment.py subjects`
 # (docs/RESULTS.md) against the paper's 0.51-0.73.
 SUBJECTS = {s.name: s for s in (
-    Subject("S1", seed=101, errp_uv=5.0, jitter_ms=20.0),
-    Subject("S2", seed=102, errp_uv=4.0, jitter_ms=25.0),
-    Subject("S3", seed=103, errp_uv=3.5, jitter_ms=30.0, latency_ms=20.0),
-    Subject("S4", seed=104, errp_uv=3.0, jitter_ms=35.0),
-    Subject("S5", seed=105, errp_uv=2.0, jitter_ms=40.0),
-    Subject("S6", seed=106, errp_uv=1.0, jitter_ms=50.0, latency_ms=-20.0),
+    Subject("S1", seed=101, errp_uv=12.0, jitter_ms=20.0),
+    Subject("S2", seed=102, errp_uv=9.0, jitter_ms=25.0),
+    Subject("S3", seed=103, errp_uv=7.0, jitter_ms=30.0, latency_ms=20.0),
+    Subject("S4", seed=104, errp_uv=5.0, jitter_ms=35.0),
+    Subject("S5", seed=105, errp_uv=3.0, jitter_ms=40.0),
+    Subject("S6", seed=106, errp_uv=1.5, jitter_ms=50.0, latency_ms=-20.0),
 )}
 
 
@@ -74,8 +74,10 @@ def errp_waveform(t: np.ndarray, error: bool, amplitude: float) -> np.ndarray:
 class SimulatedAmplifier:
     """Streams a subject's EEG in chunks; `mark(onset_sample, error)` places an evoked response."""
 
-    def __init__(self, subject: Subject = Subject(), sfreq: float = SFREQ):
-        self.subject, self.sfreq = subject, float(sfreq)
+    def __init__(self, subject: Subject = Subject(), session: int = 0, sfreq: float = SFREQ):
+        """session: which recording of this subject; the head (source layout) is the subject's,
+        the noise and the trial draws are the session's own."""
+        self.subject, self.session, self.sfreq = subject, int(session), float(sfreq)
         self.ch_names, self.positions = montage_positions()
         rng = keyed_rng(subject.seed, "eeg_layout")
         centers = self.positions[rng.integers(len(self.positions), size=subject.n_sources)]
@@ -83,9 +85,9 @@ class SimulatedAmplifier:
         self.mixing /= np.sqrt((self.mixing ** 2).sum(1, keepdims=True))  # unit gain at every channel
         self.alpha_pattern = scalp_patch(self.positions, self.positions[self.ch_names.index("Oz")], 0.06)
         self.errp_pattern = scalp_patch(self.positions, self.positions[self.ch_names.index("FCz")], 0.05)
-        self.alpha_phase = rng.uniform(0, 2 * np.pi)
-        self.source_noise = keyed_rng(subject.seed, "eeg_sources")
-        self.sensor_noise = keyed_rng(subject.seed, "eeg_sensors")
+        self.alpha_phase = keyed_rng(subject.seed, "alpha_phase", session).uniform(0, 2 * np.pi)
+        self.source_noise = keyed_rng(subject.seed, "eeg_sources", session)
+        self.sensor_noise = keyed_rng(subject.seed, "eeg_sensors", session)
         self.pink_state = np.zeros((subject.n_sources, 3))
         calibration = lfilter(PINK_B, PINK_A, keyed_rng(subject.seed, "pink_gain").standard_normal(1 << 16))
         self.pink_gain = 1.0 / np.sqrt(np.mean(calibration[4096:] ** 2))  # the 1/f sources at unit RMS
@@ -99,7 +101,7 @@ class SimulatedAmplifier:
 
     def mark(self, onset_sample: int, error: bool) -> None:
         s = self.subject
-        rng = keyed_rng(s.seed, "errp", self.marked)
+        rng = keyed_rng(s.seed, "errp", self.session, self.marked)
         self.marked += 1
         jitter, gain = rng.normal(0, s.jitter_ms * 1e-3), np.exp(rng.normal(0, s.amplitude_sd))
         evokes = bool(error) and rng.random() < s.evoked_fraction
