@@ -22,7 +22,7 @@ def driver_decisions():
 def test_graph_and_driver_make_the_same_decisions(tmp_path):
     p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "same", "--quiet", "--seed", str(SEED),
                         "--labels", str(LABELS), "--eps-aq", str(EPS_AQ), "--human-pace", "0.1",
-                        "--feedback-timeout", "5"], capture_output=True, text=True, timeout=300)
+                        "--feedback-timeout", "5", "--rl-steps", "0"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     topics = read_topics(tmp_path / "same")
     graph_actions = [(a.episode, a.step, a.action, a.queried, a.policy_version) for _, a in topics["action"]]
