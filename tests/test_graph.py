@@ -257,31 +257,35 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
 
 def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpoints(tmp_path):
     proc = launch(tmp_path, "first", "--labels", "4", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
-                  "--rl-steps", "8000", "--rl-checkpoint-every", "2", "--seed", "8")
+                  "--rl-steps", "20000", "--rl-checkpoint-every", "2", "--seed", "8")
     lines, pids = [], {}
-    checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
-    while not checkpoint.exists():
+    while "phase HF started" not in "".join(lines):
         line = proc.stdout.readline()
         assert line, "".join(lines)
         lines.append(line)
         if m := re.search(r"started ([\w.]+) \(pid (\d+)\)", line):
             pids[m[1]] = int(m[2])
+    checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
+    deadline = time.time() + 120
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    assert checkpoint.exists() and proc.poll() is None
     time.sleep(0.5)
     os.kill(pids["ppo_learner"], signal.SIGKILL)
     rest = proc.communicate(timeout=60)[0]
     assert proc.returncode == 1 and "node 'ppo_learner' exited" in rest
     import torch
     done_before = torch.load(checkpoint, weights_only=True)["steps"]
-    assert 0 < done_before < 8000
+    assert 0 < done_before < 20000
 
     p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "second", "--quiet",
                         "--resume", str(tmp_path / "first")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     topics = read_topics(tmp_path / "second")
     stats = [m for _, m in topics["rl/stats"]]
-    assert stats[0].steps >= done_before and stats[-1].steps >= 8000 and stats[-1].done
+    assert stats[0].steps >= done_before and stats[-1].steps >= 20000 and stats[-1].done
     assert [m.phase for _, m in topics["phase"]] == [Phase.PHASE_RL, Phase.PHASE_DONE]
     assert "query" not in topics  # no HF phase again: F-hat came from the checkpoint
     behaviour = [b for _, m in topics["rollout"] for b in m.behaviour]
-    guided_left = max(0, 1600 - done_before)  # 20% of t_RL, less what the first run did
+    guided_left = max(0, 4000 - done_before)  # 20% of t_RL, less what the first run did
     assert behaviour[:guided_left] == ["hf"] * guided_left and set(behaviour[guided_left:]) <= {"rl"}
