@@ -41,6 +41,20 @@ def runs(tmp_path_factory):
     return {name: (out / name, logs[name]) for name in procs}
 
 
+def read_start(proc):
+    """The launcher's output up to the start of the HF phase -> (lines, {key: pid}, ROS domain)."""
+    lines, pids, domain = [], {}, None
+    while "phase HF started" not in "".join(lines):
+        line = proc.stdout.readline()
+        assert line, "".join(lines)
+        lines.append(line)
+        if m := re.search(r"started ([\w.]+) \(pid (\d+)\)", line):
+            pids[m[1]] = int(m[2])
+        if m := re.search(r"ROS_DOMAIN_ID=(\d+)", line):
+            domain = m[1]
+    return lines, pids, domain
+
+
 def replay_matches(topics, seed):
     """The logged states equal the env core replayed on the logged actions."""
     env = ReachingEnv(seed=seed)
@@ -126,15 +140,7 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path):
 def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
                   "--feedback-timeout", "0.5", "--seed", "1")
-    lines, pids, domain = [], {}, None
-    while "phase HF started" not in "".join(lines):
-        line = proc.stdout.readline()
-        assert line, "".join(lines)
-        lines.append(line)
-        if m := re.search(r"started (\w+) \(pid (\d+)\)", line):
-            pids[m[1]] = int(m[2])
-        if m := re.search(r"ROS_DOMAIN_ID=(\d+)", line):
-            domain = m[1]
+    lines, pids, domain = read_start(proc)
     env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     subprocess.run([sys.executable, str(ROOT / "tests" / "inject_bad_input.py")], env=env, check=True, timeout=60)
     time.sleep(1.5)  # counters go out every second
@@ -258,13 +264,7 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
 def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpoints(tmp_path):
     proc = launch(tmp_path, "first", "--labels", "4", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
                   "--rl-steps", "20000", "--rl-checkpoint-every", "2", "--seed", "8")
-    lines, pids = [], {}
-    while "phase HF started" not in "".join(lines):
-        line = proc.stdout.readline()
-        assert line, "".join(lines)
-        lines.append(line)
-        if m := re.search(r"started ([\w.]+) \(pid (\d+)\)", line):
-            pids[m[1]] = int(m[2])
+    _, pids, _ = read_start(proc)
     checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
     deadline = time.time() + 120
     while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:

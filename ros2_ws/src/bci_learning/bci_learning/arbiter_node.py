@@ -14,11 +14,8 @@ from . import gating
 class ArbiterNode(BciNode):
     def __init__(self):
         super().__init__("arbiter", ["bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback"])
-        defaults = gating.GateConfig()
-        for name in defaults.__dataclass_fields__:
-            self.declare_parameter(name, getattr(defaults, name))
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows the HF phase
-        config = gating.GateConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+        config = self.declare_config(gating.GateConfig)
         config.validate()
         self.gate = gating.Arbiter(config)
         self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)

@@ -35,10 +35,7 @@ class HFLearnerNode(BciNode):
         self.declare_parameter("checkpoint_every", 50)
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows; 0: the run ends with the HF phase
         self.declare_parameter("resume", "")   # an hf_checkpoint.pt to continue from
-        defaults = HFConfig()
-        for name in defaults.__dataclass_fields__:
-            self.declare_parameter(name, getattr(defaults, name))
-        config = HFConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+        config = self.declare_config(HFConfig)
         env = make_env(self.get_parameter("task").value)
         low, high = env.observation_bounds()
         self.obs_dim, self.n_actions = len(low), env.action_space.n

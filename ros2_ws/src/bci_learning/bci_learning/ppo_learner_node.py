@@ -34,10 +34,7 @@ class PPOLearnerNode(BciNode):
         self.declare_parameter("run_dir", "")
         self.declare_parameter("checkpoint_every", 20)  # updates
         self.declare_parameter("resume", "")            # an rl_checkpoint.pt to continue from
-        defaults = PPOConfig()
-        for name in defaults.__dataclass_fields__:
-            self.declare_parameter(name, getattr(defaults, name))
-        config = PPOConfig(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+        config = self.declare_config(PPOConfig)
         env = make_env(self.get_parameter("task").value)
         self.learner = PPOLearner(config, *env.observation_bounds(), env.action_space.n, self.get_parameter("seed").value)
         if self.get_parameter("resume").value:

@@ -56,6 +56,14 @@ class BciNode(Node):
         super().__init__(name)
         self.counters = Counters(self, counters)
 
+    def declare_config(self, config_class):
+        """Every field of a core's config dataclass as a ROS parameter (its default as the
+        default) -> the config built from the parameters' values."""
+        defaults = config_class()
+        for name in defaults.__dataclass_fields__:
+            self.declare_parameter(name, getattr(defaults, name))
+        return config_class(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+
     def on_shutdown(self) -> None:
         self.counters.publish()
 
