@@ -81,17 +81,17 @@ def test_collision_ends_episode_with_penalty(reaching_env):
     assert cfg.index_cell(info["state_id"])[1] == 10
 
 
-def test_leaving_the_workspace_is_a_collision(reaching_env):
-    start = int(reaching_env.starts[0])
-    reaching_env.reset(options={"start_state": start})
-    reaching_env.step(5)                                    # -z to the floor layer
-    _, r, term, _, info = reaching_env.step(5)              # -z again: out of the workspace
+def test_leaving_the_workspace_is_a_collision_when_asked():
+    env = ReachingEnv(ReachingConfig(boundary_collides=True))
+    env.reset(options={"start_state": int(env.starts[0])})
+    env.step(5)                                             # -z to the floor layer
+    _, r, term, _, info = env.step(5)                       # -z again: out of the workspace
     assert term and info["outcome"] == OUTCOME_COLLISION and r == pytest.approx(-5.05)
-    assert reaching_env.config.index_cell(info["state_id"])[2] == 0
+    assert env.config.index_cell(info["state_id"])[2] == 0
 
 
-def test_timeout_after_80_steps_and_blocked_moves_can_stay():
-    env = ReachingEnv(ReachingConfig(boundary_collides=False))
+def test_timeout_after_80_steps_and_blocked_moves_stay_put(reaching_env):
+    env = reaching_env
     env.reset(options={"start_state": int(env.starts[0])})
     for _ in range(80):
         _, _, term, trunc, info = env.step(5)  # -z: blocked at the floor after a step

@@ -46,8 +46,9 @@ class ReachingConfig:
     ik_iterations: int = 200
     ik_tolerance: float = 0.01
     arm_collisions: bool = False                       # True: arm links touching the wall collide too
-    boundary_collides: bool = True                     # leaving the workspace (or IK's reach) ends the
-                                                       # episode as a collision; False: the arm stays put
+    boundary_collides: bool = False                    # False (paper: only obstacles end an episode): a
+                                                       # move off the workspace or out of IK's reach leaves
+                                                       # the arm where it is; True: it is a collision
     reward: str = "sparse"                             # "sparse" or "rich"
     step_reward: float = -0.05
     goal_reward: float = 10.0
