@@ -4,6 +4,7 @@ import os
 import pathlib
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -13,6 +14,7 @@ import pytest
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
+from bci_sim.reaching_world import package_asset
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
@@ -230,12 +232,46 @@ def test_foxglove_live_view_serves_the_running_graph(tmp_path):
                             await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": sid}]}))
                 else:
                     binary += frame[0] == 1  # opcode 1: a message on a subscribed channel
-            return channels
+            return channels, [await fetch_asset(ws, i, uri) for i, uri in enumerate(assets)]
 
-    channels = asyncio.run(watch())
+    async def fetch_asset(ws, request_id, uri):
+        await ws.send(json.dumps({"op": "fetchAsset", "uri": uri, "requestId": request_id}))
+        while True:
+            frame = await asyncio.wait_for(ws.recv(), 20)
+            if isinstance(frame, bytes) and frame[0] == 4:  # opcode 4: fetch asset response
+                rid, status, err_len = struct.unpack_from("<IBI", frame, 1)
+                assert rid == request_id
+                return status, frame[10 + err_len:]
+
+    mesh = "package://xarm_description/meshes/xarm6/visual/link1.stl"
+    assets = [mesh, "package://xarm_description/../../__init__.py"]
+    channels, fetched = asyncio.run(watch())
     proc.communicate(timeout=120)
     assert proc.returncode == 0
-    assert {"/bci/state", "/bci/action", "/bci/proposal"} <= set(channels.values())
+    assert {"/bci/state", "/bci/action", "/bci/proposal", "/bci/robot_description"} <= set(channels.values())
+    assert fetched[0] == (0, package_asset(mesh, "xarm/xarm6_robot.urdf")) and len(fetched[0][1]) > 1000
+    assert fetched[1][0] == 1  # a path out of the URDF's folder is refused
+
+
+def test_foxglove_layout_reads_what_a_run_logs(runs):
+    """Every message path of docs/foxglove/bci_run.json resolves in a real run's MCAP, and the
+    log holds what its 3D panel draws: the URDF, joint states of its joints and the scene."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import foxglove_layout
+    assert subprocess.run([sys.executable, str(ROOT / "scripts" / "foxglove_layout.py"), "--check"]).returncode == 0
+    topics = read_topics(runs["rl"][0])
+    for path in foxglove_layout.TOPIC_PATHS:
+        m = re.fullmatch(r"/bci/([\w/]+?)(?:\{(\w+)==\"(\w+)\"\})?\.(\w+)", path)
+        assert m, path
+        name, key, value, field = m.groups()
+        messages = [msg for _, msg in topics[name] if key is None or getattr(msg, key) == value]
+        assert messages and all(hasattr(msg, field) for msg in messages), path
+    description, joints, scene = (topics[t.removeprefix("/bci/")] for t in foxglove_layout.SCENE_TOPICS)
+    urdf = description[-1][1].data
+    assert urdf.startswith("<?xml") and "<robot" in urdf
+    assert all(f'<joint name="{name}"' in urdf for name in joints[-1][1].name)
+    assert [m.ns for m in scene[-1][1].markers] == ["obstacle", "self_collision", "goal"]
+    assert all(m.header.frame_id == "world" and m.scale.x > 0 for m in scene[-1][1].markers)
 
 
 def test_rl_phase_follows_the_label_budget_with_two_actors(runs):

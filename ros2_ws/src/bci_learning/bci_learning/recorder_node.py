@@ -8,6 +8,7 @@ Foxglove WebSocket protocol (foxglove-sdk), with the same ros2msg schemas as the
 import importlib
 
 from bci_sim.node_utils import BciNode, run
+from bci_sim.reaching_world import package_asset
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .mcap_log import RunLog
@@ -42,6 +43,7 @@ class RecorderNode(BciNode):
         self.declare_parameter("flush_period_s", 1.0)
         self.declare_parameter("foxglove_port", 0)          # 0: no live view
         self.declare_parameter("foxglove_host", "127.0.0.1")
+        self.declare_parameter("urdf", "xarm/xarm6_robot.urdf")  # the live view serves its meshes
         self.log = RunLog(self.get_parameter("run_dir").value)
         config = self.log.dir / "config.yaml"  # written by the launcher: the log carries its own config
         if config.exists():
@@ -52,7 +54,9 @@ class RecorderNode(BciNode):
         if port:
             import foxglove
             self.foxglove = foxglove
-            self.live = foxglove.start_server(name="bci", host=self.get_parameter("foxglove_host").value, port=port)
+            urdf = self.get_parameter("urdf").value
+            self.live = foxglove.start_server(name="bci", host=self.get_parameter("foxglove_host").value, port=port,
+                                              asset_handler=lambda uri: package_asset(uri, urdf))
             self.get_logger().info(f"Foxglove live view on ws://{self.get_parameter('foxglove_host').value}:{port}")
         self.subscriptions_by_topic, self.refused = {}, set()
         self.create_timer(0.1, self.discover)

@@ -76,6 +76,14 @@ class ReachingConfig:
     def index_cell(self, index: int) -> tuple:
         return tuple(int(c) for c in np.unravel_index(int(index), self.shape))
 
+    def scene_boxes(self) -> list:
+        """(name, lo, hi, rgba) of the boxes the scene shows: the pybullet world and the
+        `scene` markers for Foxglove both draw these."""
+        goal = self.cell_position(self.goal_cell)
+        return [("obstacle", self.obstacle_lo, self.obstacle_hi, (0.2, 0.2, 0.2, 0.9)),
+                ("self_collision", self.self_box_lo, self.self_box_hi, (0.6, 0.6, 0.9, 0.3)),
+                ("goal", tuple(goal - 0.02), tuple(goal + 0.02), (1.0, 0.0, 0.0, 1.0))]
+
     def start_states(self) -> np.ndarray:
         offsets = np.stack(np.meshgrid(*[np.arange(n) for n in self.start_shape], indexing="ij"), -1)
         cells = offsets.reshape(-1, 3) + np.asarray(self.start_lo)

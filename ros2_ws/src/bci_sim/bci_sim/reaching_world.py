@@ -31,6 +31,20 @@ def resolve_urdf(path: str) -> str:
     return os.path.join(pybullet_data.getDataPath(), path)
 
 
+def package_asset(uri: str, urdf: str) -> bytes | None:
+    """The file a URDF's `package://<pkg>/<path>` mesh URI names, looked up beside the URDF (as
+    pybullet_data lays out xarm_description), for the Foxglove live view; None for anything
+    else, including a path that would leave the URDF's folder."""
+    if not uri.startswith("package://"):
+        return None
+    root = os.path.realpath(os.path.dirname(resolve_urdf(urdf)))
+    path = os.path.realpath(os.path.join(root, uri[len("package://"):]))
+    if not path.startswith(root + os.sep) or not os.path.isfile(path):
+        return None
+    with open(path, "rb") as f:
+        return f.read()
+
+
 class ReachingWorld:
     """A private pybullet instance (DIRECT, or GUI when asked) holding the scene."""
 
@@ -43,25 +57,18 @@ class ReachingWorld:
                        if self.client.getJointInfo(self.robot, j)[2] != pybullet.JOINT_FIXED]
         self.joint_names = [self.client.getJointInfo(self.robot, j)[1].decode() for j in self.joints]
         self.ee_link = self.client.getNumJoints(self.robot) - 1 if config.ee_link < 0 else config.ee_link
-        self.obstacles = [self._box(lo, hi, rgba) for lo, hi, rgba in (
-            (config.obstacle_lo, config.obstacle_hi, (0.2, 0.2, 0.2, 0.9)),
-            (config.self_box_lo, config.self_box_hi, (0.6, 0.6, 0.9, 0.3)),
-        )]
+        boxes = {name: (lo, hi, rgba) for name, lo, hi, rgba in config.scene_boxes()}
+        self.obstacles = [self._box(*boxes["obstacle"]), self._box(*boxes["self_collision"])]
+        self._box(*boxes["goal"], collides=False)
         self.table = self._box((-1.0, -1.0, -0.05), (1.5, 1.0, 0.0), (0.8, 0.7, 0.6, 1.0))
-        self._goal_marker()
 
-    def _box(self, lo, hi, rgba):
+    def _box(self, lo, hi, rgba, collides: bool = True):
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         half = (hi - lo) / 2
         c = self.client
-        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half.tolist())
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half.tolist()) if collides else -1
         visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half.tolist(), rgbaColor=rgba)
         return c.createMultiBody(0, shape, visual, basePosition=((lo + hi) / 2).tolist())
-
-    def _goal_marker(self):
-        c = self.client
-        visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=[0.02] * 3, rgbaColor=(1, 0, 0, 1))
-        c.createMultiBody(0, -1, visual, basePosition=list(self.config.cell_position(self.config.goal_cell)))
 
     def set_joints(self, angles) -> None:
         for j, q in zip(self.joints, angles):

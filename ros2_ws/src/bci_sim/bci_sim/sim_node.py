@@ -9,9 +9,11 @@ import time
 import numpy as np
 from bci_msgs.msg import Action, EpisodeResult, Phase, State
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
 
 from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
-from .reaching_world import ReachingWorld
+from .reaching_world import ReachingWorld, resolve_urdf
 from .tasks import make_env
 
 
@@ -34,6 +36,7 @@ class SimNode(BciNode):
         self.episode_pub = self.create_publisher(EpisodeResult, "episode", STREAM_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.create_subscription(Action, "action", self.on_action, STREAM_QOS)
+        self.publish_scene(p["urdf"])
         self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.active_phase = {"hf": Phase.PHASE_HF, "rl": Phase.PHASE_RL}[self.get_parameter("phase").value]
         self.running = False
@@ -41,6 +44,25 @@ class SimNode(BciNode):
         self.motion = None           # the animation timer while a queried action moves
         self.policy_id = ""
         self.last_joints = 0.0
+
+    def publish_scene(self, urdf: str) -> None:
+        """What a viewer needs to draw the run, once and latched: the arm's URDF (Foxglove's 3D
+        panel moves it with joint_states) and the boxes of the scene in the URDF's root frame."""
+        self.description_pub = self.create_publisher(String, "robot_description", LATCHED_QOS)
+        self.scene_pub = self.create_publisher(MarkerArray, "scene", LATCHED_QOS)
+        with open(resolve_urdf(urdf)) as f:
+            self.description_pub.publish(String(data=f.read()))
+        markers = MarkerArray()
+        for i, (name, lo, hi, rgba) in enumerate(self.env.config.scene_boxes()):
+            m = Marker(ns=name, id=i, type=Marker.CUBE, action=Marker.ADD, frame_locked=True)
+            m.header.frame_id = "world"
+            m.header.stamp = self.get_clock().now().to_msg()
+            (m.pose.position.x, m.pose.position.y, m.pose.position.z) = (float(v) for v in np.add(lo, hi) / 2)
+            m.pose.orientation.w = 1.0
+            (m.scale.x, m.scale.y, m.scale.z) = (float(v) for v in np.subtract(hi, lo))
+            (m.color.r, m.color.g, m.color.b, m.color.a) = (float(v) for v in rgba)
+            markers.markers.append(m)
+        self.scene_pub.publish(markers)
 
     def on_phase(self, msg: Phase) -> None:
         if msg.phase == self.active_phase and not self.running:
