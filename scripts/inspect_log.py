@@ -3,6 +3,7 @@
 
     python scripts/inspect_log.py runs/<id>                 # a table of everything in the log
     python scripts/inspect_log.py runs/<id> --plot run.png  # SPL and purified-buffer curves
+    python scripts/inspect_log.py runs/<id> --view view.png # the arm's path among the scene boxes, the queries
     python scripts/inspect_log.py runs/<id> --csv out/      # the curves as CSV
     python scripts/inspect_log.py runs/<id> --json          # the summary as JSON
     python scripts/inspect_log.py compare runs/a runs/b --plot cmp.png
@@ -16,10 +17,12 @@ import json
 import pathlib
 import sys
 
+import numpy as np
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
-from bci_learning.run_summary import NotMcapError, summarize  # noqa: E402
+from bci_learning.run_summary import NotMcapError, load_run, summarize  # noqa: E402
 
 SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "labels", "label_budget", "timeouts",
            "queries_per_step", "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl",
@@ -75,6 +78,60 @@ def plot(summaries: dict, path: str) -> None:
     plt.close(fig)
 
 
+def cuboid_edges(center, size):
+    """The 12 edges of an axis-aligned box, as pairs of corners."""
+    corners = [[c + d * s / 2 for c, s, d in zip(center, size, signs)]
+               for signs in ((-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1),
+                             (-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1))]
+    pairs = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+    return [(corners[a], corners[b]) for a, b in pairs]
+
+
+def view(run_path: pathlib.Path, path: str) -> None:
+    """What Foxglove's layout shows, as a still: the end effector's path in the HF phase among
+    the logged scene boxes, each query coloured by its label, and the query timeline."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    run = load_run(run_path)
+    labels = {m.query_id: m.label for _, m in run.topics.get("feedback", [])}
+    colour = {1: "tab:green", 0: "tab:red", -1: "tab:gray"}
+    t0 = min(t for msgs in run.topics.values() for t, _ in msgs[:1])
+    fig = plt.figure(figsize=(12, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for _, markers in run.topics.get("scene", [])[-1:]:
+        for m in markers.markers:
+            p, sc, c = m.pose.position, m.scale, m.color
+            for a, b in cuboid_edges((p.x, p.y, p.z), (sc.x, sc.y, sc.z)):
+                ax.plot(*zip(a, b), color=(c.r, c.g, c.b), alpha=max(c.a, 0.4), lw=1)
+    episodes = {}
+    for _, st in run.topics.get("state", []):
+        episodes.setdefault(st.episode, []).append(st.observation[:3])
+    for ep, points in episodes.items():
+        ax.plot(*zip(*points), color="tab:blue", alpha=0.35, lw=0.8)
+    queries = run.topics.get("query", [])
+    if queries:
+        xyz = [q.observation[:3] for _, q in queries]
+        ax.scatter(*zip(*xyz), c=[colour[labels.get(q.query_id, -1)] for _, q in queries], s=8, depthshade=False)
+    ax.set(title=f"HF phase: {len(episodes)} episodes, {len(queries)} queries", xlabel="x (m)", ylabel="y (m)",
+           zlabel="z (m)")
+    ax.view_init(elev=20, azim=-35)
+    ax.set_box_aspect(np.ptp(np.array([ax.get_xlim(), ax.get_ylim(), ax.get_zlim()]), axis=1))
+    tl = fig.add_subplot(1, 2, 2)
+    for t, q in queries:
+        tl.scatter((t - t0) / 1e9, q.action, color=colour[labels.get(q.query_id, -1)], s=10)
+    for t, ph in run.topics.get("phase", []):
+        tl.axvline((t - t0) / 1e9, color="k", lw=0.8, ls="--")
+        tl.annotate(ph.reason or str(ph.phase), ((t - t0) / 1e9, 5.3), fontsize=7, rotation=90, va="top")
+    if queries:  # the HF phase, where the queries are
+        tl.set_xlim((queries[0][0] - t0) / 1e9 - 1, (queries[-1][0] - t0) / 1e9 + 1)
+    tl.set(title="queries over time (green: good, red: bad, grey: no label)", xlabel="time (s)",
+           ylabel="queried action", yticks=range(6), yticklabels=["+x", "-x", "+y", "-y", "+z", "-z"], ylim=(-0.5, 5.5))
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def export_csv(s: dict, out: pathlib.Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, rows in s["curves"].items():
@@ -91,6 +148,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN")
     p.add_argument("--plot", metavar="FILE.png")
+    p.add_argument("--view", metavar="FILE.png", help="the arm's path and the queries (one run)")
     p.add_argument("--csv", metavar="DIR")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv[1:] if compare else argv)
@@ -112,6 +170,8 @@ def main(argv=None) -> int:
         print(report(next(iter(summaries.values()))))
     if args.plot:
         plot(summaries, args.plot)
+    if args.view and not compare:
+        view(paths[0], args.view)
     if args.csv and not compare:
         export_csv(next(iter(summaries.values())), pathlib.Path(args.csv))
     return 0
