@@ -122,7 +122,8 @@ def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
         model.train()
         sb3.append(time.perf_counter() - t0)
     figures = {"ppo_update_samples_per_s": ours(0), "sb3_update_samples_per_s": rollout / float(np.median(sb3)),
-               "ppo_sil_update_samples_per_s": ours(PPOConfig().sil_updates), "ppo_rollout": rollout}
+               "ppo_sil_update_samples_per_s": ours(PPOConfig().sil_updates), "ppo_rollout": rollout,
+               "ppo_sil_updates": PPOConfig().sil_updates}
     figures["ppo_vs_sb3"] = figures["ppo_update_samples_per_s"] / figures["sb3_update_samples_per_s"]
     return figures
 
@@ -272,7 +273,7 @@ def main() -> int:
          "-", None),
         ("Stable-Baselines3 PPO train(), same settings", f"{figures['sb3_update_samples_per_s']:,.0f} samples/s", "-", None),
         ("ours / SB3 (same run)", f"{figures['ppo_vs_sb3']:.2f} x", ">= 1.0", met["ppo_vs_sb3"]),
-        ("PPO + 4 self-imitation minibatches", f"{figures['ppo_sil_update_samples_per_s']:,.0f} samples/s", "-", None),
+        (f"PPO + {figures['ppo_sil_updates']} self-imitation minibatches", f"{figures['ppo_sil_update_samples_per_s']:,.0f} samples/s", "-", None),
         ("graph RL steps, 1 actor", f"{figures['graph_rl_steps_per_s_1_actors']:,.0f} steps/s", "-", None),
         ("graph RL steps, 2 actors", f"{figures['graph_rl_steps_per_s_2_actors']:,.0f} steps/s", "-", None),
         (f"EEGNet offline training, {figures['eegnet_train_epochs']} epochs", f"{figures['eegnet_train_s']:.1f} s",

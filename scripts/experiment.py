@@ -55,7 +55,7 @@ def one_run(job: dict) -> dict:
     t0 = time.time()
     config = configs(**job)
     r = run_hf(config)
-    return {**job, "spl": r.spl, "labels_used": r.labels, "queries": r.queries, "steps": r.steps,
+    return {**job, "spl": r.spl, "goal_rate": r.goal_rate, "labels_used": r.labels, "queries": r.queries, "steps": r.steps,
             "queries_per_step": r.queries / max(r.steps, 1), "human_time_s": r.queries * job["human_pace_s"],
             "purified_size": r.purified_size, "purified_accuracy": r.purified_accuracy,
             "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
@@ -220,7 +220,7 @@ def coverage(config) -> dict:
     free = np.flatnonzero(table.reachable & ~table.collision & (table.dist < np.iinfo(np.int32).max))
     right = table.optimal[free, r.policy.greedy(table.observation[free])]
     labelled = np.isin(free, r.learner.buffer.state_ids)
-    return {"accuracy": config.accuracy, "labels": r.labels, "steps": r.steps, "spl": r.spl,
+    return {"accuracy": config.accuracy, "labels": r.labels, "steps": r.steps, "spl": r.spl, "goal_rate": r.goal_rate,
             "free_states": len(free), "labelled_states": int(labelled.sum()),
             "greedy_right_labelled": float(right[labelled].mean()),
             "greedy_right_elsewhere": float(right[~labelled].mean())}
@@ -275,7 +275,8 @@ def table(rows) -> list:
             if not group:
                 continue
             entry = {"accuracy": acc, "labels": group[0]["labels"], "variant": variant, "seeds": len(group)}
-            for key in ("spl", "purified_accuracy", "queries", "steps", "queries_per_step", "human_time_s"):
+            for key in ("spl", "goal_rate", "purified_accuracy", "queries", "steps", "queries_per_step",
+                        "human_time_s"):
                 entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
             entry["success_seeds"] = sum(r["spl"] > 0 for r in group)
             entry["wall_s"] = sum(r["wall_s"] for r in group)
@@ -316,10 +317,10 @@ def write_csv(rows, path):
 
 
 def markdown(summary, command, machine_s) -> str:
-    header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "B_PB accuracy", "queries", "steps",
-              "queries/step", "human time (s)"]
+    header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "pi_HF goal rate (acting)",
+              "B_PB accuracy", "queries", "steps", "queries/step", "human time (s)"]
     body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
-             e["success_seeds"], f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
+             e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}", f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
              f"{e['queries']:.0f}", f"{e['steps']:.0f}", f"{e['queries_per_step']:.3f}", f"{e['human_time_s']:.0f}"]
             for e in summary]
     return md_report(command, machine_s, header, body)
@@ -335,6 +336,9 @@ def main() -> int:
     p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
     p.add_argument("--quick", action="store_true", help="2 seeds, 30 labels: checks that it runs")
     p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--setting", action="append", metavar="C:K",
+                   help="hf, paper, grid: run accuracy C with K labels instead of the paper's 0.6:1000 and 0.7:300 "
+                        "(repeatable; use --out elsewhere to keep docs/RESULTS.md)")
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
     p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
     p.add_argument("--human-pace", type=float, default=1.0)
@@ -347,7 +351,8 @@ def main() -> int:
     eps_aq = GateConfig().eps_aq if args.eps_aq is None else args.eps_aq
     eps_pb = HFConfig().eps_pb if args.eps_pb is None else args.eps_pb
     seeds = range(2 if args.quick else args.seeds)
-    settings = {acc: 30 for acc in SETTINGS} if args.quick else SETTINGS
+    chosen = {float(c): int(k) for c, k in (x.split(":") for x in args.setting)} if args.setting else SETTINGS
+    settings = {acc: 30 for acc in chosen} if args.quick else chosen
     out = pathlib.Path(args.out)
     (out / "results").mkdir(parents=True, exist_ok=True)
     command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
@@ -368,7 +373,9 @@ def main() -> int:
                 summary if args.json else None, lambda text: (
                     f"## pi_HF: active query and purified buffer (stage 2)\n\n![SPL vs labels](results/hf.png)\n\n"
                     f"{text}\nSPL of greedy pi_HF over all 81 start cells after the last label (mean ± std over "
-                    f"seeds); B_PB accuracy against the oracle's ground truth; human time = queries x "
+                    f"seeds); goal rate: the fraction of 100 episodes in which pi_HF, sampling its actions as "
+                    f"it does in RL's guided steps, reaches the goal; B_PB accuracy against the oracle's ground "
+                    f"truth; human time = queries x "
                     f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
                     f"its queries are below K. Per-run figures: [results/hf.csv](results/hf.csv).\n"), plot)
@@ -412,10 +419,13 @@ def main() -> int:
     rows = run_all(jobs, args.workers)
     best = {}
     for acc in settings:
-        scores = {(a, b): mean_std(r["spl"] for r in rows if r["accuracy"] == acc and (r["eps_aq"], r["eps_pb"]) == (a, b))[0]
-                  for a, b in grid}
-        best[acc] = max(scores, key=lambda ab: (scores[ab], -ab[0]))
-        print(f"accuracy {acc}: best eps_AQ, eps_PB = {best[acc]} (SPL {scores[best[acc]]:.3f})")
+        def score(key, a, b):
+            return mean_std(r[key] for r in rows if r["accuracy"] == acc and (r["eps_aq"], r["eps_pb"]) == (a, b))[0]
+        # greedy SPL first; where it is 0 everywhere, how often acting pi_HF reaches the goal (what RL needs)
+        scores = {(a, b): (score("spl", a, b), score("goal_rate", a, b)) for a, b in grid}
+        best[acc] = max(scores, key=lambda ab: (*scores[ab], -ab[0]))
+        print(f"accuracy {acc}: best eps_AQ, eps_PB = {best[acc]} (SPL {scores[best[acc]][0]:.3f}, "
+              f"goal rate {scores[best[acc]][1]:.3f})")
     write_csv(rows, out / "results" / ("grid_quick.csv" if args.quick else "grid.csv"))
     if args.json:
         print(json.dumps({str(k): v for k, v in best.items()}))

@@ -82,6 +82,8 @@ def parse_args(argv):
     p.add_argument("--eval-every-rl", type=int, default=10, help="evaluate greedy pi_RL every this many PPO updates")
     p.add_argument("--eps-aq", type=float, default=0.5, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
+    p.add_argument("--no-revisit-query", action="store_true",
+                   help="query only by confidence, also in a state the episode has been in before")
     p.add_argument("--eps-pb", type=float, default=0.5, help="purified buffer threshold eps_PB")
     p.add_argument("--no-pb", action="store_true", help="train on B_HF alone (the 'no PB' ablation)")
     p.add_argument("--temperature", type=float, default=0.1, help="pi_HF behaviour softmax temperature")
@@ -143,7 +145,8 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
     if args.human_pace < 0.8:
         print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
-    gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, human_pace_s=args.human_pace,
+    gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
+                      human_pace_s=args.human_pace,
                       feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True)
     hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,
                   label_budget=args.labels)

@@ -41,6 +41,18 @@ def test_no_aq_queries_every_step():
     assert effects[0].queried and isinstance(effects[1], Ask)
 
 
+@pytest.mark.parametrize("query_revisits", [True, False])
+def test_a_confident_action_in_a_state_the_episode_has_been_in_is_queried(query_revisits):
+    g = gate(query_revisits=query_revisits)
+    assert not g.on_proposal(proposal(0, 0.9), now=0.0)[0].queried
+    g.on_state(0, 1, 42, OBS, False, now=0.0)       # the move was blocked: the same state again
+    assert g.on_proposal(proposal(1, 0.9), now=0.0)[0].queried == query_revisits
+    g.on_state(1, 0, 42, OBS, False, now=0.0)       # a new episode has seen nothing yet
+    if query_revisits:
+        g.on_feedback(0, 1, 1.0, "oracle", now=0.5)
+    assert not g.on_proposal(proposal(0, 0.9, episode=1), now=1.0)[0].queried
+
+
 def test_timeout_passes_on_no_label_and_moves_on():
     g = gate()
     g.on_proposal(proposal(0, 0.1), now=0.0)

@@ -8,6 +8,7 @@ state. The clock is virtual: a query costs human_pace_s of (simulated) human tim
 from dataclasses import dataclass, field, replace
 
 from bci_eeg.oracle import NoisyOracle
+from bci_sim.reaching import OUTCOME_GOAL
 from bci_sim.tasks import make_env
 
 from . import gating
@@ -38,6 +39,7 @@ class HFRunResult:
     purified_size: int
     purified_accuracy: float
     spl: float                      # final greedy pi_HF SPL over the start set
+    goal_rate: float                # episodes pi_HF reaches the goal in acting as it does in RL's guided steps
     learner: HFLearner
     policy: HFPolicy                # pi_HF with the last weights, as the actor holds it
 
@@ -88,7 +90,23 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
             break
     spl, _ = _evaluate(env, policy)
     return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.steps, len(learner.purified),
-                       learner.purified_accuracy(), spl, learner, policy)
+                       learner.purified_accuracy(), spl, behaviour_goal_rate(env, policy, config.seed),
+                       learner, policy)
+
+
+def behaviour_goal_rate(env, policy, seed: int, episodes: int = 100) -> float:
+    """Fraction of episodes in which the stochastic policy (a_t ~ pi(.|s_t), as the guided steps
+    of RL draw it) reaches the goal; episodes numbered apart from the training ones."""
+    goals = 0
+    for k in range(episodes):
+        obs, info = env.reset(options={"episode": 10**9 + k})
+        done = False
+        while not done:
+            action, _, _ = policy.act(obs, seed, info["episode"], info["step"])
+            obs, _, term, trunc, info = env.step(action)
+            done = term or trunc
+        goals += int(info["outcome"] == OUTCOME_GOAL)
+    return goals / episodes
 
 
 @dataclass(frozen=True)

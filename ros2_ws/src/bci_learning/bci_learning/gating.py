@@ -1,7 +1,10 @@
 """Active query gating (Algorithm 1, stage 2): the arbiter's decisions, without rclpy.
 
 A proposal whose confidence c_t >= eps_aq is released at once; one below it becomes a
-query: the action runs at human pace, the gate waits for its label (or a timeout),
+query, and so does any proposal in a state its episode has already been in (with
+query_revisits): a confident action that loops, such as pushing against the workspace's
+edge, would otherwise never be asked about again and the phase would stall (measured in
+docs/RESULTS.md). A query: the action runs at human pace, the gate waits for its label (or a timeout),
 passes the label on, and, when a learner is attached, releases nothing more until the
 learner reports that it has applied the label. The node turns the returned effects into
 messages; the in-process driver calls the same methods.
@@ -16,6 +19,7 @@ LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
 class GateConfig:
     eps_aq: float = 0.5              # confidence threshold of the active query
     active_query: bool = True        # False: query every step (the "no AQ" ablation)
+    query_revisits: bool = True      # also query in a state the episode has visited before
     human_pace_s: float = 1.0        # a queried action takes this long on screen
     feedback_timeout_s: float = 2.0  # after the motion, wait this long for a label
     step_budget: int = 0             # the phase ends after this many actions (0: no limit)
@@ -101,11 +105,18 @@ class Arbiter:
     timeouts: int = 0
     steps: int = 0
     finished: bool = False
+    visited: set = field(default_factory=set)  # state ids the current episode has been in
+    revisit: bool = False                      # the current state was seen before in its episode
     log: list = field(default_factory=list)   # decisions in order, for determinism checks
 
     def on_state(self, episode: int, step: int, state_id: int, observation, done: bool, now: float) -> list:
         if len(observation) == 0 or not all(math.isfinite(v) for v in observation):
             raise Rejected("bad_state", f"state episode {episode} step {step} has a NaN/inf or empty observation")
+        if self.state is None or self.state[:2] != (episode, step):  # a new step
+            if self.state is not None and self.state[0] != episode:
+                self.visited = set()
+            self.revisit = state_id in self.visited
+            self.visited.add(state_id)
         self.state = (episode, step, state_id, tuple(observation), done)
         if self.pending and (self.pending.episode, self.pending.step) != (episode, step):
             self.pending = None
@@ -187,7 +198,7 @@ class Arbiter:
         self.pending = None
         self.released_step = (p.episode, p.step)
         self.steps += 1
-        if cfg.active_query and p.confidence >= cfg.eps_aq:
+        if cfg.active_query and p.confidence >= cfg.eps_aq and not (cfg.query_revisits and self.revisit):
             self.log.append(("go", p.episode, p.step, p.action, p.policy_version))
             return [Release(p, False, 0.0)] + self._check_budget()
         _, _, state_id, observation, _ = self.state

@@ -23,7 +23,7 @@ from .weights import flatten, register_input_scaling, scale_input, scaled_input_
 @dataclass(frozen=True)
 class PPOConfig:
     hidden: int = 32                 # pi_RL and V have pi_HF's architecture (paper)
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3      # SB3's 3e-4 imitated pi_HF's successes too slowly (docs/RESULTS.md)
     rollout_steps: int = 512         # steps per PPO update, over all actors
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -35,7 +35,9 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     total_steps: int = 100_000       # t_RL
     guided_fraction: float = 0.2     # pi_HF acts for the first 20% of t_RL (Algorithm 1)
-    sil_updates: int = 4             # imitation minibatches per PPO update
+    sil_updates: int = 32            # imitation minibatches per PPO update: in the guided 20% they are the
+                                     # only updates (PPO trains on pi_RL's steps), 4 learned nothing from
+                                     # 232 guided goals in 50,000 steps, 32 reached SPL 1 (docs/RESULTS.md)
     sil_batch: int = 128
     sil_coef: float = 1.0            # weight of L^imit beside L^PPO
     sil_capacity: int = 100_000      # (s, a, R) triples kept in B_RL, oldest dropped first

@@ -42,7 +42,8 @@ class ReachingConfig:
     start_lo: tuple = (6, 1, 1)                        # start cells: a 9 x 3 x 3 block
     start_shape: tuple = (9, 3, 3)
     max_steps: int = 80
-    laser_max: float = 1.0
+    laser_max: float = 0.2                             # m: a proximity sensor; with 1.0 the ranges mostly
+                                                       # restate the position and F-hat misses the wall (RESULTS.md)
     ik_iterations: int = 200
     ik_tolerance: float = 0.01
     arm_collisions: bool = False                       # True: arm links touching the wall collide too
