@@ -74,7 +74,8 @@ def paper_run(job: dict) -> dict:
         r = run_hf(configs(job["accuracy"], job["labels"], variant, job["seed"], job["eps_aq"], job["eps_pb"], 1.0))
         hf, hf_spl = r.policy, r.spl
     rl = run_rl(RLRunConfig(seed=job["seed"], reward="rich" if method == "rl_rich" else "sparse",
-                            ppo=PPOConfig(total_steps=job["rl_steps"]), eval_every=job["eval_every"]), hf)
+                            ppo=PPOConfig(total_steps=job["rl_steps"], **job["ppo"]), eval_every=job["eval_every"]),
+                hf)
     return {**job, "hf_spl": hf_spl, "rl_spl": rl.spl, "rl_steps_used": rl.steps, "episodes": rl.episodes,
             "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
             "curve": [(n, s) for n, s, _ in rl.curve]}
@@ -342,6 +343,9 @@ def main() -> int:
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
     p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
     p.add_argument("--human-pace", type=float, default=1.0)
+    p.add_argument("--sil-updates", type=int, default=None, help="paper: imitation minibatches per PPO update "
+                                                                 "(default: the PPOConfig default)")
+    p.add_argument("--ppo-lr", type=float, default=None, help="paper: PPO learning rate (default: PPOConfig's)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.add_argument("--out", default=str(ROOT / "docs"))
     p.add_argument("--json", action="store_true")
@@ -398,7 +402,8 @@ def main() -> int:
         return 0
     if args.what == "paper":
         rl_steps = 2048 if args.quick else args.rl_steps
-        common = dict(eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps, eval_every=max(rl_steps // 20, 512))
+        ppo = {k: v for k, v in (("sil_updates", args.sil_updates), ("learning_rate", args.ppo_lr)) if v is not None}
+        common = dict(eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps, eval_every=max(rl_steps // 20, 512), ppo=ppo)
         jobs = [dict(method=m, accuracy=acc, labels=k, seed=s, **common)
                 for acc, k in settings.items() for m in RL_METHODS[:3] for s in seeds]
         jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common) for m in RL_METHODS[3:] for s in seeds]
