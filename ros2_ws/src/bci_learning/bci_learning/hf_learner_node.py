@@ -4,10 +4,10 @@ import pathlib
 
 import torch
 from bci_msgs.msg import Feedback, LearnerStats, Phase, Weights
-from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 
-from .hf_learning import HFConfig, HFLearner
+from .hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback
 
 
 def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
@@ -57,15 +57,10 @@ class HFLearnerNode(BciNode):
         if f.label == Feedback.LABEL_NONE:
             self.timeouts += 1
             return
-        if f.label not in (Feedback.LABEL_BAD, Feedback.LABEL_GOOD):
-            self.counters.reject("bad_feedback", f"query {f.query_id}: label {f.label} is not 0/1")
-            return
-        if len(f.observation) != self.obs_dim or not finite(f.observation) or not 0 <= f.action < self.n_actions:
-            self.counters.reject("bad_feedback", f"query {f.query_id}: observation of {len(f.observation)} values "
-                                                 f"(need {self.obs_dim} finite) / action {f.action}")
-            return
-        if f.query_id in self.seen_queries:
-            self.counters.reject("repeated_query", f"query {f.query_id} was labelled already")
+        try:
+            check_feedback(f.query_id, f.label, f.observation, f.action, self.seen_queries, self.obs_dim, self.n_actions)
+        except RejectedFeedback as err:
+            self.counters.reject(err.counter, str(err))
             return
         if self.done:
             return

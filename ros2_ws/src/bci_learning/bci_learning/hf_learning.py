@@ -36,6 +36,28 @@ class HFConfig:
             raise ValueError("batch_size and updates_per_label must be >= 1, label_budget >= 0")
 
 
+class RejectedFeedback(ValueError):
+    """A feedback triple that must never enter B_HF; `counter` names the statistic it counts in."""
+
+    def __init__(self, counter: str, why: str):
+        super().__init__(why)
+        self.counter = counter
+
+
+def check_feedback(query_id: int, label: int, observation, action: int, labelled: set, obs_dim: int,
+                   n_actions: int) -> None:
+    """Raise RejectedFeedback unless (s, a, f) is a label F-hat may learn from: f is 0 or 1,
+    s has obs_dim finite values, a is an action, and the query was not labelled before."""
+    if label not in (0, 1):
+        raise RejectedFeedback("bad_feedback", f"query {query_id}: label {label} is not 0/1")
+    values = np.asarray(observation, np.float64)
+    if values.shape != (obs_dim,) or not np.isfinite(values).all() or not 0 <= action < n_actions:
+        raise RejectedFeedback("bad_feedback", f"query {query_id}: observation of {values.size} values "
+                                               f"(need {obs_dim} finite) / action {action}")
+    if query_id in labelled:
+        raise RejectedFeedback("repeated_query", f"query {query_id} was labelled already")
+
+
 def make_net(obs_low, obs_high, n_actions: int, hidden: int, seed: int) -> edl.FeedbackNet:
     """F-hat with initial weights drawn from `seed` alone (the global torch RNG is left as it was)."""
     with torch.random.fork_rng():
