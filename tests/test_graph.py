@@ -132,6 +132,35 @@ def test_run_folder_opens_as_a_rosbag2_bag(runs):
             c.topic for c in reader.connections}
 
 
+def test_runs_launched_at_once_do_not_see_each_other(runs):
+    """The fixture's three runs ran side by side, each in a ROS domain of its own: every log
+    holds its own run only (its seed's states, its own topics)."""
+    domains = {name: re.search(r"ROS_DOMAIN_ID=(\d+)", log)[1] for name, (_, log) in runs.items()}
+    assert len(set(domains.values())) == 3
+    logs = {name: read_topics(run_dir) for name, (run_dir, _) in runs.items()}
+    for name, seed in (("queries", 3), ("fast", 4), ("rl", 6)):
+        first = ReachingEnv(seed=seed).reset(options={"episode": 0})[1]["state_id"]
+        assert logs[name]["state"][0][1].state_id == first, name
+    assert "query" not in logs["fast"] and not any(t.startswith("actor_") for t in logs["queries"])
+    assert len(logs["queries"]["query"]) == 6 and len(logs["rl"]["query"]) == 6
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
+    proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")
+    read_start(proc)
+    time.sleep(2.0)
+    proc.send_signal(sig)
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130, out
+    assert "stopping: interrupted" in out
+    with open(tmp_path / "stopped" / "run.mcap", "rb") as f:  # summary and index written: not truncated
+        from mcap.reader import make_reader
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 100 and summary.chunk_indexes
+    assert json.loads((tmp_path / "stopped" / "summary.json").read_text())["stop_reason"] == "interrupted"
+
+
 def test_bad_config_is_refused_before_any_node_starts(tmp_path):
     p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--accuracy", "1.7"], capture_output=True, text=True,
                        timeout=60)

@@ -19,7 +19,7 @@ LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
 class GateConfig:
     eps_aq: float = 0.5              # confidence threshold of the active query
     active_query: bool = True        # False: query every step (the "no AQ" ablation)
-    query_revisits: bool = True      # also query in a state the episode has visited before
+    query_revisits: bool = True      # also query in a state the episode has visited before (unless eps_aq = 0)
     human_pace_s: float = 1.0        # a queried action takes this long on screen
     feedback_timeout_s: float = 2.0  # after the motion, wait this long for a label
     step_budget: int = 0             # the phase ends after this many actions (0: no limit)
@@ -198,7 +198,8 @@ class Arbiter:
         self.pending = None
         self.released_step = (p.episode, p.step)
         self.steps += 1
-        if cfg.active_query and p.confidence >= cfg.eps_aq and not (cfg.query_revisits and self.revisit):
+        unsure = p.confidence < cfg.eps_aq or (cfg.query_revisits and self.revisit and cfg.eps_aq > 0)
+        if cfg.active_query and not unsure:  # eps_aq = 0: never ask
             self.log.append(("go", p.episode, p.step, p.action, p.policy_version))
             return [Release(p, False, 0.0)] + self._check_budget()
         _, _, state_id, observation, _ = self.state
