@@ -36,8 +36,8 @@ class PPOConfig:
     total_steps: int = 100_000       # t_RL
     guided_fraction: float = 0.2     # pi_HF acts for the first 20% of t_RL (Algorithm 1)
     sil_updates: int = 32            # imitation minibatches per PPO update: in the guided 20% they are the
-                                     # only updates (PPO trains on pi_RL's steps), 4 learned nothing from
-                                     # 232 guided goals in 50,000 steps, 32 reached SPL 1 (docs/RESULTS.md)
+                                     # only updates (PPO trains on pi_RL's steps); 4 at lr 3e-4 left pi_RL
+                                     # at SPL 0.056 after 227 guided goals, 32 at 1e-3 reached 0.778 (RESULTS.md)
     sil_batch: int = 128
     sil_coef: float = 1.0            # weight of L^imit beside L^PPO
     sil_capacity: int = 100_000      # (s, a, R) triples kept in B_RL, oldest dropped first
