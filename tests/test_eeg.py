@@ -24,8 +24,8 @@ CLEAR = SUBJECTS["S1"].__class__("clear", seed=11, errp_uv=40.0)  # a subject wh
 
 @pytest.fixture(scope="module")
 def sessions():
-    """Six one-minute calibration sessions of a subject with clear ErrPs."""
-    return [simulate_session(CLEAR, s) for s in range(6)]
+    """Eight one-minute calibration sessions of a subject with clear ErrPs."""
+    return [simulate_session(CLEAR, s) for s in range(8)]
 
 
 def test_simulated_amplifier_streams_volts_on_the_biosemi64_montage():
@@ -98,10 +98,10 @@ def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessio
 
 
 def test_decoders_beat_chance_on_held_out_sessions(sessions):
-    X, y, _, _ = epochs_from_recordings(sessions[:4])
-    Xt, yt, _, _ = epochs_from_recordings(sessions[4:])
+    X, y, _, _ = epochs_from_recordings(sessions[:5])
+    Xt, yt, _, _ = epochs_from_recordings(sessions[5:])
     xdawn = scores(yt, XdawnClassifier.fit(X, y).p_error(Xt))
-    assert xdawn["balanced_accuracy"] > 0.65 and xdawn["roc_auc"] > 0.65  # chance: 0.5 (from 116 epochs)
+    assert xdawn["balanced_accuracy"] > 0.65 and xdawn["roc_auc"] > 0.65  # chance: 0.5 (87 held-out epochs)
     # the xDAWN pipeline as arrays predicts what the sklearn pipeline predicts
     from bci_eeg.decoder import xdawn_baseline
     sk = xdawn_baseline().fit(X.astype(np.float64), y).predict_proba(Xt.astype(np.float64))[:, 1]

@@ -84,7 +84,7 @@ def test_only_valid_unrepeated_labels_enter_the_feedback_buffer(messages):
     labelled, accepted = set(), 0
     for query_id, label, obs, action in messages:
         try:
-            check_feedback(query_id, label, obs, action, labelled, 9, 6)
+            check_feedback(query_id, label, obs, action, labelled, OBS_LOW, OBS_HIGH, 6)
         except RejectedFeedback as err:
             assert err.counter in {"bad_feedback", "repeated_query"}
             continue

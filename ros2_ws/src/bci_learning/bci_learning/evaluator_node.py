@@ -20,14 +20,18 @@ class EvaluatorNode(BciNode):
         hidden = self.get_parameter("hidden").value
         self.policies = {"hf": HFPolicy(*bounds, n, hidden), "rl": RLPolicy(*bounds, n, hidden)}
         self.every = {"hf": self.get_parameter("eval_every").value, "rl": self.get_parameter("eval_every_rl").value}
-        self.rl_steps = 0  # RL steps behind the newest pi_RL weights, from rl/stats
+        self.rl_steps = {}     # pi_RL version -> RL steps behind it, from rl/stats
+        self.waiting = {}      # pi_RL version -> its Evaluation, until rl/stats says its steps
         self.pub = self.create_publisher(Evaluation, "eval", STREAM_QOS)
         self.create_subscription(Weights, "hf/weights", lambda w: self.on_weights("hf", w), LATCHED_QOS)
         self.create_subscription(Weights, "rl/weights", lambda w: self.on_weights("rl", w), LATCHED_QOS)
         self.create_subscription(LearnerStats, "rl/stats", self.on_rl_stats, LATCHED_QOS)
 
     def on_rl_stats(self, s: LearnerStats) -> None:
-        self.rl_steps = int(s.steps)
+        # weights and stats travel on two topics, so either may come first
+        self.rl_steps[s.version] = int(s.steps)
+        if s.version in self.waiting:
+            self.publish(self.waiting.pop(s.version), int(s.steps))
 
     def on_weights(self, policy_id: str, w: Weights) -> None:
         if w.version % self.every[policy_id]:
@@ -43,8 +47,14 @@ class EvaluatorNode(BciNode):
                          spl=result["spl"], success_rate=result["success_rate"])
         if policy_id == "hf":
             msg.labels = w.version
+            self.publish(msg)
+        elif w.version in self.rl_steps or w.version == 0:
+            self.publish(msg, self.rl_steps.get(w.version, 0))
         else:
-            msg.steps = self.rl_steps
+            self.waiting[w.version] = msg
+
+    def publish(self, msg: Evaluation, steps: int = 0) -> None:
+        msg.steps = steps
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub.publish(msg)
 

@@ -38,7 +38,7 @@ class HFLearnerNode(BciNode):
         config = self.declare_config(HFConfig)
         env = make_env(self.get_parameter("task").value)
         low, high = env.observation_bounds()
-        self.obs_dim, self.n_actions = len(low), env.action_space.n
+        self.obs_low, self.obs_high, self.n_actions = low, high, env.action_space.n
         self.learner = HFLearner(config, low, high, self.n_actions, self.get_parameter("seed").value,
                                  truth=env.table.optimal)
         self.run_dir = self.get_parameter("run_dir").value
@@ -58,7 +58,8 @@ class HFLearnerNode(BciNode):
             self.timeouts += 1
             return
         try:
-            check_feedback(f.query_id, f.label, f.observation, f.action, self.seen_queries, self.obs_dim, self.n_actions)
+            check_feedback(f.query_id, f.label, f.observation, f.action, self.seen_queries, self.obs_low, self.obs_high,
+                           self.n_actions)
         except RejectedFeedback as err:
             self.counters.reject(err.counter, str(err))
             return

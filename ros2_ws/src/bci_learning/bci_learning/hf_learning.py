@@ -44,16 +44,22 @@ class RejectedFeedback(ValueError):
         self.counter = counter
 
 
-def check_feedback(query_id: int, label: int, observation, action: int, labelled: set, obs_dim: int,
+def check_feedback(query_id: int, label: int, observation, action: int, labelled: set, obs_low, obs_high,
                    n_actions: int) -> None:
-    """Raise RejectedFeedback unless (s, a, f) is a label F-hat may learn from: f is 0 or 1,
-    s has obs_dim finite values, a is an action, and the query was not labelled before."""
+    """Raise RejectedFeedback unless (s, a, f) is a label F-hat may learn from: f is 0 or 1, s
+    has the task's length and lies within a span of the task's bounds (a finite but huge value
+    would still turn F-hat's weights to inf), a is an action, and the query was not labelled before."""
     if label not in (0, 1):
         raise RejectedFeedback("bad_feedback", f"query {query_id}: label {label} is not 0/1")
     values = np.asarray(observation, np.float64)
-    if values.shape != (obs_dim,) or not np.isfinite(values).all() or not 0 <= action < n_actions:
+    low, high = np.asarray(obs_low, np.float64), np.asarray(obs_high, np.float64)
+    span = high - low
+    if values.shape != low.shape or not np.isfinite(values).all() or not 0 <= action < n_actions:
         raise RejectedFeedback("bad_feedback", f"query {query_id}: observation of {values.size} values "
-                                               f"(need {obs_dim} finite) / action {action}")
+                                               f"(need {low.size} finite) / action {action}")
+    if ((values < low - span) | (values > high + span)).any():
+        raise RejectedFeedback("bad_feedback", f"query {query_id}: observation {values.tolist()} is far outside "
+                                               f"the task's bounds")
     if query_id in labelled:
         raise RejectedFeedback("repeated_query", f"query {query_id} was labelled already")
 
