@@ -64,15 +64,8 @@ class EEGNet(nn.Module):
             self.classifier.weight.data = torch.renorm(self.classifier.weight.data, 2, 0, 0.25)
 
 
-def train_eegnet(X: np.ndarray, y: np.ndarray, config: EEGNetConfig = EEGNetConfig(), seed: int = 0) -> EEGNet:
-    """Fit on (n, channels, times) epochs with labels 1 = error; early stopping on a held-out share."""
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(y))
-    n_val = max(1, int(round(config.validation * len(y)))) if config.validation > 0 else 0
-    val, train = order[:n_val], order[n_val:]
-    with torch.random.fork_rng():
-        torch.manual_seed(seed)
-        model = EEGNet(X.shape[1], X.shape[2], config)
+def _fit(model: EEGNet, X: np.ndarray, y: np.ndarray, config: EEGNetConfig, rng, train, val) -> dict | None:
+    """Adam on class-weighted cross-entropy; returns the state of the best validation loss."""
     counts = np.bincount(y[train], minlength=2).astype(np.float32)
     weight = torch.as_tensor(counts.sum() / np.maximum(counts, 1) / 2)
     loss_fn = nn.CrossEntropyLoss(weight=weight)
@@ -90,7 +83,7 @@ def train_eegnet(X: np.ndarray, y: np.ndarray, config: EEGNetConfig = EEGNetConf
             loss_fn(model(Xt[idx]), yt[idx]).backward()
             optimizer.step()
             model.apply_max_norm()
-        if not n_val:
+        if not len(val):
             continue
         model.eval()
         with torch.no_grad():
@@ -101,6 +94,19 @@ def train_eegnet(X: np.ndarray, y: np.ndarray, config: EEGNetConfig = EEGNetConf
             waited += 1
             if waited >= config.patience and epoch + 1 >= config.min_epochs:
                 break
+    return best_state
+
+
+def train_eegnet(X: np.ndarray, y: np.ndarray, config: EEGNetConfig = EEGNetConfig(), seed: int = 0) -> EEGNet:
+    """Fit on (n, channels, times) epochs with labels 1 = error; early stopping on a held-out share."""
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(y))
+    n_val = max(1, int(round(config.validation * len(y)))) if config.validation > 0 else 0
+    val, train = order[:n_val], order[n_val:]
+    with torch.random.fork_rng():  # initial weights and dropout from `seed` alone: the same fit in any process
+        torch.manual_seed(seed)
+        model = EEGNet(X.shape[1], X.shape[2], config)
+        best_state = _fit(model, X, y, config, rng, train, val)
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
