@@ -189,7 +189,7 @@ def resolve_config(args) -> dict:
         "ppo_learner": {**common, "run_dir": run_dir, "checkpoint_every": args.rl_checkpoint_every,
                         **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
         **actors,
-        "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove,
+        "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove, "urdf": args.urdf,
                      "foxglove_host": "0.0.0.0" if args.network else "127.0.0.1"},
     }
 

@@ -8,6 +8,7 @@ Foxglove WebSocket protocol (foxglove-sdk), with the same ros2msg schemas as the
 import importlib
 
 from bci_sim.node_utils import BciNode, run
+from bci_sim.reaching import ReachingConfig
 from bci_sim.reaching_world import package_asset
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -43,7 +44,7 @@ class RecorderNode(BciNode):
         self.declare_parameter("flush_period_s", 1.0)
         self.declare_parameter("foxglove_port", 0)          # 0: no live view
         self.declare_parameter("foxglove_host", "127.0.0.1")
-        self.declare_parameter("urdf", "xarm/xarm6_robot.urdf")  # the live view serves its meshes
+        self.declare_parameter("urdf", ReachingConfig.urdf)  # the run's arm: the live view serves its meshes
         self.log = RunLog(self.get_parameter("run_dir").value)
         config = self.log.dir / "config.yaml"  # written by the launcher: the log carries its own config
         if config.exists():

@@ -13,6 +13,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
+from .reaching import ReachingConfig
 from .reaching_world import ReachingWorld, resolve_urdf
 from .tasks import make_env
 
@@ -23,7 +24,7 @@ class SimNode(BciNode):
         self.declare_parameter("task", "reaching")
         self.declare_parameter("seed", 0)
         self.declare_parameter("reward", "sparse")
-        self.declare_parameter("urdf", "xarm/xarm6_robot.urdf")
+        self.declare_parameter("urdf", ReachingConfig.urdf)
         self.declare_parameter("joint_state_rate", 30.0)
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
