@@ -102,7 +102,10 @@ def parse_args(argv):
                    help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
-                   help="continue that run's RL phase from its checkpoints, with its configuration, in a new run")
+                   help="continue a stopped or crashed run, with its configuration, in a new run directory: "
+                        "its HF phase from F-hat's checkpoint and the labels in its MCAP, or its RL phase "
+                        "from the learners' checkpoints")
+    p.add_argument("--hf-checkpoint-every", type=int, default=50, help="labels between F-hat checkpoints")
     p.add_argument("--rl-checkpoint-every", type=int, default=20, help="PPO updates between RL checkpoints")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p.parse_args(argv)
@@ -158,8 +161,8 @@ def resolve_config(args) -> dict:
             raise ConfigError(f"{name}: {err}") from None
     if not 0 <= args.foxglove <= 65535:
         raise ConfigError(f"--foxglove {args.foxglove}: not a port number")
-    if args.eval_every < 1 or args.eval_every_rl < 1:
-        raise ConfigError("--eval-every and --eval-every-rl must be >= 1")
+    if min(args.eval_every, args.eval_every_rl, args.hf_checkpoint_every, args.rl_checkpoint_every) < 1:
+        raise ConfigError("--eval-every, --eval-every-rl, --hf-checkpoint-every and --rl-checkpoint-every must be >= 1")
     run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
     run_dir = str(pathlib.Path(args.out, run_id).resolve())
     common = {"seed": args.seed, "task": args.task}
@@ -183,6 +186,7 @@ def resolve_config(args) -> dict:
         "oracle": {**common, "accuracy": args.accuracy},
         **eeg,
         "hf_learner": {**common, "run_dir": run_dir, "rl_steps": args.rl_steps,
+                       "checkpoint_every": args.hf_checkpoint_every,
                        **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
         "evaluator": {"task": args.task, "eval_every": args.eval_every, "eval_every_rl": args.eval_every_rl,
                       "hidden": hf.hidden},
@@ -195,25 +199,42 @@ def resolve_config(args) -> dict:
 
 
 def resumed_config(args) -> dict:
-    """The configuration of the run in --resume, moved to a new run directory that starts in
-    the RL phase from its checkpoints (F-hat's for the guided steps that are left)."""
+    """The configuration of the run in --resume, moved to a new run directory. An HF phase that
+    did not end goes on: F-hat from its checkpoint plus the labels of the first run's MCAP that
+    the checkpoint lacks, queries and episodes numbered on from the first run. A run whose HF
+    phase ended starts in the RL phase from its checkpoints (F-hat's for the guided steps left)."""
     import torch
+    from bci_learning.run_summary import read_topics
     old = pathlib.Path(args.resume).resolve()
     if not (old / "config.yaml").is_file():
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
     config = yaml.safe_load((old / "config.yaml").read_text())
-    if not config["run"]["rl_steps"]:
-        raise ConfigError(f"--resume {args.resume}: that run had no RL phase")
     hf, rl = old / "hf_checkpoint.pt", old / "rl_checkpoint.pt"
+    run_id = args.run_id or f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}"
+    run_dir = str(pathlib.Path(args.out, run_id).resolve())
+    config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old))
+    config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
+    config["ppo_learner"]["run_dir"] = config["recorder"]["run_dir"] = run_dir
+    topics = read_topics(old) if (old / "run.mcap").is_file() else {}
+    labels = sum(f.label >= 0 for _, f in topics.get("feedback", []))
+    budget = config["hf_learner"]["label_budget"]
+    hf_over = any(m.phase > 1 for _, m in topics.get("phase", [])) or (budget and labels >= budget)
+    if config["run"]["hf_phase"] and not hf_over:
+        queried = [q.query_id for _, q in topics.get("query", [])]
+        if hf.is_file():
+            queried += torch.load(hf, weights_only=True)["query_ids"].tolist()
+        config["hf_learner"]["resume_log"] = str(old / "run.mcap") if topics else ""
+        config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
+        config["sim"]["first_episode"] = max((m.episode for _, m in topics.get("state", [])), default=-1) + 1
+        return config
+    if not config["run"]["rl_steps"]:
+        raise ConfigError(f"--resume {args.resume}: its HF phase ended and it had no RL phase: nothing to resume")
     if config["run"]["hf_phase"] and not hf.is_file():
         raise ConfigError(f"--resume {args.resume}: no hf_checkpoint.pt, its HF phase never ended; start it again")
     start = int(torch.load(rl, weights_only=True)["steps"]) if rl.is_file() else 0
-    run_id = args.run_id or f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}"
-    run_dir = str(pathlib.Path(args.out, run_id).resolve())
-    config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old), hf_phase=False, serve_hf=hf.is_file())
-    config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
-    config["ppo_learner"].update(run_dir=run_dir, resume=str(rl) if rl.is_file() else "")
-    config["recorder"]["run_dir"] = run_dir
+    config["run"].update(hf_phase=False, serve_hf=hf.is_file())
+    config["hf_learner"]["resume_log"] = ""
+    config["ppo_learner"]["resume"] = str(rl) if rl.is_file() else ""
     for key, params in config.items():
         if key.endswith("/actor"):
             params["start_steps"] = start
@@ -353,9 +374,10 @@ class Monitor:
         if s is None:
             return "waiting for the first step"
         timeouts = int(s.values[0]) if len(s.values) else 0
+        labels = hf.labels if hf else s.labels  # the learner's count includes a resumed run's earlier labels
         pb = f"B_PB {hf.purified_size} (acc {hf.purified_accuracy:.2f})" if hf and hf.purified_size else "B_PB 0"
         spl = f"pi_HF SPL {ev.spl:.2f} @ {ev.labels}" if ev else "pi_HF SPL -"
-        return f"labels {s.labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
+        return f"labels {labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
 
     def close(self):
         self.executor.shutdown()
@@ -424,7 +446,7 @@ def main(argv=None) -> int:
                     last_print = time.time()
                 time.sleep(0.05)
     finally:
-        print(f"[launch] stopping: {reason or (failed and f'{failed[0]} died')}")
+        print(f"[launch] stopping: {reason or (failed and f'{failed[0]} died')}", flush=True)
         time.sleep(0.3)  # in-flight messages reach the recorder
         monitor.close()
         graph.stop([key for key in graph.procs if key != "recorder"])
@@ -433,13 +455,21 @@ def main(argv=None) -> int:
         code = graph.procs[failed[0]][0].returncode
         print(f"[launch] node '{failed[0]}' exited with code {code}; last lines of its log:\n{graph.tail(failed[0])}",
               file=sys.stderr)
+    from bci_learning.mcap_log import is_finished, recover
     from bci_learning.run_summary import summarize
+    mcap = run_dir / "run.mcap"
+    recovered = mcap.exists() and not is_finished(mcap)
+    if recovered:
+        count = recover(run_dir)
+        print(f"[launch] the recorder did not finish {mcap}: rewrote the {count} messages it had flushed "
+              f"(the torn file is kept as run.mcap.killed)", file=sys.stderr)
     try:
         summary = summarize(run_dir)
     except Exception as err:  # a run without a readable log still ends with a clear message
         print(f"[launch] could not read {run_dir / 'run.mcap'}: {err}", file=sys.stderr)
         return 1
-    summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died"})
+    summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died",
+                    "recovered": recovered})
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")

@@ -5,7 +5,7 @@ from bci_learning.driver import HFRunConfig, run_hf
 from bci_learning.gating import GateConfig
 from bci_learning.hf_learning import HFConfig
 from bci_learning.run_summary import read_topics
-from test_graph import LAUNCH
+from graph_run import LAUNCH
 
 SEED, LABELS, EPS_AQ = 5, 12, 0.5
 

@@ -3,7 +3,7 @@ import json
 import subprocess
 import sys
 
-from test_graph import ROOT
+from graph_run import ROOT
 
 
 def test_quick_hf_experiment_writes_its_artefacts(tmp_path):

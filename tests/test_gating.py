@@ -79,6 +79,19 @@ def test_waits_for_the_learner_and_for_a_proposal_of_the_new_version():
     assert release.proposal.policy_version == 1
 
 
+def test_a_resumed_learner_acknowledges_by_its_own_label_count():
+    g = gate(wait_for_learner=True)
+    g.on_learner(labels_applied=9, version=9, done=False, now=0.0)  # a resumed run: 9 labels already in F-hat
+    g.on_proposal(proposal(0, 0.1, version=9), now=0.0)
+    g.on_state(0, 1, 43, OBS, False, now=0.0)
+    g.on_feedback(0, 1, 0.8, "oracle", now=1.0)
+    assert g.on_proposal(proposal(1, 0.9, version=9), now=1.05) == []
+    assert g.on_learner(labels_applied=9, version=9, done=False, now=1.1) == []  # label not in F-hat yet: hold
+    assert g.on_learner(labels_applied=10, version=10, done=False, now=1.2) == []  # the old proposal is dropped
+    (release,) = g.on_proposal(proposal(1, 0.9, version=10), now=1.3)
+    assert release.proposal.step == 1
+
+
 def test_learner_ending_the_phase_stops_releases_at_once():
     g = gate(wait_for_learner=True)
     g.on_proposal(proposal(0, 0.0), now=0.0)

@@ -1,13 +1,10 @@
 """The real graph: every node its own process over Fast DDS, checked from its MCAP alone."""
 import json
 import os
-import pathlib
 import re
-import signal
 import struct
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -15,14 +12,7 @@ from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.reaching_world import package_asset
-
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
-
-
-def launch(out, run_id, *args):
-    return subprocess.Popen([*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+from graph_run import LAUNCH, ROOT, launch, read_bag, stamp
 
 
 @pytest.fixture(scope="module")
@@ -43,18 +33,6 @@ def runs(tmp_path_factory):
     return {name: (out / name, logs[name]) for name in procs}
 
 
-def read_start(proc):
-    """The launcher's output up to the start of the HF phase -> (lines, {key: pid}, ROS domain)."""
-    lines, pids, domain = [], {}, None
-    while "phase HF started" not in "".join(lines):
-        line = proc.stdout.readline()
-        assert line, "".join(lines)
-        lines.append(line)
-        if m := re.search(r"started ([\w.]+) \(pid (\d+)\)", line):
-            pids[m[1]] = int(m[2])
-        if m := re.search(r"ROS_DOMAIN_ID=(\d+)", line):
-            domain = m[1]
-    return lines, pids, domain
 
 
 def replay_matches(topics, seed):
@@ -81,8 +59,6 @@ def replay_matches(topics, seed):
     return len(actions)
 
 
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def step_delays(topics, queried):
@@ -118,18 +94,10 @@ def test_no_query_run_is_not_slowed(runs):
 
 
 def test_run_folder_opens_as_a_rosbag2_bag(runs):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     run_dir, _ = runs["queries"]
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    with Reader(run_dir) as reader:
-        for conn in reader.connections:
-            if conn.msgtype.startswith("bci_msgs/"):
-                typestore.register(get_types_from_msg(conn.msgdef.data.split("=" * 80)[0], conn.msgtype))
-        count = sum(1 for conn, _, raw in reader.messages() if typestore.deserialize_cdr(raw, conn.msgtype))
-        assert count == reader.message_count > 0
-        assert {"/bci/state", "/bci/action", "/bci/query", "/bci/feedback", "/bci/joint_states"} <= {
-            c.topic for c in reader.connections}
+    messages = read_bag(run_dir)
+    assert {"/bci/state", "/bci/action", "/bci/query", "/bci/feedback", "/bci/joint_states"} <= {t for t, _, _ in messages}
+    assert [m.query_id for t, _, m in messages if t == "/bci/query"] == list(range(6))
 
 
 def test_runs_launched_at_once_do_not_see_each_other(runs):
@@ -145,20 +113,6 @@ def test_runs_launched_at_once_do_not_see_each_other(runs):
     assert len(logs["queries"]["query"]) == 6 and len(logs["rl"]["query"]) == 6
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
-    proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")
-    read_start(proc)
-    time.sleep(2.0)
-    proc.send_signal(sig)
-    out = proc.communicate(timeout=60)[0]
-    assert proc.returncode == 130, out
-    assert "stopping: interrupted" in out
-    with open(tmp_path / "stopped" / "run.mcap", "rb") as f:  # summary and index written: not truncated
-        from mcap.reader import make_reader
-        summary = make_reader(f).get_summary()
-    assert summary is not None and summary.statistics.message_count > 100 and summary.chunk_indexes
-    assert json.loads((tmp_path / "stopped" / "summary.json").read_text())["stop_reason"] == "interrupted"
 
 
 def test_bad_config_is_refused_before_any_node_starts(tmp_path):
@@ -168,29 +122,6 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
-    proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
-                  "--feedback-timeout", "0.5", "--seed", "1")
-    lines, pids, domain = read_start(proc)
-    env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    subprocess.run([sys.executable, str(ROOT / "tests" / "inject_bad_input.py")], env=env, check=True, timeout=60)
-    time.sleep(1.5)  # counters go out every second
-    os.kill(pids["oracle"], signal.SIGKILL)
-    rest = proc.communicate(timeout=60)[0]
-    assert proc.returncode == 1
-    assert "node 'oracle' exited" in rest
-    topics = read_topics(tmp_path / "faults")  # the MCAP of a failed run stays readable
-    counters = {}
-    for _, msg in topics["diagnostics"]:
-        for status in msg.status:
-            counters[status.name.split("/")[-1]] = {kv.key: int(kv.value) for kv in status.values}
-    assert counters["actor"]["bad_state"] >= 2
-    assert counters["arbiter"]["bad_state"] >= 1 and counters["arbiter"]["unknown_query"] >= 1
-    assert counters["sim"]["bad_action"] >= 1
-    assert counters["oracle"]["bad_query"] >= 1
-    assert counters["hf_learner"]["bad_feedback"] >= 1
-    assert counters["actor"]["bad_weights"] >= 1 and counters["evaluator"]["bad_weights"] >= 1
-    assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
 
 
 def inspect(*args):
@@ -325,33 +256,3 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
     first_rl_state = min(t for name in ("actor_0/state", "actor_1/state") for t, _ in topics[name])
     rl_start = next(t for t, m in topics["phase"] if m.phase == Phase.PHASE_RL)
     assert first_rl_state >= rl_start
-
-
-def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpoints(tmp_path):
-    proc = launch(tmp_path, "first", "--labels", "4", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
-                  "--rl-steps", "20000", "--rl-checkpoint-every", "2", "--seed", "8")
-    _, pids, _ = read_start(proc)
-    checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
-    deadline = time.time() + 120
-    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.1)
-    assert checkpoint.exists() and proc.poll() is None
-    time.sleep(0.5)
-    os.kill(pids["ppo_learner"], signal.SIGKILL)
-    rest = proc.communicate(timeout=60)[0]
-    assert proc.returncode == 1 and "node 'ppo_learner' exited" in rest
-    import torch
-    done_before = torch.load(checkpoint, weights_only=True)["steps"]
-    assert 0 < done_before < 20000
-
-    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "second", "--quiet",
-                        "--resume", str(tmp_path / "first")], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stdout + p.stderr
-    topics = read_topics(tmp_path / "second")
-    stats = [m for _, m in topics["rl/stats"]]
-    assert stats[0].steps >= done_before and stats[-1].steps >= 20000 and stats[-1].done
-    assert [m.phase for _, m in topics["phase"]] == [Phase.PHASE_RL, Phase.PHASE_DONE]
-    assert "query" not in topics  # no HF phase again: F-hat came from the checkpoint
-    behaviour = [b for _, m in topics["rollout"] for b in m.behaviour]
-    guided_left = max(0, 4000 - done_before)  # 20% of t_RL, less what the first run did
-    assert behaviour[:guided_left] == ["hf"] * guided_left and set(behaviour[guided_left:]) <= {"rl"}

@@ -2,7 +2,7 @@ import re
 import shutil
 
 import yaml
-from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, message_definition, type_hash
+from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, is_finished, message_definition, recover, type_hash
 from bci_learning.run_summary import load_run, read_topics
 from bci_msgs.msg import Query, State
 from mcap.reader import make_reader
@@ -73,3 +73,27 @@ def test_killed_recorder_leaves_a_readable_log(tmp_path):
     assert run.truncated
     assert [m.step for _, m in run.topics["state"]] == list(range(4))  # step 99 was never flushed
     assert [m.query_id for _, m in run.topics["query"]] == [7]
+
+
+def test_a_killed_recorders_log_is_recovered_as_a_bag_up_to_its_last_flush(tmp_path):
+    from rosbags.rosbag2 import Reader
+    log = write_log(tmp_path / "live", 4, close=False)
+    log.add_metadata("bci_run", {"config_yaml": "run: {}"})
+    log.flush()
+    flushed = (tmp_path / "live" / "run.mcap").stat().st_size
+    log.write("/bci/state", serialize_message(State(step=99)), 3_000)
+    log.flush()
+    for cut in (flushed, (flushed + (tmp_path / "live" / "run.mcap").stat().st_size) // 2):  # torn inside a chunk
+        run = tmp_path / f"cut{cut}"
+        run.mkdir()
+        (run / "run.mcap").write_bytes((tmp_path / "live" / "run.mcap").read_bytes()[:cut])
+        assert not is_finished(run / "run.mcap")
+        assert recover(run) == 5
+        assert is_finished(run / "run.mcap") and (run / "run.mcap.killed").stat().st_size == cut
+        with Reader(run) as bag:
+            assert bag.message_count == 5 and {c.msgtype for c in bag.connections} == {
+                "bci_msgs/msg/State", "bci_msgs/msg/Query"}
+            assert all(c.ext.offered_qos_profiles for c in bag.connections)
+        recovered = load_run(run)
+        assert not recovered.truncated and recovered.metadata["bci_run"] == {"config_yaml": "run: {}"}
+        assert [m.step for _, m in recovered.topics["state"]] == list(range(4))

@@ -15,9 +15,10 @@ class ArbiterNode(BciNode):
     def __init__(self):
         super().__init__("arbiter", ["bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback"])
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows the HF phase
+        self.declare_parameter("first_query_id", 0)  # a resumed run goes on with the first run's numbering
         config = self.declare_config(gating.GateConfig)
         config.validate()
-        self.gate = gating.Arbiter(config)
+        self.gate = gating.Arbiter(config, queries=self.get_parameter("first_query_id").value)
         self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)
         self.query_pub = self.create_publisher(Query, "query", STREAM_QOS)
         self.feedback_pub = self.create_publisher(Feedback, "feedback", STREAM_QOS)

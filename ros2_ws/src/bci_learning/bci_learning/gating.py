@@ -98,6 +98,8 @@ class Arbiter:
     open_query: Ask | None = None
     deadline: float = math.inf
     awaiting_ack: bool = False
+    learner_labels: int = 0           # labels the learner reports applied (all of them, on a resumed run)
+    ack_after: int = 0                # the learner's label count that acknowledges the label passed on
     required_version: int = 0
     released_step: tuple | None = None
     labels: int = 0
@@ -156,13 +158,14 @@ class Arbiter:
         effects = [Label(q, label, probability, source, now - q.onset)]
         self.log.append(("label", q.query_id, label))
         if self.config.wait_for_learner:
-            self.awaiting_ack = True
+            self.awaiting_ack, self.ack_after = True, self.learner_labels + 1
         return effects + self._release(now)
 
     def on_learner(self, labels_applied: int, version: int, done: bool, now: float) -> list:
         if done:
             self.end_phase()  # the label that used up the budget ends the phase here, not one step later
-        if self.awaiting_ack and labels_applied >= self.labels:
+        self.learner_labels = labels_applied
+        if self.awaiting_ack and labels_applied >= self.ack_after:
             self.awaiting_ack = False
             self.required_version = version
             self.log.append(("ack", labels_applied, version))

@@ -5,18 +5,24 @@ is the .msg text followed by every dependency's text (depth first, each after a 
 80 '=' and 'MSG: pkg/Type'); channels in cdr with `offered_qos_profiles` and
 `topic_type_hash` metadata; a final "rosbag2" metadata record; and a metadata.yaml
 beside it so that rosbag2-compatible readers open the run folder as a bag.
+A log whose recorder was killed lacks its summary; `recover` rewrites what it flushed.
 """
 import json
 import os
 import pathlib
 import re
+import struct
 
 import yaml
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
               "uint32", "int64", "uint64", "string", "wstring"}
 SEPARATOR = "=" * 80
+MAGIC = b"\x89MCAP0\r\n"
 
 
 def share_dirs() -> list:
@@ -108,15 +114,19 @@ class RunLog:
             return
         pkg, name = split_type(type_name)
         full = f"{pkg}/msg/{name}"
-        if full not in self._schemas:
-            self.definitions[full] = message_definition(full)
-            self._schemas[full] = self._writer.register_schema(full, "ros2msg", self.definitions[full].encode())
-        digest = type_hash(full)
-        qos_text = yaml.safe_dump(qos_profiles, default_flow_style=False).strip()
+        definition = self.definitions.get(full) or message_definition(full)
+        self.add_channel(topic, full, definition, yaml.safe_dump(qos_profiles, default_flow_style=False).strip(),
+                         type_hash(full))
+
+    def add_channel(self, topic: str, full_type: str, definition: str, qos_text: str, digest: str) -> None:
+        """A topic whose schema text, QoS YAML and type hash are already known."""
+        if full_type not in self._schemas:
+            self.definitions[full_type] = definition
+            self._schemas[full_type] = self._writer.register_schema(full_type, "ros2msg", definition.encode())
         self._channels[topic] = self._writer.register_channel(
-            topic, "cdr", self._schemas[full],
+            topic, "cdr", self._schemas[full_type],
             metadata={"offered_qos_profiles": qos_text, "topic_type_hash": digest})
-        self.topics[topic] = {"type": full, "qos": qos_text, "hash": digest, "count": 0}
+        self.topics[topic] = {"type": full_type, "qos": qos_text, "hash": digest, "count": 0}
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         meta = self.topics[topic]
@@ -169,3 +179,42 @@ class RunLog:
         tmp = self.dir / "metadata.yaml.tmp"
         tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
         os.replace(tmp, self.dir / "metadata.yaml")
+
+
+def is_finished(path) -> bool:
+    """An MCAP whose writer finished ends with the magic bytes (after its summary and footer)."""
+    with open(path, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell() < 2 * len(MAGIC):
+            return False
+        f.seek(-len(MAGIC), os.SEEK_END)
+        return f.read() == MAGIC
+
+
+def recover(run_dir, name: str = "run.mcap") -> int:
+    """Rewrite the log of a killed recorder (no summary, maybe a torn last record) as a
+    finished bag: every record it flushed, a summary and metadata.yaml. The original is kept
+    beside it as `run.mcap.killed`. Returns the number of messages recovered."""
+    path = pathlib.Path(run_dir, name)
+    killed = path.with_name(path.name + ".killed")
+    os.replace(path, killed)
+    log, schemas, topics = RunLog(run_dir, name), {}, {}
+    with open(killed, "rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel) and record.schema_id in schemas:
+                    schema = schemas[record.schema_id]
+                    log.add_channel(record.topic, schema.name, schema.data.decode(),
+                                    record.metadata.get("offered_qos_profiles", ""),
+                                    record.metadata.get("topic_type_hash", ""))
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message) and record.channel_id in topics:
+                    log.write(topics[record.channel_id], record.data, record.log_time, record.publish_time)
+                elif isinstance(record, Metadata) and record.name != "rosbag2":
+                    log.add_metadata(record.name, dict(record.metadata))
+        except (McapError, struct.error):
+            pass  # the file ends inside a record: keep everything before it
+    log.close()
+    return sum(t["count"] for t in log.topics.values())

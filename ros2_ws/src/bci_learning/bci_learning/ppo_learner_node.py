@@ -1,7 +1,5 @@
 """ppo_learner: PPO with self-imitation on the rollouts of any number of actors; broadcasts
 versioned pi_RL weights and ends the run at t_RL steps. All learning is ppo.PPOLearner."""
-import pathlib
-
 import numpy as np
 import torch
 from bci_msgs.msg import LearnerStats, Phase, Rollout, Weights

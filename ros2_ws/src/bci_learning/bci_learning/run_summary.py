@@ -14,7 +14,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-MAGIC = b"\x89MCAP0\r\n"
+from .mcap_log import MAGIC
 PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
 
 

@@ -28,6 +28,7 @@ class SimNode(BciNode):
         self.declare_parameter("joint_state_rate", 30.0)
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
+        self.declare_parameter("first_episode", 0)  # a resumed run goes on with the first run's numbering
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui")}
         self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
         # the pybullet scene the arm is shown in (GUI window when asked); the core never needs it
@@ -73,7 +74,8 @@ class SimNode(BciNode):
             self.running = False
 
     def start_episode(self) -> None:
-        obs, info = self.env.reset()
+        first = self.env.episode < 0
+        obs, info = self.env.reset(options={"episode": self.get_parameter("first_episode").value} if first else None)
         self.publish_state(self.make_state(obs, 0.0, False, info))
         self.publish_joints(self.env.joint_angles(info["state_id"]))
 

@@ -1,0 +1,197 @@
+"""Faults on the real graph: killed nodes, signals, bad input, a stalled feedback source and
+resumed runs, each checked from the run's MCAP (read by our reader and by rosbags)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from bci_learning.hf_learning import HFConfig, HFLearner
+from bci_learning.run_summary import read_topics
+from bci_msgs.msg import Phase
+from bci_sim.tasks import make_env
+from graph_run import LAUNCH, ROOT, launch, read_bag, read_start, read_until
+from mcap.reader import make_reader
+
+HF_NODES = ["recorder", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator"]
+RL_NODES = ["ppo_learner", "actor_0.sim", "actor_0.actor"]
+
+
+@pytest.mark.parametrize("node", HF_NODES + RL_NODES)
+def test_a_killed_node_stops_the_run_by_name_within_a_second_and_the_log_stays_a_bag(tmp_path, node):
+    rl = node in RL_NODES
+    proc = launch(tmp_path, "run", "--labels", "2" if rl else "1000", "--no-aq", "--human-pace", "0.2",
+                  "--feedback-timeout", "0.5", "--rl-steps", "100000", "--seed", "2")
+    lines, pids, _ = read_start(proc)
+    if rl:
+        read_until(proc, "phase RL started", lines)
+    time.sleep(1.5)
+    killed_at = time.time_ns()
+    os.kill(pids[node], signal.SIGKILL)
+    notice = read_until(proc, "stopping:")[-1]
+    noticed_in = (time.time_ns() - killed_at) * 1e-9
+    rest = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 1, rest
+    assert f"stopping: {node} died" in notice and noticed_in < 1.0
+    assert f"node '{node}' exited with code -9" in rest
+
+    messages = read_bag(tmp_path / "run")  # rosbags opens the run folder as a bag
+    with open(tmp_path / "run" / "run.mcap", "rb") as f:  # and the file has its summary and index
+        summary = make_reader(f).get_summary()
+    assert summary.chunk_indexes and summary.statistics.message_count == len(messages)
+    before_kill = sorted(t for _, t, _ in messages if t <= killed_at)
+    assert killed_at - before_kill[-1] < 1e9  # at most the last second before the kill is lost
+    recovered = json.loads((tmp_path / "run" / "summary.json").read_text())["recovered"]
+    assert recovered == (node == "recorder") == (tmp_path / "run" / "run.mcap.killed").exists()
+    if not rl:  # the arm's joint states at 30 Hz: no hole in what was kept
+        joints = np.array([t for topic, t, _ in messages if topic == "/bci/joint_states"])
+        assert np.diff(joints).max() < 0.5e9
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
+    proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")
+    read_start(proc)
+    time.sleep(2.0)
+    proc.send_signal(sig)
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130, out
+    assert "stopping: interrupted" in out
+    with open(tmp_path / "stopped" / "run.mcap", "rb") as f:  # summary and index written: not truncated
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 100 and summary.chunk_indexes
+    assert json.loads((tmp_path / "stopped" / "summary.json").read_text())["stop_reason"] == "interrupted"
+
+
+def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
+    proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
+                  "--feedback-timeout", "0.5", "--seed", "1")
+    lines, pids, domain = read_start(proc)
+    env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    subprocess.run([sys.executable, str(ROOT / "tests" / "inject_bad_input.py")], env=env, check=True, timeout=60)
+    time.sleep(1.5)  # counters go out every second
+    os.kill(pids["oracle"], signal.SIGKILL)
+    rest = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 1
+    assert "node 'oracle' exited" in rest
+    topics = read_topics(tmp_path / "faults")  # the MCAP of a failed run stays readable
+    counters = {}
+    for _, msg in topics["diagnostics"]:
+        for status in msg.status:
+            counters[status.name.split("/")[-1]] = {kv.key: int(kv.value) for kv in status.values}
+    assert counters["actor"]["bad_state"] >= 2
+    assert counters["arbiter"]["bad_state"] >= 1 and counters["arbiter"]["unknown_query"] >= 1
+    assert counters["sim"]["bad_action"] >= 1
+    assert counters["oracle"]["bad_query"] >= 1
+    assert counters["hf_learner"]["bad_feedback"] >= 1
+    assert counters["actor"]["bad_weights"] >= 1 and counters["evaluator"]["bad_weights"] >= 1
+    assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
+
+
+def last_counters(topics, node) -> dict:
+    status = [s for _, m in topics["diagnostics"] for s in m.status if s.name.endswith("/" + node)][-1]
+    return {kv.key: int(kv.value) for kv in status.values}
+
+
+def test_a_stalled_feedback_source_times_out_and_its_late_answers_are_refused(tmp_path):
+    proc = launch(tmp_path, "stall", "--labels", "20", "--no-aq", "--human-pace", "0.1", "--feedback-timeout", "0.4",
+                  "--rl-steps", "0", "--seed", "7")
+    _, pids, _ = read_start(proc)
+    time.sleep(0.5)
+    os.kill(pids["oracle"], signal.SIGSTOP)  # a decoder that hangs, then catches up
+    time.sleep(2.5)
+    os.kill(pids["oracle"], signal.SIGCONT)
+    out = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 0, out
+    topics = read_topics(tmp_path / "stall")
+    feedback = [m for _, m in topics["feedback"]]
+    unanswered = [f.query_id for f in feedback if f.label < 0]
+    assert len(unanswered) >= 3  # the stall outlasted several queries' timeouts
+    assert len(feedback) - len(unanswered) == 20  # and the run still collected its labels
+    arbiter, hf = topics["arbiter/stats"][-1][1], topics["hf/stats"][-1][1]
+    assert arbiter.values[arbiter.names.index("timeouts")] == len(unanswered)
+    assert hf.values[hf.names.index("timeouts")] == len(unanswered) and hf.labels == 20
+    assert last_counters(topics, "arbiter")["unknown_query"] >= 1  # answers that came after their timeout
+    assert json.loads((tmp_path / "stall" / "summary.json").read_text())["timeouts"] == len(unanswered)
+
+
+def hf_learner_fed(run_dir, feedback) -> HFLearner:
+    """F-hat as the run's configuration makes it, fed these labels in order from scratch."""
+    config = yaml.safe_load((run_dir / "config.yaml").read_text())["hf_learner"]
+    env = make_env(config["task"])
+    learner = HFLearner(HFConfig(**{k: config[k] for k in HFConfig.__dataclass_fields__}),
+                        *env.observation_bounds(), env.action_space.n, config["seed"], truth=env.table.optimal)
+    for f in feedback:
+        learner.add_label(list(f.observation), f.action, f.label, f.state_id)
+    return learner
+
+
+def test_a_run_resumed_after_its_hf_learner_was_killed_counts_every_label_once(tmp_path):
+    proc = launch(tmp_path, "first", "--labels", "16", "--no-aq", "--human-pace", "0.1", "--feedback-timeout", "1.0",
+                  "--rl-steps", "0", "--hf-checkpoint-every", "4", "--seed", "5")
+    _, pids, _ = read_start(proc)
+    checkpoint = tmp_path / "first" / "hf_checkpoint.pt"
+    deadline = time.time() + 60
+    while not checkpoint.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # a few labels more than the checkpoint holds
+    os.kill(pids["hf_learner"], signal.SIGKILL)
+    rest = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 1 and "node 'hf_learner' exited" in rest
+    in_checkpoint = len(torch.load(checkpoint, weights_only=True)["query_ids"])
+    first = read_topics(tmp_path / "first")
+    labelled = [f for _, f in first["feedback"] if f.label >= 0]
+    assert 4 <= in_checkpoint < len(labelled) < 16
+
+    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "second", "--quiet",
+                        "--resume", str(tmp_path / "first")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    second = read_topics(tmp_path / "second")
+    stats = [m for _, m in second["hf/stats"]]
+    # every label of the first run's log, once: from the checkpoint and re-applied from the MCAP
+    assert stats[0].labels == stats[0].version == len(labelled)
+    weights = [m for _, m in second["hf/weights"]]
+    replayed = hf_learner_fed(tmp_path / "first", labelled)
+    assert np.array_equal(np.asarray(weights[0].data, np.float32), replayed.weights()[2])
+    assert stats[0].purified_size == len(replayed.purify())
+    # then the phase goes on to the budget, numbering queries and episodes on from the first run
+    new = [f for _, f in second["feedback"] if f.label >= 0]
+    assert stats[-1].labels == len(labelled) + len(new) == 16 and stats[-1].done
+    assert min(q.query_id for _, q in second["query"]) == max(q.query_id for _, q in first["query"]) + 1
+    assert second["state"][0][1].episode == max(s.episode for _, s in first["state"]) + 1
+    assert {f.query_id for f in new}.isdisjoint(f.query_id for f in labelled)
+    assert [m.phase for _, m in second["phase"]] == [Phase.PHASE_HF, Phase.PHASE_DONE]
+
+
+def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpoints(tmp_path):
+    proc = launch(tmp_path, "first", "--labels", "4", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
+                  "--rl-steps", "20000", "--rl-checkpoint-every", "2", "--seed", "8")
+    _, pids, _ = read_start(proc)
+    checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
+    deadline = time.time() + 120
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    assert checkpoint.exists() and proc.poll() is None
+    time.sleep(0.5)
+    os.kill(pids["ppo_learner"], signal.SIGKILL)
+    rest = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 1 and "node 'ppo_learner' exited" in rest
+    done_before = torch.load(checkpoint, weights_only=True)["steps"]
+    assert 0 < done_before < 20000
+
+    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "second", "--quiet",
+                        "--resume", str(tmp_path / "first")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    topics = read_topics(tmp_path / "second")
+    stats = [m for _, m in topics["rl/stats"]]
+    assert stats[0].steps >= done_before and stats[-1].steps >= 20000 and stats[-1].done
+    assert [m.phase for _, m in topics["phase"]] == [Phase.PHASE_RL, Phase.PHASE_DONE]
+    assert "query" not in topics  # no HF phase again: F-hat came from the checkpoint
+    behaviour = [b for _, m in topics["rollout"] for b in m.behaviour]
+    guided_left = max(0, 4000 - done_before)  # 20% of t_RL, less what the first run did
+    assert behaviour[:guided_left] == ["hf"] * guided_left and set(behaviour[guided_left:]) <= {"rl"}
