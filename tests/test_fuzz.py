@@ -110,18 +110,23 @@ def segment_strategy():
         log_probs=st.lists(st.floats(-5, 0), min_size=k, max_size=k).map(lambda x: np.array(x, np.float32)),
         from_rl=st.lists(st.booleans(), min_size=k, max_size=k).map(np.array),
         last_observation=st.lists(st.one_of(ANY_FLOAT, st.floats(0, 1)), min_size=9, max_size=9).map(
-            lambda x: np.array(x, np.float32))))
+            lambda x: np.array(x, np.float32)),
+        sequence=st.one_of(st.none(), st.integers(0, 4))))
 
 
 @FUZZ
 @given(segments=st.lists(segment_strategy(), max_size=6))
 def test_ppo_learner_refuses_bad_rollouts_and_keeps_finite_weights(segments):
     learner = PPOLearner(PPOConfig(rollout_steps=8, minibatches=2, sil_updates=2, sil_batch=8), OBS_LOW, OBS_HIGH, 6, 0)
+    received = {}
     for seg in segments:
         try:
             learner.add(seg)
-        except SegmentError:
-            continue
+        except SegmentError as err:
+            assert err.counter in {"bad_rollout", "stale_rollout", "repeated_rollout"}
+        if seg.sequence is not None and learner.sequences.get(seg.actor_id) == seg.sequence:
+            received.setdefault(seg.actor_id, set()).add(seg.sequence)
+    assert learner.lost == sum(max(s) + 1 - len(s) for s in received.values())
     assert np.isfinite(learner.sil.obs[:len(learner.sil)]).all() and np.isfinite(learner.sil.returns[:len(learner.sil)]).all()
     assert all(torch.isfinite(p).all() for p in learner.net.parameters())
 

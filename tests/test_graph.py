@@ -245,8 +245,11 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
     for actor in ("0", "1"):  # pi_HF acts for each actor's share of 20% of t_RL, then pi_RL
         behaviour = [b for m in rollouts if m.actor_id == actor for b in m.behaviour]
         assert behaviour[:300] == ["hf"] * 300 and set(behaviour[300:]) == {"rl"}
+        sequence = [m.sequence for m in rollouts if m.actor_id == actor]
+        assert sequence == list(range(len(sequence)))  # every segment the actor cut reached the log
     stats = [m for _, m in topics["rl/stats"]]
     assert stats[-1].steps >= 3000 and stats[-1].done
+    assert stats[-1].values[stats[-1].names.index("rollouts_lost")] == 0
     versions = [m.version for _, m in topics["rl/weights"]]
     assert versions == sorted(versions) and versions[-1] == stats[-1].version
     rl_evals = [m for _, m in topics["eval"] if m.policy_id == "rl"]

@@ -85,6 +85,19 @@ def test_versions_from_the_future_or_too_old_are_refused():
         learner.add(segment(version=0))
 
 
+def test_lost_and_repeated_rollouts_are_counted_per_actor_and_a_hole_drops_the_open_episode():
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=100), LOW, HIGH, 2, seed=0)
+    learner.add(segment(3, actor="a", sequence=0))
+    learner.add(segment(3, actor="b", sequence=0))
+    with pytest.raises(ppo.SegmentError, match="repeats") as repeated:
+        learner.add(segment(3, actor="a", sequence=0))
+    assert repeated.value.counter == "repeated_rollout" and learner.steps == 6
+    learner.add(segment(2, actor="a", sequence=3, dones=[False, True]))  # 1 and 2 never came
+    assert learner.lost == 2 and learner.sil.episodes == 1 and len(learner.sil) == 2  # not 3 + 2 steps glued
+    learner.add(segment(3, actor="b", sequence=1))
+    assert learner.lost == 2 and learner.sequences == {"a": 3, "b": 1}
+
+
 def test_episodes_are_assembled_across_segments_per_actor():
     buffer = ppo.SelfImitationBuffer(3, capacity=100, gamma=1.0)
     buffer.add(segment(3, actor="a"))
@@ -140,9 +153,9 @@ def test_run_rl_is_deterministic():
 def test_rollout_messages_round_trip_and_bad_ones_are_refused():
     from bci_learning.ppo_learner_node import segment_from_message
     from bci_learning.rl_actor_node import rollout_message
-    seg = segment(5, dones=[False, False, True, False, False])
+    seg = segment(5, dones=[False, False, True, False, False], sequence=7)
     back = segment_from_message(rollout_message(seg))
-    for name in ("observations", "actions", "rewards", "dones", "log_probs", "from_rl", "last_observation"):
+    for name in ("observations", "actions", "rewards", "dones", "log_probs", "from_rl", "last_observation", "sequence"):
         assert np.array_equal(getattr(back, name), getattr(seg, name)), name
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
     short = rollout_message(seg)

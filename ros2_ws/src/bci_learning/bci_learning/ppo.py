@@ -155,10 +155,15 @@ class Segment:
     log_probs: np.ndarray            # (n,) behaviour log-probability of the action
     from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
     last_observation: np.ndarray     # (obs_dim,) after the last step
+    sequence: int | None = None      # the actor's segment count from 0 (None: not tracked)
 
 
 class SegmentError(ValueError):
-    """A rollout that cannot be learned from; the message says why."""
+    """A rollout that cannot be learned from; the message says why, `counter` names the statistic."""
+
+    def __init__(self, why: str, counter: str = "bad_rollout"):
+        super().__init__(why)
+        self.counter = counter
 
 
 def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
@@ -231,13 +236,16 @@ class PPOLearner:
         self.version = 0
         self.steps = 0
         self.stats = {}
+        self.sequences = {}  # actor_id -> sequence of its last segment received
+        self.lost = 0        # segments that never arrived (gaps in an actor's sequence)
 
     def add(self, seg: Segment) -> bool:
         """Take one segment; True when it completed a batch and an update ran."""
         check_segment(seg, self.obs_dim, self.n_actions)
+        self._count_sequence(seg)
         if self.version - seg.policy_version > self.config.max_staleness:
             raise SegmentError(f"rollout from version {seg.policy_version} is more than "
-                               f"{self.config.max_staleness} versions behind {self.version}")
+                               f"{self.config.max_staleness} versions behind {self.version}", "stale_rollout")
         if seg.policy_version > self.version:
             raise SegmentError(f"rollout from version {seg.policy_version}, which this learner has not published "
                                f"(latest {self.version})")
@@ -248,6 +256,18 @@ class PPOLearner:
             return False
         self.update()
         return True
+
+    def _count_sequence(self, seg: Segment) -> None:
+        if seg.sequence is None:
+            return
+        last = self.sequences.get(seg.actor_id, -1)
+        if seg.sequence <= last:
+            raise SegmentError(f"rollout {seg.sequence} of actor {seg.actor_id} repeats one already received "
+                               f"(last {last})", "repeated_rollout")
+        self.sequences[seg.actor_id] = seg.sequence
+        if seg.sequence > last + 1:  # lost on the way: the actor's open episode now has a hole in it
+            self.lost += seg.sequence - last - 1
+            self.sil.open.pop(seg.actor_id, None)
 
     def _advantages(self) -> tuple:
         obs, actions, logp, adv, ret, rl = [], [], [], [], [], []
@@ -266,7 +286,8 @@ class PPOLearner:
         cfg = self.config
         obs, actions, old_logp, advantages, returns = (torch.as_tensor(x) for x in self._advantages())
         self.pending = []
-        stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes}
+        stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes,
+                 "rollouts_lost": self.lost}
         if len(actions) >= cfg.minibatches:
             stats.update(self._ppo_epochs(obs, actions.long(), old_logp, advantages, returns))
         if len(self.sil) and cfg.sil_updates:

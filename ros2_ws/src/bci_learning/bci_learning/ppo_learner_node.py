@@ -16,7 +16,8 @@ def segment_from_message(msg: Rollout) -> Segment:
     obs = np.asarray(msg.observations, np.float32)
     if dim == 0 or obs.size != n * dim:
         raise SegmentError(f"{obs.size} observation values for {n} steps of {dim}")
-    return Segment(actor_id=msg.actor_id, policy_version=int(msg.policy_version), observations=obs.reshape(n, dim),
+    return Segment(actor_id=msg.actor_id, policy_version=int(msg.policy_version), sequence=int(msg.sequence),
+                   observations=obs.reshape(n, dim),
                    actions=np.frombuffer(bytes(msg.actions), np.uint8).astype(np.int64),
                    rewards=np.asarray(msg.rewards, np.float32), dones=np.asarray(msg.dones, bool),
                    log_probs=np.asarray(msg.log_probs, np.float32),
@@ -26,7 +27,7 @@ def segment_from_message(msg: Rollout) -> Segment:
 
 class PPOLearnerNode(BciNode):
     def __init__(self):
-        super().__init__("ppo_learner", ["bad_rollout", "stale_rollout"])
+        super().__init__("ppo_learner", ["bad_rollout", "stale_rollout", "repeated_rollout"])
         self.declare_parameter("task", "reaching")
         self.declare_parameter("seed", 0)
         self.declare_parameter("run_dir", "")
@@ -53,8 +54,7 @@ class PPOLearnerNode(BciNode):
         try:
             updated = self.learner.add(segment_from_message(msg))
         except SegmentError as err:
-            stale = "behind" in str(err)
-            self.counters.reject("stale_rollout" if stale else "bad_rollout", f"actor {msg.actor_id}: {err}")
+            self.counters.reject(err.counter, f"actor {msg.actor_id}: {err}")
             return
         if not updated:
             return

@@ -17,6 +17,7 @@ class GuidedActor:
         self.steps = 0
         self.pending = None      # (obs, action, log_prob, from_rl) waiting for its outcome
         self.rows = []           # (obs, action, reward, done, log_prob, from_rl) of this segment
+        self.segments = 0        # segments cut so far: the next one's sequence number
         self.segment_version = rl_policy.version
 
     @property
@@ -47,7 +48,8 @@ class GuidedActor:
                       observations=np.stack(obs), actions=np.asarray(actions, np.int64),
                       rewards=np.asarray(rewards, np.float32), dones=np.asarray(dones, bool),
                       log_probs=np.asarray(logps, np.float32), from_rl=np.asarray(from_rl, bool),
-                      last_observation=np.asarray(last_observation, np.float32))
+                      last_observation=np.asarray(last_observation, np.float32), sequence=self.segments)
+        self.segments += 1
         self.rows = []
         self.segment_version = self.rl_policy.version
         return seg

@@ -2,6 +2,7 @@
 std_msgs/Header header
 string actor_id
 uint32 policy_version         # version of the weights the segment was collected with
+uint32 sequence               # this actor's segment count from 0: the learner counts gaps as lost rollouts
 uint32 obs_dim
 float32[] observations        # n x obs_dim, row-major
 uint8[] actions               # n
