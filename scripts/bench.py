@@ -7,13 +7,15 @@ both phases, and the EEG path (training, decode latency, a long stream through D
 
 Targets (2-core machine): env core >= 50,000 steps/s; graph >= 300 non-query steps/s;
 p50 non-query step latency <= 3 ms; PPO update >= SB3's; EEGNet training on ~600 epochs
-<= 60 s; EEG decode p99 <= 50 ms; no chunk lost in 10 minutes of 64 x 2048 Hz.
+<= 60 s; EEG decode p99 <= 50 ms; no chunk lost in 10 minutes of 64 x 2048 Hz; a 10-minute
+soak of 4 actors + learner grows its resident memory <= 5% after warm-up and loses no rollout.
 """
 import argparse
 import json
 import os
 import pathlib
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -224,6 +226,63 @@ def eeg_stream(seconds: float) -> dict:
             "eeg_stream_out_of_order": int(np.sum(np.diff(starts) <= 0)) if starts else 0}
 
 
+def resident_kib(pid: int) -> int:
+    """VmRSS of a process and all its descendants (a node may be a child of its console script)."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            total += int(re.search(r"VmRSS:\s+(\d+)", pathlib.Path(f"/proc/{p}/status").read_text())[1])
+            for task in pathlib.Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError, TypeError):
+            continue
+    return total
+
+
+def soak(seconds: float, actors: int = 4, warmup_s: float = 120.0, sample_s: float = 5.0) -> dict:
+    """K actors + the PPO learner (and evaluator, recorder) for `seconds`: every node's resident
+    memory sampled as it runs, and every rollout the actors cut checked against what arrived."""
+    from bci_learning.run_summary import read_topics
+    with tempfile.TemporaryDirectory() as out:
+        proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "launch.py"), "--out", out, "--run-id", "soak",
+                                 "--quiet", "--no-hf", "--rl-steps", "1000000000", "--actors", str(actors),
+                                 "--eval-every-rl", "20", "--timeout", str(seconds)],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        pids, samples = {}, []
+        for line in proc.stdout:
+            if m := re.search(r"started ([\w.]+) \(pid (\d+)\)", line):
+                pids[m[1]] = int(m[2])
+            if "phase RL started" in line:
+                break
+        t0 = time.time()
+        while proc.poll() is None and time.time() - t0 < seconds - sample_s:
+            samples.append((time.time() - t0, {k: resident_kib(pid) for k, pid in pids.items()}))
+            time.sleep(sample_s)
+        proc.communicate(timeout=120)
+        topics = read_topics(pathlib.Path(out, "soak"))
+    warm = next(s for t, s in samples if t >= warmup_s)
+    end = samples[-1][1]
+    growth = {k: end[k] / warm[k] - 1 for k in warm if warm[k]}
+    stats = topics["rl/stats"][-1][1]
+    cut = {}
+    for _, m in topics["rollout"]:
+        cut[m.actor_id] = max(cut.get(m.actor_id, -1), m.sequence)
+    counters = {}
+    for _, msg in topics["diagnostics"]:
+        for status in msg.status:
+            if status.name.endswith("/ppo_learner"):
+                counters = {kv.key: int(kv.value) for kv in status.values}
+    return {"soak_s": seconds, "soak_actors": actors, "soak_rl_steps": stats.steps,
+            "soak_rss_warm_mib": sum(warm.values()) / 1024, "soak_rss_end_mib": sum(end.values()) / 1024,
+            "soak_rss_growth": sum(end.values()) / sum(warm.values()) - 1,
+            "soak_worst_node": max(growth, key=growth.get), "soak_worst_node_growth": max(growth.values()),
+            "soak_rollouts_cut": sum(v + 1 for v in cut.values()),
+            "soak_rollouts_logged": len(topics["rollout"]),
+            "soak_rollouts_lost": int(stats.values[stats.names.index("rollouts_lost")]),
+            "soak_rollouts_stale": counters.get("stale_rollout", 0)}
+
+
 def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
                platform.processor())
@@ -239,6 +298,7 @@ def main() -> int:
     p.add_argument("--rl-steps", type=int, default=20_000, help="graph RL steps per actor count")
     p.add_argument("--eeg-labels", type=int, default=40, help="queries decoded for the latency figure")
     p.add_argument("--stream-s", type=float, default=600.0, help="seconds of EEG streamed through DDS")
+    p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
     args = p.parse_args()
     figures = {"env_table_steps_per_s": env_steps_per_s("table", args.env_steps),
                "env_pybullet_steps_per_s": env_steps_per_s("pybullet", args.pybullet_steps)}
@@ -249,9 +309,13 @@ def main() -> int:
     for actors in (1, 2):
         figures.update(graph_rl_figures(args.rl_steps, actors))
     figures.update(eeg_figures(args.stream_s, args.eeg_labels))
+    figures.update(soak(args.soak_s))
     lower_is_better = {"graph_step_latency_p50_ms", "eeg_decode_latency_p99_ms", "eegnet_train_s"}
     met = {k: (figures[k] <= v if k in lower_is_better else figures[k] >= v) for k, v in TARGETS.items()}
     met["eeg_stream_lost"] = figures["eeg_stream_lost"] == 0 and figures["eeg_stream_out_of_order"] == 0
+    met["soak_rss_growth"] = figures["soak_rss_growth"] <= 0.05
+    met["soak_rollouts_lost"] = figures["soak_rollouts_lost"] == 0 and (
+        figures["soak_rollouts_logged"] == figures["soak_rollouts_cut"])
     if args.json:
         print(json.dumps({"machine": machine(), "figures": figures, "targets_met": met}, indent=2))
         return 0
@@ -285,6 +349,15 @@ def main() -> int:
         (f"64 x 2048 Hz through DDS for {figures['eeg_stream_s']:.0f} s",
          f"{figures['eeg_stream_chunks']:,} chunks, {figures['eeg_stream_lost']} lost, "
          f"{figures['eeg_stream_out_of_order']} out of order", "0 lost", met["eeg_stream_lost"]),
+        (f"soak: {figures['soak_actors']} actors + learner, {figures['soak_s'] / 60:.0f} min, resident memory",
+         f"{figures['soak_rss_warm_mib']:,.0f} -> {figures['soak_rss_end_mib']:,.0f} MiB "
+         f"({figures['soak_rss_growth']:+.1%})", "<= +5% after warm-up", met["soak_rss_growth"]),
+        ("soak: node whose memory grew most", f"{figures['soak_worst_node']} {figures['soak_worst_node_growth']:+.1%}",
+         "-", None),
+        (f"soak: rollouts ({figures['soak_rl_steps']:,} RL steps)",
+         f"{figures['soak_rollouts_cut']:,} cut, {figures['soak_rollouts_logged']:,} logged, "
+         f"{figures['soak_rollouts_lost']} lost, {figures['soak_rollouts_stale']} dropped as stale", "0 lost",
+         met["soak_rollouts_lost"]),
     ]
     table = "\n".join(f"| {name} | {value} | {target} | {'' if ok is None else ('yes' if ok else 'NO')} |"
                       for name, value, target, ok in rows)
@@ -320,6 +393,12 @@ Machine: {machine()}.
   + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
+- Soak: `launch.py --no-hf --actors 4 --timeout S` (9 node processes); resident memory
+  (VmRSS of each node and its children, summed) sampled every 5 s, growth from the sample
+  at 2 min to the last; rollouts: each actor numbers its segments, "cut" is the count the
+  sequence numbers imply, "logged" what the recorder got, "lost" the learner's gap count,
+  "stale" those it dropped for being more than `max_staleness` versions behind (counted,
+  not lost).
 """
     path = ROOT / "docs" / "BENCHMARKS.md"
     path.parent.mkdir(exist_ok=True)
