@@ -11,6 +11,7 @@ run: setup
 	@$(IN_ENV) python scripts/launch.py $(ARGS)
 
 test: setup
+	@bash scripts/test_deps.sh
 	@$(IN_ENV) python -m pytest
 
 bench: setup

@@ -226,6 +226,39 @@ def eeg_stream(seconds: float) -> dict:
             "eeg_stream_out_of_order": int(np.sum(np.diff(starts) <= 0)) if starts else 0}
 
 
+def subject_view_figures(labels: int, pace: float = 0.5) -> dict:
+    """Queries shown to the subject: from the arbiter's decision to the motion's onset on screen
+    (pybullet window on a virtual X screen, pixels read back) and to the first moved pose on
+    joint_states (no window); frames of each animated query motion per second."""
+    number = next(n for n in range(150, 250) if not os.path.exists(f"/tmp/.X11-unix/X{n}"))
+    xvfb = subprocess.Popen(["Xvfb", f":{number}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        while not os.path.exists(f"/tmp/.X11-unix/X{number}"):
+            time.sleep(0.05)
+        os.environ["DISPLAY"] = f":{number}"
+        args = ("--labels", str(labels), "--no-aq", "--human-pace", str(pace), "--rl-steps", "0")
+        with tempfile.TemporaryDirectory() as out:
+            runs = {"screen": launch(out, "--gui", *args)}
+        with tempfile.TemporaryDirectory() as out:
+            runs["joint_states"] = launch(out, *args)
+    finally:
+        xvfb.terminate()
+        os.environ.pop("DISPLAY")
+    figures = {"onset_queries": labels}
+    for source, topics in runs.items():
+        queries = [q for _, q in topics["query"]]
+        delays = [q.onset_delay_s * 1e3 for q in queries if q.onset_source == source]
+        figures[f"onset_{source}_seen"] = len(delays)
+        figures[f"onset_{source}_p50_ms"] = float(np.percentile(delays, 50))
+        figures[f"onset_{source}_p99_ms"] = float(np.percentile(delays, 99))
+    joints = np.array([t for t, _ in runs["screen"]["joint_states"]]) * 1e-9
+    onsets = [seconds(q.onset) for _, q in runs["screen"]["query"]]
+    figures["query_motion_fps"] = float(np.median([((joints >= t) & (joints < t + pace)).sum() / pace
+                                                   for t in onsets]))
+    return figures
+
+
 def resident_kib(pid: int) -> int:
     """VmRSS of a process and all its descendants (a node may be a child of its console script)."""
     total, todo = 0, [pid]
@@ -299,6 +332,7 @@ def main() -> int:
     p.add_argument("--eeg-labels", type=int, default=40, help="queries decoded for the latency figure")
     p.add_argument("--stream-s", type=float, default=600.0, help="seconds of EEG streamed through DDS")
     p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
+    p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
     args = p.parse_args()
     figures = {"env_table_steps_per_s": env_steps_per_s("table", args.env_steps),
                "env_pybullet_steps_per_s": env_steps_per_s("pybullet", args.pybullet_steps)}
@@ -309,6 +343,7 @@ def main() -> int:
     for actors in (1, 2):
         figures.update(graph_rl_figures(args.rl_steps, actors))
     figures.update(eeg_figures(args.stream_s, args.eeg_labels))
+    figures.update(subject_view_figures(args.onset_queries))
     figures.update(soak(args.soak_s))
     lower_is_better = {"graph_step_latency_p50_ms", "eeg_decode_latency_p99_ms", "eegnet_train_s"}
     met = {k: (figures[k] <= v if k in lower_is_better else figures[k] >= v) for k, v in TARGETS.items()}
@@ -349,6 +384,12 @@ def main() -> int:
         (f"64 x 2048 Hz through DDS for {figures['eeg_stream_s']:.0f} s",
          f"{figures['eeg_stream_chunks']:,} chunks, {figures['eeg_stream_lost']} lost, "
          f"{figures['eeg_stream_out_of_order']} out of order", "0 lost", met["eeg_stream_lost"]),
+        (f"query onset on screen, p50 ({figures['onset_screen_seen']} of {figures['onset_queries']} queries seen)",
+         f"{figures['onset_screen_p50_ms']:.1f} ms", "-", None),
+        ("query onset on screen, p99", f"{figures['onset_screen_p99_ms']:.1f} ms", "-", None),
+        ("query onset without a window (first moved joint_states), p50 / p99",
+         f"{figures['onset_joint_states_p50_ms']:.1f} / {figures['onset_joint_states_p99_ms']:.1f} ms", "-", None),
+        ("frames of an animated query motion", f"{figures['query_motion_fps']:.1f} frames/s", "-", None),
         (f"soak: {figures['soak_actors']} actors + learner, {figures['soak_s'] / 60:.0f} min, resident memory",
          f"{figures['soak_rss_warm_mib']:,.0f} -> {figures['soak_rss_end_mib']:,.0f} MiB "
          f"({figures['soak_rss_growth']:+.1%})", "<= +5% after warm-up", met["soak_rss_growth"]),
@@ -393,6 +434,11 @@ Machine: {machine()}.
   + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
+- Onsets: `launch.py --gui --no-aq --human-pace 0.5` on a virtual X screen (Xvfb, Mesa's
+  software GL) and the same run without `--gui`; from the arbiter's decision (the Action's
+  stamp) to the onset each Query carries: the first moved frame seen in the window's pixels
+  (read back from the X server), or the first moved pose published on `joint_states`. Frames
+  per second: `joint_states` messages in each query's `human_pace_s` after its onset, median.
 - Soak: `launch.py --no-hf --actors 4 --timeout S` (9 node processes); resident memory
   (VmRSS of each node and its children, summed) sampled every 5 s, growth from the sample
   at 2 min to the last; rollouts: each actor numbers its segments, "cut" is the count the

@@ -27,6 +27,7 @@ TIMELINE = [(f"{NS}/phase.phase", "phase"), (f"{NS}/query.action", "queried acti
             (f"{NS}/feedback.label", "feedback label")]
 TOPIC_PATHS = [path for path, _ in SPL + LABELS + PURITY + TIMELINE]
 SCENE_TOPICS = (f"{NS}/robot_description", f"{NS}/joint_states", f"{NS}/scene")
+CAMERA_TOPIC = f"{NS}/camera/image/compressed"  # with launch.py --camera-rate
 
 
 def plot(title: str, series, y_label: str) -> fl.PlotPanel:
@@ -48,6 +49,8 @@ def layout() -> fl.Layout:
                                                     joint_states_topic=SCENE_TOPICS[1]),
         },
         topics={SCENE_TOPICS[2]: fl.BaseRendererRosMarkerTopicSettings(visible=True)}))
+    camera = fl.ImagePanel(title="the subject's view (--camera-rate)", config=fl.ImageConfig(
+        image_mode=fl.ImageModeConfig(image_topic=CAMERA_TOPIC, image_schema_name="sensor_msgs/msg/CompressedImage")))
     timeline = fl.StateTransitionsPanel(title="phase, queries and feedback", config=fl.StateTransitionsConfig(
         paths=[fl.StateTransitionsSeries(value=path, label=label, timestamp_method="receiveTime")
                for path, label in TIMELINE], show_points=True))
@@ -57,7 +60,9 @@ def layout() -> fl.Layout:
         fl.SplitItem(proportion=1, content=plot("purified-buffer accuracy", PURITY, "accuracy")),
     ])
     left = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(proportion=3, content=arm), fl.SplitItem(proportion=1, content=timeline)])
+        fl.SplitItem(proportion=3, content=fl.SplitContainer(direction="row", items=[
+            fl.SplitItem(proportion=3, content=arm), fl.SplitItem(proportion=2, content=camera)])),
+        fl.SplitItem(proportion=1, content=timeline)])
     return fl.Layout(content=fl.SplitContainer(direction="row", items=[
         fl.SplitItem(proportion=3, content=left), fl.SplitItem(proportion=2, content=curves)]))
 

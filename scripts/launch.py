@@ -92,12 +92,22 @@ def parse_args(argv):
     p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
     p.add_argument("--urdf", default="xarm/xarm6_robot.urdf", help="arm URDF (path, or relative to pybullet_data)")
-    p.add_argument("--gui", action="store_true", help="show the arm in a pybullet window (needs a display)")
+    p.add_argument("--gui", action="store_true",
+                   help="show the subject the arm in a pybullet window (needs a display; queries are stamped with "
+                        "the moment their motion is on screen)")
+    p.add_argument("--camera-rate", type=float, default=0.0, metavar="HZ",
+                   help="publish the scene as camera/image/compressed (JPEG) at this rate (0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(ROOT / "runs"), help="parent folder of run directories")
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
     p.add_argument("--domain-id", type=int, default=None, help="join this ROS domain (default: a free one)")
     p.add_argument("--network", action="store_true", help="discover peers on the subnet, not only localhost")
+    p.add_argument("--peers", default="", metavar="HOST[,HOST...]",
+                   help="also discover these hosts by unicast (ROS_STATIC_PEERS), for networks without multicast")
+    p.add_argument("--only", default="", metavar="PART[,PART...]",
+                   help="start part of the graph, to spread one run over machines in one --domain-id: "
+                        "'learners' (everything but the RL actors), 'actors' (the --actors RL actor pairs), "
+                        "'actor_K' (one pair) or node keys such as ppo_learner")
     p.add_argument("--foxglove", type=int, default=0, metavar="PORT",
                    help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
@@ -146,11 +156,14 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--actors {args.actors}: must be >= 1")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
+    if args.only and args.domain_id is None:
+        raise ConfigError("--only starts part of a run: give the run's --domain-id so the parts find each other")
     if args.human_pace < 0.8:
         print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
                       human_pace_s=args.human_pace,
-                      feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True)
+                      feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True,
+                      wait_for_onset=True)
     hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,
                   label_budget=args.labels)
     ppo = PPOConfig(total_steps=max(args.rl_steps, 1), guided_fraction=0.0 if args.no_hf else args.guided_fraction)
@@ -159,6 +172,10 @@ def resolve_config(args) -> dict:
             part.validate()
         except ValueError as err:
             raise ConfigError(f"{name}: {err}") from None
+    if not 0 <= args.camera_rate <= 30:
+        raise ConfigError(f"--camera-rate {args.camera_rate:g}: must be in 0..30 Hz")
+    if args.gui and not os.environ.get("DISPLAY"):
+        raise ConfigError("--gui needs a display: set DISPLAY (or run under xvfb-run)")
     if not 0 <= args.foxglove <= 65535:
         raise ConfigError(f"--foxglove {args.foxglove}: not a port number")
     if min(args.eval_every, args.eval_every_rl, args.hf_checkpoint_every, args.rl_checkpoint_every) < 1:
@@ -179,8 +196,9 @@ def resolve_config(args) -> dict:
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
                 "subject": args.subject if args.feedback == "eeg" else None,
                 "rl_steps": args.rl_steps, "actors": args.actors,
-                "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id},
-        "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui},
+                "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
+                "only": args.only},
+        "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui, "camera_rate": args.camera_rate},
         "actor": {**common, "policy": "hf", "hidden": hf.hidden, "temperature": hf.temperature},
         "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},
         "oracle": {**common, "accuracy": args.accuracy},
@@ -239,6 +257,22 @@ def resumed_config(args) -> dict:
         if key.endswith("/actor"):
             params["start_steps"] = start
     return config
+
+
+def selected(specs: list, only: str) -> list:
+    """The specs that --only names (all of them when it is empty)."""
+    if not only:
+        return specs
+    wanted = set(only.split(","))
+    def chosen(key):
+        pair = key.split(".")[0]
+        return (key in wanted or pair in wanted or ("actors" in wanted and pair.startswith("actor_"))
+                or ("learners" in wanted and not pair.startswith("actor_")))
+    picked = [spec for spec in specs if chosen(spec[0])]
+    known = {"learners", "actors"} | {spec[0] for spec in specs} | {spec[0].split(".")[0] for spec in specs}
+    if wanted - known or not picked:
+        raise ConfigError(f"--only {only}: parts are learners, actors, " + ", ".join(sorted(known - {"learners", "actors"})))
+    return picked
 
 
 def params_yaml(config: dict) -> dict:
@@ -349,11 +383,13 @@ class Monitor:
             self.rl_started = True
             print(f"[launch] phase RL started ({msg.reason})", flush=True)
 
-    def graph_ready(self, paths) -> bool:
-        """Every node is up and the recorder listens on every topic that has a publisher."""
+    def graph_ready(self, paths, recorder: bool = True) -> bool:
+        """Every node is up and (when it is ours) the recorder listens on every topic that has a publisher."""
         present = {f"{ns}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
         if not set(paths) <= present:
             return False
+        if not recorder:
+            return True
         for topic, _ in self.node.get_topic_names_and_types():
             if not topic.startswith(NAMESPACE + "/") or not self.node.get_publishers_info_by_topic(topic):
                 continue
@@ -389,6 +425,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         config = resumed_config(args) if args.resume else resolve_config(args)
+        specs = selected(node_specs(config), config["run"].get("only", ""))
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2
@@ -399,7 +436,10 @@ def main(argv=None) -> int:
     (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
     (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
     os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if args.network else "LOCALHOST"
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if args.network or args.peers else "LOCALHOST"
+    if args.peers:
+        os.environ["ROS_STATIC_PEERS"] = args.peers.replace(",", ";")
+    home = any(key == "recorder" for key, *_ in specs)  # the part that records the run also starts its phases
     print(f"[launch] run {config['run']['id']} in {run_dir} (ROS_DOMAIN_ID={lease.domain})")
 
     from bci_sim.tasks import make_env
@@ -411,12 +451,11 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
     failed, reason = None, None
     try:
-        specs = node_specs(config)
         for spec in specs:
             graph.start(*spec)
             print(f"[launch] started {spec[0]} (pid {graph.procs[spec[0]][0].pid})")
         t0 = time.time()
-        while not monitor.graph_ready([f"{ns}/{name}" for _, ns, name, _, _ in specs]):
+        while not monitor.graph_ready([f"{ns}/{name}" for _, ns, name, _, _ in specs], home):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
                 reason = "the graph did not come up in 60 s" if not (failed or interrupted.is_set()) else None
@@ -424,9 +463,13 @@ def main(argv=None) -> int:
             time.sleep(0.1)
         if not failed and not interrupted.is_set() and reason is None:
             time.sleep(0.5)  # let the nodes' own endpoints finish matching
-            first = "HF" if config["run"]["hf_phase"] else "RL"
-            monitor.start_phase(getattr(monitor.Phase, f"PHASE_{first}"))
-            print(f"[launch] graph up in {time.time() - t0:.1f} s; phase {first} started")
+            if home:
+                first = "HF" if config["run"]["hf_phase"] else "RL"
+                monitor.start_phase(getattr(monitor.Phase, f"PHASE_{first}"))
+                print(f"[launch] graph up in {time.time() - t0:.1f} s; phase {first} started", flush=True)
+            else:
+                print(f"[launch] {len(specs)} nodes up in {time.time() - t0:.1f} s; joined the run in "
+                      f"ROS_DOMAIN_ID={lease.domain}", flush=True)
             t_start, last_print = time.time(), 0.0
             while True:
                 if monitor.done_reason:
@@ -455,6 +498,9 @@ def main(argv=None) -> int:
         code = graph.procs[failed[0]][0].returncode
         print(f"[launch] node '{failed[0]}' exited with code {code}; last lines of its log:\n{graph.tail(failed[0])}",
               file=sys.stderr)
+    if not home:
+        print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
+        return 1 if failed or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
     from bci_learning.mcap_log import is_finished, recover
     from bci_learning.run_summary import summarize
     mcap = run_dir / "run.mcap"

@@ -8,9 +8,9 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
 
 
-def launch(out, run_id, *args):
+def launch(out, run_id, *args, env=None):
     return subprocess.Popen([*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
 
 
 def read_until(proc, text, lines=None) -> list:

@@ -18,7 +18,8 @@ from bci_learning.weights import WeightsLayoutError, flatten
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=32)
 OBS_LOW, OBS_HIGH = np.zeros(9, np.float32), np.ones(9, np.float32)
-ARBITER_COUNTERS = {"bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback"}
+ARBITER_COUNTERS = {"bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback", "unknown_onset"}
+
 
 def mostly(valid, invalid):
     """Valid values three times out of four, so that sequences get deep into the state machines."""
@@ -30,28 +31,31 @@ observations = st.integers(0, 3).flatmap(lambda k: [
     st.lists(st.floats(-1, 1), min_size=0, max_size=11),                        # any length
     st.lists(st.floats(-1, 1), min_size=9, max_size=9),
     st.lists(st.floats(-1, 1), min_size=9, max_size=9)][k])
-# one round: the sim's state, the actor's proposal (mostly for that state), feedback for the
-# last query, the learner's report and a clock tick, each of them possibly broken
+# one round: the sim's state, the actor's proposal (mostly for that state), the sim's motion
+# onset, feedback for the last query, the learner's report and a clock tick, each possibly broken
 rounds = st.lists(st.tuples(
     observations, mostly(st.just(False), st.just(True)),                     # state: observation, done
     mostly(st.just(0), st.integers(-1, 2)),                                  # proposal: step offset
     mostly(st.integers(0, 5), st.integers(-2, 8)), mostly(st.floats(0, 1), ANY_FLOAT),
     mostly(st.lists(st.floats(0, 1), min_size=6, max_size=6), st.lists(ANY_FLOAT, max_size=8)),
+    mostly(st.just(0), st.integers(-2, 2)), mostly(st.floats(0, 0.1), ANY_FLOAT),  # onset: step offset, delay
     mostly(st.just(0), st.integers(-2, 2)),                                  # feedback: query id offset
     mostly(st.integers(0, 1), st.integers(-3, 3)), mostly(st.floats(0, 1), ANY_FLOAT),
     st.booleans(), st.floats(0, 5)), min_size=1, max_size=25)               # learner done, tick
 
 
 @FUZZ
-@given(rounds=rounds, wait=st.booleans(), active=st.booleans())
-def test_arbiter_refuses_bad_input_by_name_and_only_releases_valid_actions(rounds, wait, active):
-    gate = gating.Arbiter(gating.GateConfig(wait_for_learner=wait, active_query=active))
+@given(rounds=rounds, wait=st.booleans(), active=st.booleans(), onsets=st.booleans())
+def test_arbiter_refuses_bad_input_by_name_and_only_releases_valid_actions(rounds, wait, active, onsets):
+    gate = gating.Arbiter(gating.GateConfig(wait_for_learner=wait, active_query=active, wait_for_onset=onsets))
     asks, now = set(), 0.0
-    for step, (obs, done, offset, action, conf, probs, q_offset, label, prob, finished, dt) in enumerate(rounds):
+    for step, (obs, done, offset, action, conf, probs, o_offset, o_delay, q_offset, label, prob, finished,
+               dt) in enumerate(rounds):
         now += dt
         calls = [lambda: gate.on_state(0, step, step % 7, obs, done, now),
                  lambda: gate.on_proposal(gating.Proposal(0, step + offset, action, conf, tuple(probs), "hf",
                                                           gate.required_version), now),
+                 lambda: gate.on_onset(0, step + o_offset, now + o_delay, "screen", now),
                  lambda: gate.on_feedback(gate.queries - 1 + q_offset, label, prob, "oracle", now),
                  lambda: gate.on_learner(gate.labels, gate.required_version + 1, finished and step > 20, now),
                  lambda: gate.on_tick(now)]
@@ -66,6 +70,7 @@ def test_arbiter_refuses_bad_input_by_name_and_only_releases_valid_actions(round
                     assert 0 <= e.proposal.action < 6 and 0.0 <= e.proposal.confidence <= 1.0
                 elif isinstance(e, gating.Ask):
                     assert len(e.observation) > 0 and all(math.isfinite(v) for v in e.observation)
+                    assert math.isfinite(e.onset) and e.query_id not in asks
                     asks.add(e.query_id)
                 elif isinstance(e, gating.Label):
                     assert e.ask.query_id in asks

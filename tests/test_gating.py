@@ -92,6 +92,33 @@ def test_a_resumed_learner_acknowledges_by_its_own_label_count():
     assert release.proposal.step == 1
 
 
+def test_with_wait_for_onset_a_query_goes_out_stamped_with_its_on_screen_onset():
+    g = gate(wait_for_onset=True, onset_timeout_s=0.5)
+    (release,) = g.on_proposal(proposal(0, 0.1), now=10.0)  # unsure: a query, not announced yet
+    assert release.queried
+    with pytest.raises(Rejected) as early:  # nobody was asked yet
+        g.on_feedback(0, 1, 0.9, "oracle", now=10.01)
+    assert early.value.counter == "unknown_query"
+    with pytest.raises(Rejected) as other:
+        g.on_onset(0, 5, 10.02, "screen", now=10.02)
+    assert other.value.counter == "unknown_onset"
+    (ask,) = g.on_onset(0, 0, 10.03, "screen", now=10.04)
+    assert ask.onset == 10.03 and ask.onset_delay_s == pytest.approx(0.03) and ask.onset_source == "screen"
+    assert g.on_tick(10.03 + 1.0 + 2.0 - 1e-6) == []  # pace and timeout count from the onset
+    assert g.on_tick(10.03 + 1.0 + 2.0)[0].label == LABEL_NONE
+    with pytest.raises(Rejected):
+        g.on_onset(0, 0, 10.05, "screen", now=13.1)  # a second onset for the same query
+
+
+def test_a_query_whose_onset_never_comes_goes_out_with_the_decision_time():
+    g = gate(wait_for_onset=True, onset_timeout_s=0.5)
+    g.on_proposal(proposal(0, 0.1), now=10.0)
+    assert g.on_tick(10.4) == []
+    (ask,) = g.on_tick(10.5)
+    assert ask.onset == 10.0 and ask.onset_source == "decision" and g.onsets_missed == 1
+    assert [type(e) for e in g.on_feedback(ask.query_id, 1, 0.9, "oracle", now=10.6)] == [Label]
+
+
 def test_learner_ending_the_phase_stops_releases_at_once():
     g = gate(wait_for_learner=True)
     g.on_proposal(proposal(0, 0.0), now=0.0)

@@ -1,4 +1,5 @@
 """The real graph: every node its own process over Fast DDS, checked from its MCAP alone."""
+import io
 import json
 import os
 import re
@@ -25,7 +26,7 @@ def runs(tmp_path_factory):
                           "--feedback-timeout", "1.0", "--seed", "3"),
         "fast": launch(out, "fast", "--rl-steps", "0", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
         "rl": launch(out, "rl", "--labels", "6", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
-                     "--rl-steps", "3000", "--actors", "2", "--eval-every-rl", "2", "--seed", "6"),
+                     "--rl-steps", "3000", "--actors", "2", "--eval-every-rl", "2", "--camera-rate", "5", "--seed", "6"),
     }
     logs = {name: p.communicate(timeout=240)[0] for name, p in procs.items()}
     for name, p in procs.items():
@@ -233,6 +234,18 @@ def test_foxglove_layout_reads_what_a_run_logs(runs):
     assert all(f'<joint name="{name}"' in urdf for name in joints[-1][1].name)
     assert [m.ns for m in scene[-1][1].markers] == ["obstacle", "self_collision", "goal"]
     assert all(m.header.frame_id == "world" and m.scale.x > 0 for m in scene[-1][1].markers)
+    assert topics[foxglove_layout.CAMERA_TOPIC.removeprefix("/bci/")]
+
+
+def test_the_camera_topic_shows_the_moving_arm_without_a_display(runs):
+    from PIL import Image
+    topics = read_topics(runs["rl"][0])
+    frames = [np.asarray(Image.open(io.BytesIO(bytes(m.data)))) for _, m in topics["camera/image/compressed"]]
+    times = [t * 1e-9 for t, _ in topics["camera/image/compressed"]]
+    assert len(frames) >= 5 and all(f.shape == (240, 320, 3) and f.std() > 20 for f in frames)
+    assert 3 < (len(times) - 1) / (times[-1] - times[0]) < 7  # --camera-rate 5
+    assert any(np.abs(a.astype(int) - b).mean() > 0.5 for a, b in zip(frames, frames[1:]))  # the arm moved
+    assert {q.onset_source for _, q in topics["query"]} == {"joint_states"}  # no window: the first moved pose
 
 
 def test_rl_phase_follows_the_label_budget_with_two_actors(runs):

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Proposal.msg"
   "msg/Action.msg"
   "msg/Query.msg"
+  "msg/MotionOnset.msg"
   "msg/Feedback.msg"
   "msg/EegChunk.msg"
   "msg/EegMarker.msg"

@@ -4,7 +4,7 @@ All decisions are made by gating.Arbiter; this node only converts messages.
 """
 import math
 
-from bci_msgs.msg import Action, Feedback, LearnerStats, Phase, Proposal, Query, State
+from bci_msgs.msg import Action, Feedback, LearnerStats, MotionOnset, Phase, Proposal, Query, State
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from rclpy.time import Time
 
@@ -13,7 +13,8 @@ from . import gating
 
 class ArbiterNode(BciNode):
     def __init__(self):
-        super().__init__("arbiter", ["bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback"])
+        super().__init__("arbiter", ["bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback",
+                                     "unknown_onset"])
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows the HF phase
         self.declare_parameter("first_query_id", 0)  # a resumed run goes on with the first run's numbering
         config = self.declare_config(gating.GateConfig)
@@ -27,6 +28,7 @@ class ArbiterNode(BciNode):
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
         self.create_subscription(Proposal, "proposal", self.on_proposal, STREAM_QOS)
         self.create_subscription(Feedback, "feedback_raw", self.on_feedback_raw, STREAM_QOS)
+        self.create_subscription(MotionOnset, "onset", self.on_onset, STREAM_QOS)
         self.create_subscription(LearnerStats, "hf/stats", self.on_learner, LATCHED_QOS)
         self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.create_timer(0.02, lambda: self.apply(self.gate.on_tick, self.now()))
@@ -57,6 +59,10 @@ class ArbiterNode(BciNode):
     def on_feedback_raw(self, f: Feedback) -> None:
         self.apply(self.gate.on_feedback, f.query_id, f.label, f.probability, f.source, self.now())
 
+    def on_onset(self, o: MotionOnset) -> None:
+        onset = o.header.stamp.sec + o.header.stamp.nanosec * 1e-9
+        self.apply(self.gate.on_onset, o.episode, o.step, onset, o.source, self.now())
+
     def on_learner(self, s: LearnerStats) -> None:
         self.apply(self.gate.on_learner, s.labels, s.version, s.done, self.now())
 
@@ -74,7 +80,8 @@ class ArbiterNode(BciNode):
             msg.header.stamp = stamp
             self.action_pub.publish(msg)
         elif isinstance(effect, gating.Ask):
-            msg = Query(query_id=effect.query_id, onset=Time(seconds=effect.onset).to_msg(), episode=effect.episode,
+            msg = Query(query_id=effect.query_id, onset=Time(seconds=effect.onset).to_msg(),
+                        onset_delay_s=effect.onset_delay_s, onset_source=effect.onset_source, episode=effect.episode,
                         step=effect.step, state_id=effect.state_id, observation=list(effect.observation),
                         action=effect.action, confidence=effect.confidence)
             msg.header.stamp = stamp
@@ -96,7 +103,8 @@ class ArbiterNode(BciNode):
     def publish_stats(self) -> None:
         g = self.gate
         msg = LearnerStats(learner="arbiter", labels=g.labels, queries=g.queries, steps=g.steps, loss=math.nan,
-                           purified_accuracy=math.nan, names=["timeouts"], values=[float(g.timeouts)])
+                           purified_accuracy=math.nan, names=["timeouts", "onsets_missed"],
+                           values=[float(g.timeouts), float(g.onsets_missed)])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.stats_pub.publish(msg)
 

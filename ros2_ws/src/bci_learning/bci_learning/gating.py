@@ -6,10 +6,12 @@ query_revisits): a confident action that loops, such as pushing against the work
 edge, would otherwise never be asked about again and the phase would stall (measured in
 docs/RESULTS.md). A query: the action runs at human pace, the gate waits for its label (or a timeout),
 passes the label on, and, when a learner is attached, releases nothing more until the
-learner reports that it has applied the label. The node turns the returned effects into
+learner reports that it has applied the label. With `wait_for_onset` the query is announced
+only when the sim reports that the motion started on screen, stamped with that onset, so
+that ErrP epochs lock to what the subject saw (or after `onset_timeout_s`, with the decision time). The node turns the returned effects into
 messages; the in-process driver calls the same methods.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
@@ -24,13 +26,15 @@ class GateConfig:
     feedback_timeout_s: float = 2.0  # after the motion, wait this long for a label
     step_budget: int = 0             # the phase ends after this many actions (0: no limit)
     wait_for_learner: bool = False   # hold the next step until the learner applied the label
+    wait_for_onset: bool = False     # announce a query at its on-screen onset, reported by the sim
+    onset_timeout_s: float = 0.5     # ... or this long after the decision, stamped with the decision time
     n_actions: int = 6
 
     def validate(self) -> None:
         if not 0.0 <= self.eps_aq <= 1.0:
             raise ValueError(f"eps_aq must be in [0, 1], got {self.eps_aq}")
-        if self.human_pace_s < 0 or self.feedback_timeout_s <= 0:
-            raise ValueError("human_pace_s must be >= 0 and feedback_timeout_s > 0")
+        if self.human_pace_s < 0 or self.feedback_timeout_s <= 0 or self.onset_timeout_s <= 0:
+            raise ValueError("human_pace_s must be >= 0, feedback_timeout_s and onset_timeout_s > 0")
         if self.step_budget < 0:
             raise ValueError("step_budget must be >= 0")
 
@@ -64,6 +68,8 @@ class Ask:
     observation: tuple
     action: int
     confidence: float
+    onset_delay_s: float = 0.0       # from the decision to `onset`
+    onset_source: str = "decision"   # who stamped `onset` (the sim's MotionOnset source, or the decision)
 
 
 @dataclass(frozen=True)
@@ -96,6 +102,7 @@ class Arbiter:
     pending: Proposal | None = None   # the proposal for the current state, not yet released
     early: Proposal | None = None     # a proposal that overtook its state on the way here
     open_query: Ask | None = None
+    announced: bool = False           # the open query went out (at its onset, with wait_for_onset)
     deadline: float = math.inf
     awaiting_ack: bool = False
     learner_labels: int = 0           # labels the learner reports applied (all of them, on a resumed run)
@@ -105,6 +112,7 @@ class Arbiter:
     labels: int = 0
     queries: int = 0
     timeouts: int = 0
+    onsets_missed: int = 0            # queries announced with the decision time: no onset came in time
     steps: int = 0
     finished: bool = False
     visited: set = field(default_factory=set)  # state ids the current episode has been in
@@ -149,7 +157,7 @@ class Arbiter:
 
     def on_feedback(self, query_id: int, label: int, probability: float, source: str, now: float) -> list:
         q = self.open_query
-        if q is None or query_id != q.query_id:
+        if q is None or query_id != q.query_id or not self.announced:
             raise Rejected("unknown_query", f"feedback for query {query_id}, open query is {q and q.query_id}")
         if label not in (LABEL_GOOD, LABEL_BAD) or not (math.isfinite(probability) and 0 <= probability <= 1):
             raise Rejected("bad_feedback", f"label {label} / probability {probability} for query {query_id}")
@@ -173,8 +181,24 @@ class Arbiter:
                 self.pending = None
         return self._release(now)
 
+    def on_onset(self, episode: int, step: int, onset: float, source: str, now: float) -> list:
+        """The sim shows the open query's motion since `onset`: announce the query, stamped so."""
+        q = self.open_query
+        if q is None or self.announced or (q.episode, q.step) != (episode, step) or not math.isfinite(onset):
+            raise Rejected("unknown_onset", f"onset for episode {episode} step {step} at {onset}: no query waits for it")
+        return [self._announce(replace(q, onset=onset, onset_delay_s=onset - q.onset, onset_source=source))]
+
+    def _announce(self, ask: Ask) -> Ask:
+        cfg = self.config
+        self.open_query, self.announced = ask, True
+        self.deadline = ask.onset + cfg.human_pace_s + cfg.feedback_timeout_s
+        return ask
+
     def on_tick(self, now: float) -> list:
         q = self.open_query
+        if q is not None and not self.announced and now >= q.onset + self.config.onset_timeout_s:
+            self.onsets_missed += 1
+            return [self._announce(replace(q, onset_delay_s=now - q.onset))]
         if q is None or now < self.deadline:
             return []
         self.open_query = None
@@ -208,7 +232,8 @@ class Arbiter:
         _, _, state_id, observation, _ = self.state
         ask = Ask(self.queries, now, p.episode, p.step, state_id, observation, p.action, p.confidence)
         self.queries += 1
-        self.open_query = ask
-        self.deadline = now + cfg.human_pace_s + cfg.feedback_timeout_s
         self.log.append(("query", ask.query_id, p.episode, p.step, p.action, p.policy_version))
-        return [Release(p, True, cfg.human_pace_s), ask] + self._check_budget()
+        if cfg.wait_for_onset:
+            self.open_query, self.announced, self.deadline = ask, False, math.inf
+            return [Release(p, True, cfg.human_pace_s)] + self._check_budget()
+        return [Release(p, True, cfg.human_pace_s), self._announce(ask)] + self._check_budget()

@@ -6,6 +6,7 @@ from it and the live backend calls it every step, so both agree by construction.
 """
 from dataclasses import dataclass
 import os
+import time
 
 import numpy as np
 import pybullet
@@ -46,11 +47,16 @@ def package_asset(uri: str, urdf: str) -> bytes | None:
 
 
 class ReachingWorld:
-    """A private pybullet instance (DIRECT, or GUI when asked) holding the scene."""
+    """A private pybullet instance (DIRECT, or a GUI window for the subject) holding the scene."""
+
+    WINDOW = (800, 600)  # the subject's window, placed at the screen's top-left corner
 
     def __init__(self, config, gui: bool = False):
         self.config = config
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        options = f"--width={self.WINDOW[0]} --height={self.WINDOW[1]}" if gui else ""
+        self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
+                                                 options=options)
+        self.gui = gui
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.robot = self.client.loadURDF(resolve_urdf(config.urdf), config.base_position, useFixedBase=True)
         self.joints = [j for j in range(self.client.getNumJoints(self.robot))
@@ -61,6 +67,51 @@ class ReachingWorld:
         self.obstacles = [self._box(*boxes["obstacle"]), self._box(*boxes["self_collision"])]
         self._box(*boxes["goal"], collides=False)
         self.table = self._box((-1.0, -1.0, -0.05), (1.5, 1.0, 0.0), (0.8, 0.7, 0.6, 1.0))
+        if gui:
+            self.client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)  # the scene only, no side panels
+            self.client.configureDebugVisualizer(pybullet.COV_ENABLE_SHADOWS, 0)  # frames fast on software GL too
+            self.client.resetDebugVisualizerCamera(**self.camera())
+
+    def camera(self) -> dict:
+        """The subject's viewpoint (paper Fig. 1): from the front and above, the wall between
+        the start block (left) and the goal (right), the whole arm in view."""
+        cfg = self.config
+        target = (np.asarray(cfg.ws_lo) + cfg.ws_hi) / 2
+        return {"cameraDistance": 1.0, "cameraYaw": 65.0, "cameraPitch": -25.0,
+                "cameraTargetPosition": [float(target[0]) - 0.1, float(target[1]), float(target[2]) - 0.1]}
+
+    def render(self, width: int, height: int) -> np.ndarray:
+        """An RGB image (height, width, 3) of the scene from camera(), by pybullet's CPU renderer."""
+        cam = self.camera()
+        view = self.client.computeViewMatrixFromYawPitchRoll(cam["cameraTargetPosition"], cam["cameraDistance"],
+                                                             cam["cameraYaw"], cam["cameraPitch"], 0.0, 2)
+        projection = self.client.computeProjectionMatrixFOV(80.0, width / height, 0.05, 10.0)  # as the GUI's
+        _, _, rgba, _, _ = self.client.getCameraImage(width, height, view, projection,
+                                                      renderer=pybullet.ER_TINY_RENDERER)
+        return np.asarray(rgba, np.uint8).reshape(height, width, 4)[:, :, :3]
+
+    def screen(self) -> np.ndarray | None:
+        """The window's pixels as the X server holds them (None without a readable X display)."""
+        from PIL import ImageGrab
+        try:
+            return np.asarray(ImageGrab.grab(bbox=(0, 0, *self.WINDOW), xdisplay=os.environ.get("DISPLAY")))
+        except OSError:
+            return None
+
+    def show(self, angles, wait_s: float = 0.0) -> bool:
+        """Pose the arm; with wait_s (GUI), block until the window's pixels change, at most
+        wait_s. True when the new pose was seen on screen."""
+        before = self.screen() if self.gui and wait_s > 0 else None
+        self.set_joints(angles)
+        if before is None:
+            return False
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            now = self.screen()
+            if now is not None and now.shape == before.shape and not np.array_equal(now, before):
+                return True
+            time.sleep(0.002)
+        return False
 
     def _box(self, lo, hi, rgba, collides: bool = True):
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)

@@ -1,16 +1,23 @@
 """sim: runs the task core, executes released actions, publishes states and episodes.
 
 Non-query actions are applied at once; a queried action takes `pace_s` (the arm is
-animated on `joint_states` meanwhile) before the next state is published, so that a
-person watching can judge it.
+animated at `frame_rate` on `joint_states` and in the subject's window meanwhile) before the
+next state is published, so that a person watching can judge it. The moment its first moved
+frame is on screen (seen in the window's pixels; without a window, the first moved pose on
+`joint_states`) goes out on `onset`: the arbiter stamps the query with it, so ErrP epochs
+lock to what the subject saw.
 """
+import io
 import time
 
 import numpy as np
-from bci_msgs.msg import Action, EpisodeResult, Phase, State
-from sensor_msgs.msg import JointState
+from bci_msgs.msg import Action, EpisodeResult, MotionOnset, Phase, State
+from PIL import Image
+from sensor_msgs.msg import CompressedImage, JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
+
+from rclpy.time import Time
 
 from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
 from .reaching import ReachingConfig
@@ -29,11 +36,22 @@ class SimNode(BciNode):
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
         self.declare_parameter("first_episode", 0)  # a resumed run goes on with the first run's numbering
-        p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui")}
+        self.declare_parameter("frame_rate", 30.0)   # frames per second of a queried action's motion
+        self.declare_parameter("camera_rate", 0.0)   # Hz of camera/image/compressed (0: off)
+        self.declare_parameter("camera_size", [320, 240])
+        p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui",
+                                                        "frame_rate", "camera_rate", "camera_size")}
         self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
-        # the pybullet scene the arm is shown in (GUI window when asked); the core never needs it
+        # the pybullet scenes the arm is shown in (the subject's window, the camera); the core never needs them
         self.view = ReachingWorld(self.env.config, gui=True) if p["gui"] else None
         self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
+        self.frame_period = 1.0 / p["frame_rate"]
+        self.onset_pub = self.create_publisher(MotionOnset, "onset", STREAM_QOS)
+        self.camera = None
+        if p["camera_rate"] > 0:
+            self.camera, self.camera_size = ReachingWorld(self.env.config), tuple(p["camera_size"])
+            self.camera_pub = self.create_publisher(CompressedImage, "camera/image/compressed", SENSOR_QOS)
+            self.create_timer(1.0 / p["camera_rate"], self.publish_camera)
         self.state_pub = self.create_publisher(State, "state", STREAM_QOS)
         self.episode_pub = self.create_publisher(EpisodeResult, "episode", STREAM_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
@@ -46,6 +64,7 @@ class SimNode(BciNode):
         self.motion = None           # the animation timer while a queried action moves
         self.policy_id = ""
         self.last_joints = 0.0
+        self.angles = None           # the pose shown last
 
     def publish_scene(self, urdf: str) -> None:
         """What a viewer needs to draw the run, once and latched: the arm's URDF (Foxglove's 3D
@@ -112,27 +131,36 @@ class SimNode(BciNode):
         self.policy_id = msg.policy_id
         nxt = self.make_state(obs, reward, terminated or truncated, info)
         if msg.queried and msg.pace_s > 0:
-            self.animate(start_joints, self.env.joint_angles(info["state_id"]), msg.pace_s, nxt, info)
+            self.animate(start_joints, self.env.joint_angles(info["state_id"]), msg, nxt, info)
         else:
             self.finish_step(nxt, info)
 
-    def animate(self, q0, q1, pace, nxt, info) -> None:
-        t0 = self.get_clock().now()
+    def animate(self, q0, q1, action: Action, nxt, info) -> None:
+        """The queried action's motion over pace_s, from its first moved frame: the onset."""
+        pace = action.pace_s
+        first = q0 + (q1 - q0) * min(1.0, self.frame_period / pace)
+        seen = self.view is not None and self.view.show(first, wait_s=0.25)
+        self.publish_joints(first, show=False)
+        onset = self.get_clock().now()
+        source = "screen" if seen else ("pose" if self.view is not None or not self.joint_period else "joint_states")
+        msg = MotionOnset(episode=action.episode, step=action.step, source=source,
+                          delay_s=(onset - Time.from_msg(action.header.stamp)).nanoseconds * 1e-9)
+        msg.header.stamp = onset.to_msg()
+        self.onset_pub.publish(msg)
 
-        def tick():
-            frac = min(1.0, (self.get_clock().now() - t0).nanoseconds * 1e-9 / pace)
-            if self.joint_period:
-                self.publish_joints(q0 + (q1 - q0) * frac)
-            if frac >= 1.0:
+        def tick():  # the final pose shows from one frame before pace_s; the next state follows at pace_s
+            elapsed = (self.get_clock().now() - onset).nanoseconds * 1e-9
+            self.publish_joints(q0 + (q1 - q0) * min(1.0, (elapsed + self.frame_period) / pace))
+            if elapsed >= pace:
                 self.destroy_timer(self.motion)
                 self.motion = None
                 self.finish_step(nxt, info)
 
-        self.motion = self.create_timer(self.joint_period or pace, tick)
+        self.motion = self.create_timer(self.frame_period, tick)
 
     def finish_step(self, nxt: State, info: dict) -> None:
         self.publish_state(nxt)
-        if self.joint_period and time.monotonic() - self.last_joints >= self.joint_period:
+        if time.monotonic() - self.last_joints >= (self.joint_period or self.frame_period):
             self.publish_joints(self.env.joint_angles(nxt.state_id))  # fast steps: at most joint_state_rate
         if nxt.done:
             result = EpisodeResult(episode=nxt.episode, outcome=nxt.outcome, steps=nxt.step,
@@ -144,13 +172,28 @@ class SimNode(BciNode):
             if self.running:
                 self.start_episode()
 
-    def publish_joints(self, angles) -> None:
+    def publish_joints(self, angles, show: bool = True) -> None:
         self.last_joints = time.monotonic()
-        if self.view is not None:
-            self.view.set_joints(angles)
+        self.angles = angles
+        if self.view is not None and show:
+            self.view.show(angles)
+        if not self.joint_period:
+            return
         msg = JointState(name=self.env.table.joint_names, position=[float(a) for a in angles])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.joint_pub.publish(msg)
+
+    def publish_camera(self) -> None:
+        """A JPEG of the scene from the subject's viewpoint, for the log and Foxglove."""
+        if self.angles is None:
+            return
+        self.camera.set_joints(self.angles)
+        buffer = io.BytesIO()
+        Image.fromarray(self.camera.render(*self.camera_size)).save(buffer, format="JPEG", quality=80)
+        msg = CompressedImage(format="jpeg", data=buffer.getvalue())
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = "camera"
+        self.camera_pub.publish(msg)
 
 
 def main(args=None):

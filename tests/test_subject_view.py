@@ -1,0 +1,71 @@
+"""The subject's view: the sim's pybullet window on a virtual X screen (Xvfb), read back
+pixel by pixel, and the on-screen onsets the queries carry."""
+import os
+import pathlib
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from bci_learning.run_summary import read_topics
+from bci_sim.reaching_world import ReachingWorld
+from graph_run import launch, read_start, stamp
+from PIL import Image, ImageGrab
+
+
+@pytest.fixture(scope="module")
+def display():
+    """An X display of our own: Xvfb (scripts/test_deps.sh installs it) on a free number."""
+    number = next(n for n in range(90, 200) if not os.path.exists(f"/tmp/.X{n}-lock")
+                  and not os.path.exists(f"/tmp/.X11-unix/X{n}"))
+    server = subprocess.Popen(["Xvfb", f":{number}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 20
+    while not os.path.exists(f"/tmp/.X11-unix/X{number}") and time.time() < deadline:
+        time.sleep(0.05)
+    assert server.poll() is None, "Xvfb did not start"
+    yield f":{number}"
+    server.terminate()
+    server.wait(10)
+
+
+def window(display) -> np.ndarray:
+    return np.asarray(ImageGrab.grab(bbox=(0, 0, *ReachingWorld.WINDOW), xdisplay=display))
+
+
+def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp_path, display):
+    pace = 0.6
+    proc = launch(tmp_path, "gui", "--gui", "--labels", "6", "--no-aq", "--human-pace", str(pace),
+                  "--feedback-timeout", "1.0", "--rl-steps", "0", "--seed", "3", env={**os.environ, "DISPLAY": display})
+    read_start(proc)
+    shots = []
+    while proc.poll() is None:  # the window as the X server holds it, until the run closes it
+        shots.append(window(display))
+        time.sleep(0.1)
+    out = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 0, out
+
+    def scene(shot):  # the wall (dark grey) and the arm's coloured links
+        shot = shot.astype(int)
+        return (shot.max(axis=2) < 70).mean(), (shot.max(axis=2) - shot.min(axis=2) > 100).mean()
+
+    showing = [s for s in shots if scene(s)[0] > 0.01 and scene(s)[1] > 0.001]
+    assert len(showing) >= len(shots) // 2, [scene(s) for s in shots]
+    moved = [(a != b).any(axis=2).sum() for a, b in zip(showing, showing[1:])]
+    assert max(moved) > 200  # the arm moves on screen between frames
+    if os.environ.get("BCI_SCREENSHOT"):  # the README's picture
+        Image.fromarray(showing[len(showing) // 2]).save(os.environ["BCI_SCREENSHOT"])
+
+    topics = read_topics(tmp_path / "gui")
+    queries = [q for _, q in topics["query"]]
+    assert len(queries) == 6 and {q.onset_source for q in queries} == {"screen"}
+    actions = {(a.episode, a.step): stamp(a) for _, a in topics["action"] if a.queried}
+    onsets = {(o.episode, o.step): o for _, o in topics["onset"]}
+    joints = np.array([t for t, _ in topics["joint_states"]]) * 1e-9
+    for q in queries:
+        onset = q.onset.sec + q.onset.nanosec * 1e-9
+        decided = actions[(q.episode, q.step)]
+        assert 0 < onset - decided == pytest.approx(q.onset_delay_s, abs=0.01) and q.onset_delay_s < 0.5
+        assert stamp(onsets[(q.episode, q.step)]) == pytest.approx(onset, abs=1e-6)
+        frames = joints[(joints >= onset) & (joints < onset + pace)]
+        assert len(frames) >= 0.5 * 30 * pace  # animated over the human pace, not jumped
