@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "scripts"))
 TARGETS = {"env_table_steps_per_s": 50_000, "graph_steps_per_s": 300, "graph_step_latency_p50_ms": 3.0,
            "ppo_vs_sb3": 1.0, "eeg_decode_latency_p99_ms": 50.0, "eegnet_train_s": 60.0}
 
@@ -166,13 +167,38 @@ def launch(out: str, *args) -> dict:
     return read_topics(pathlib.Path(out, "bench"))
 
 
+def rl_steps_per_s(topics) -> float:
+    rollouts = topics["rollout"]
+    n = sum(len(m.actions) for _, m in rollouts[1:])  # steps collected after the first rollout arrived
+    return n / ((rollouts[-1][0] - rollouts[0][0]) * 1e-9)
+
+
 def graph_rl_figures(steps: int, actors: int) -> dict:
     """RL steps per second through the graph: K actor+sim pairs sending rollouts to the PPO learner."""
     with tempfile.TemporaryDirectory() as out:
         topics = launch(out, "--no-hf", "--rl-steps", str(steps), "--actors", str(actors), "--eval-every-rl", "1000")
-    rollouts = topics["rollout"]
-    n = sum(len(m.actions) for _, m in rollouts[1:])  # steps collected after the first rollout arrived
-    return {f"graph_rl_steps_per_s_{actors}_actors": n / ((rollouts[-1][0] - rollouts[0][0]) * 1e-9)}
+    return {f"graph_rl_steps_per_s_{actors}_actors": rl_steps_per_s(topics)}
+
+
+def split_hosts_figures(steps: int, actors: int) -> dict:
+    """The same RL run with its learner side and its actors on two test hosts (network
+    namespaces on a bridge, Fast DDS over UDP) beside all of it on one host."""
+    from bci_learning.run_summary import read_topics
+    from netns_hosts import network_hosts
+    figures = graph_rl_figures(steps, actors)
+    common = ["--quiet", "--no-hf", "--rl-steps", str(steps), "--actors", str(actors), "--eval-every-rl", "1000",
+              "--domain-id", "42", "--network"]
+    with tempfile.TemporaryDirectory() as out, network_hosts(2) as hosts:
+        procs = [subprocess.Popen(hosts.command(k, [sys.executable, str(ROOT / "scripts" / "launch.py"), "--out", out,
+                                                    "--run-id", only, "--only", only, *common]),
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                 for k, only in enumerate(("learners", "actors"))]
+        for proc in procs:
+            proc.wait(timeout=900)
+        figures[f"split_rl_steps_per_s_{actors}_actors"] = rl_steps_per_s(read_topics(pathlib.Path(out, "learners")))
+    figures[f"split_ratio_{actors}_actors"] = (figures[f"split_rl_steps_per_s_{actors}_actors"]
+                                               / figures[f"graph_rl_steps_per_s_{actors}_actors"])
+    return figures
 
 
 def eeg_figures(stream_s: float, labels: int) -> dict:
@@ -340,8 +366,8 @@ def main() -> int:
     figures.update(hf_timings())
     figures.update(graph_figures(args.graph_steps))
     figures.update(ppo_throughput())
-    for actors in (1, 2):
-        figures.update(graph_rl_figures(args.rl_steps, actors))
+    for actors in (1, 2, 4):
+        figures.update(split_hosts_figures(args.rl_steps, actors))
     figures.update(eeg_figures(args.stream_s, args.eeg_labels))
     figures.update(subject_view_figures(args.onset_queries))
     figures.update(soak(args.soak_s))
@@ -373,8 +399,9 @@ def main() -> int:
         ("Stable-Baselines3 PPO train(), same settings", f"{figures['sb3_update_samples_per_s']:,.0f} samples/s", "-", None),
         ("ours / SB3 (same run)", f"{figures['ppo_vs_sb3']:.2f} x", ">= 1.0", met["ppo_vs_sb3"]),
         (f"PPO + {figures['ppo_sil_updates']} self-imitation minibatches", f"{figures['ppo_sil_update_samples_per_s']:,.0f} samples/s", "-", None),
-        ("graph RL steps, 1 actor", f"{figures['graph_rl_steps_per_s_1_actors']:,.0f} steps/s", "-", None),
-        ("graph RL steps, 2 actors", f"{figures['graph_rl_steps_per_s_2_actors']:,.0f} steps/s", "-", None),
+        *[(f"graph RL steps, {k} actor{'s' * (k > 1)}: one host / learner and actors on two hosts",
+           f"{figures[f'graph_rl_steps_per_s_{k}_actors']:,.0f} / {figures[f'split_rl_steps_per_s_{k}_actors']:,.0f} "
+           f"steps/s ({figures[f'split_ratio_{k}_actors']:.2f} x)", "-", None) for k in (1, 2, 4)],
         (f"EEGNet offline training, {figures['eegnet_train_epochs']} epochs", f"{figures['eegnet_train_s']:.1f} s",
          "<= 60 s", met["eegnet_train_s"]),
         (f"EEG decode latency p50 ({figures['eeg_decoded']} queries)", f"{figures['eeg_decode_latency_p50_ms']:.1f} ms",
@@ -428,7 +455,10 @@ Machine: {machine()}.
   computes the values and GAE) and SB3's `PPO.train()` on the same rollout length, epochs,
   minibatch size and network, one thread each, median of 5, in the same process.
 - Graph RL steps: `launch.py --no-hf --rl-steps N --actors K`, steps of the rollouts
-  the learner received over the time between the first and the last one (MCAP log times).
+  the learner received over the time between the first and the last one (MCAP log times);
+  "two hosts": the same run as `--only learners` and `--only actors` on two network
+  namespaces joined by a bridge (scripts/netns_hosts.py, Fast DDS over UDP only, one
+  machine's two cores shared by both), one after the other in the same bench run.
 - EEG: EEGNet trained on 20 simulated one-minute sessions of subject S2 (early stopping,
   one process, 2 threads); decode latency from the end of each epoch window (query onset
   + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;

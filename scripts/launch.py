@@ -493,7 +493,7 @@ def main(argv=None) -> int:
         time.sleep(0.3)  # in-flight messages reach the recorder
         monitor.close()
         graph.stop([key for key in graph.procs if key != "recorder"])
-        graph.stop(["recorder"])
+        graph.stop([key for key in graph.procs if key == "recorder"])
     if failed:
         code = graph.procs[failed[0]][0].returncode
         print(f"[launch] node '{failed[0]}' exited with code {code}; last lines of its log:\n{graph.tail(failed[0])}",

@@ -1,0 +1,80 @@
+"""One run over two machines: the learner side and the RL actors on test hosts of their own
+(network namespaces on a bridge, scripts/netns_hosts.py), talking Fast DDS over UDP only."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from bci_learning.run_summary import read_topics
+from graph_run import LAUNCH, ROOT, read_until
+
+sys.path.insert(0, str(ROOT / "scripts"))
+from netns_hosts import network_hosts  # noqa: E402
+
+DOMAIN = 42
+
+
+@pytest.fixture
+def hosts():
+    with network_hosts(2) as h:
+        yield h
+
+
+def start(hosts, k, out, run_id, *args):
+    argv = [*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", "--no-hf", "--actors", "2",
+            "--domain-id", str(DOMAIN), "--network", *args]
+    return subprocess.Popen(hosts.command(k, argv), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def sequences(topics) -> dict:
+    by_actor = {}
+    for _, m in topics["rollout"]:
+        by_actor.setdefault(m.actor_id, []).append(m.sequence)
+    return by_actor
+
+
+def test_remote_actors_feed_the_learner_and_follow_its_weights(hosts, tmp_path):
+    learners = start(hosts, 0, tmp_path, "learners", "--rl-steps", "8000", "--only", "learners")
+    actors = start(hosts, 1, tmp_path, "actors", "--rl-steps", "8000", "--only", "actors")
+    out_learners = learners.communicate(timeout=240)[0]
+    out_actors = actors.communicate(timeout=60)[0]
+    assert learners.returncode == 0, out_learners
+    assert actors.returncode == 0 and "stopped: t_RL of 8000 steps reached" in out_actors, out_actors
+    assert "started actor_" not in out_learners and "started ppo_learner" not in out_actors
+
+    topics = read_topics(tmp_path / "learners")  # the recorder runs on the learner host
+    stats = topics["rl/stats"][-1][1]
+    assert stats.steps >= 8000 and stats.done
+    for actor, seq in sequences(topics).items():  # every rollout of both remote actors arrived
+        versions = [m.policy_version for _, m in topics["rollout"] if m.actor_id == actor]
+        assert seq == list(range(len(seq))) and versions == sorted(versions) and versions[-1] >= 2, actor
+    assert set(sequences(topics)) == {"0", "1"}
+    assert topics["actor_0/state"] and topics["actor_1/episode"]  # the remote sims' topics are in the log
+    assert hosts.received_bytes(0) > sum(len(m.observations) * 4 for _, m in topics["rollout"])  # over the wire
+
+
+def test_a_cut_link_stalls_the_run_and_it_carries_on_counting_what_was_lost(hosts, tmp_path):
+    learners = start(hosts, 0, tmp_path, "learners", "--rl-steps", "16000", "--only", "learners")
+    actors = start(hosts, 1, tmp_path, "actors", "--rl-steps", "16000", "--only", "actors")
+    read_until(actors, "joined the run")
+    time.sleep(4.0)
+    hosts.link(1, up=False)
+    cut = time.time_ns()
+    time.sleep(4.0)
+    hosts.link(1, up=True)
+    out_learners = learners.communicate(timeout=300)[0]
+    out_actors = actors.communicate(timeout=60)[0]
+    assert learners.returncode == 0, out_learners
+    assert actors.returncode == 0, out_actors
+
+    topics = read_topics(tmp_path / "learners")
+    times = np.array([t for t, _ in topics["rollout"]])
+    assert times[0] < cut < times[-1] and np.diff(times).max() > 3e9  # the cut stalled the rollouts
+    stats = topics["rl/stats"][-1][1]
+    assert stats.steps >= 16000 and stats.done
+    gaps = 0
+    for actor, seq in sequences(topics).items():
+        assert len(seq) == len(set(seq)) and seq == sorted(seq), actor  # none duplicated, in order
+        gaps += seq[-1] + 1 - len(seq)
+    assert stats.values[stats.names.index("rollouts_lost")] == gaps  # what the learner counts lost, the log misses
