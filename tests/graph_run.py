@@ -1,8 +1,11 @@
 """Launching real runs from tests, and reading what the launcher prints while they go."""
+import os
 import pathlib
 import re
+import signal
 import subprocess
 import sys
+import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
@@ -47,4 +50,27 @@ def read_bag(run_dir) -> list:
                 typestore.register(get_types_from_msg(conn.msgdef.data.split("=" * 80)[0], conn.msgtype))
         messages = [(conn.topic, t, typestore.deserialize_cdr(raw, conn.msgtype)) for conn, t, raw in reader.messages()]
         assert len(messages) == reader.message_count
+    return messages
+
+
+def kill_mid_run(proc, pid) -> tuple:
+    """SIGKILL one node of a running launch -> (seconds until the launcher said it stops, that
+    line, the rest of its output, the kill's time in ns)."""
+    killed_at = time.time_ns()
+    os.kill(pid, signal.SIGKILL)
+    notice = read_until(proc, "stopping:")[-1]
+    noticed_in = (time.time_ns() - killed_at) * 1e-9
+    return noticed_in, notice, proc.communicate(timeout=60)[0], killed_at
+
+
+def bag_up_to(run_dir, killed_at) -> list:
+    """The run folder read by rosbags, checked as a finished bag holding data up to within a
+    second of the kill; returns its messages."""
+    from mcap.reader import make_reader
+    messages = read_bag(run_dir)
+    with open(pathlib.Path(run_dir, "run.mcap"), "rb") as f:  # the file has its summary and index
+        summary = make_reader(f).get_summary()
+    assert summary.chunk_indexes and summary.statistics.message_count == len(messages)
+    before_kill = max(t for _, t, _ in messages if t <= killed_at)
+    assert killed_at - before_kill < 1e9  # at most the last second before the kill is lost
     return messages

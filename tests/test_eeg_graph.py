@@ -3,11 +3,13 @@ decoded by a decoder calibrated with the scripts, answering the arbiter's querie
 import pathlib
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
 from bci_sim.tasks import make_env
+from graph_run import bag_up_to, kill_mid_run, launch, read_start
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -46,6 +48,17 @@ def test_eeg_feedback_answers_every_query(tmp_path, decoder):
     truth = make_env("reaching").table.optimal  # the labels are decoded, not copied from the ground truth
     assert all(0.0 <= m.probability <= 1.0 for m in raw) and len({round(m.probability, 6) for m in raw}) > 1
     assert {m.state_id for m in raw} <= set(range(len(truth)))
+
+
+@pytest.mark.parametrize("node", ["eeg_source", "eeg_decoder"])
+def test_a_killed_eeg_node_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path, decoder, node):
+    proc = launch(tmp_path, "eeg", "--feedback", "eeg", "--subject", "S1", "--eeg-model", str(decoder),
+                  "--labels", "100", "--no-aq", "--rl-steps", "0", "--seed", "4")
+    _, pids, _ = read_start(proc)
+    time.sleep(2.0)
+    noticed_in, notice, rest, killed_at = kill_mid_run(proc, pids[node])
+    assert proc.returncode == 1 and f"stopping: {node} died" in notice and noticed_in < 1.0, rest
+    assert any(topic == "/bci/eeg/raw" for topic, _, _ in bag_up_to(tmp_path / "eeg", killed_at))
 
 
 def test_missing_decoder_is_refused_with_the_commands_that_make_one(tmp_path):

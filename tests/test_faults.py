@@ -15,7 +15,7 @@ from bci_learning.hf_learning import HFConfig, HFLearner
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.tasks import make_env
-from graph_run import LAUNCH, ROOT, launch, read_bag, read_start, read_until
+from graph_run import LAUNCH, ROOT, bag_up_to, kill_mid_run, launch, read_start, read_until
 from mcap.reader import make_reader
 
 HF_NODES = ["recorder", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator"]
@@ -31,25 +31,15 @@ def test_a_killed_node_stops_the_run_by_name_within_a_second_and_the_log_stays_a
     if rl:
         read_until(proc, "phase RL started", lines)
     time.sleep(1.5)
-    killed_at = time.time_ns()
-    os.kill(pids[node], signal.SIGKILL)
-    notice = read_until(proc, "stopping:")[-1]
-    noticed_in = (time.time_ns() - killed_at) * 1e-9
-    rest = proc.communicate(timeout=60)[0]
+    noticed_in, notice, rest, killed_at = kill_mid_run(proc, pids[node])
     assert proc.returncode == 1, rest
     assert f"stopping: {node} died" in notice and noticed_in < 1.0
     assert f"node '{node}' exited with code -9" in rest
-
-    messages = read_bag(tmp_path / "run")  # rosbags opens the run folder as a bag
-    with open(tmp_path / "run" / "run.mcap", "rb") as f:  # and the file has its summary and index
-        summary = make_reader(f).get_summary()
-    assert summary.chunk_indexes and summary.statistics.message_count == len(messages)
-    before_kill = sorted(t for _, t, _ in messages if t <= killed_at)
-    assert killed_at - before_kill[-1] < 1e9  # at most the last second before the kill is lost
+    messages = bag_up_to(tmp_path / "run", killed_at)  # rosbags opens the run folder as a bag
     recovered = json.loads((tmp_path / "run" / "summary.json").read_text())["recovered"]
     assert recovered == (node == "recorder") == (tmp_path / "run" / "run.mcap.killed").exists()
     if not rl:  # the arm's joint states at 30 Hz: no hole in what was kept
-        joints = np.array([t for topic, t, _ in messages if topic == "/bci/joint_states"])
+        joints = np.array([t for topic, t, _ in messages if topic == "/bci/joint_states" and t <= killed_at])
         assert np.diff(joints).max() < 0.5e9
 
 

@@ -192,3 +192,37 @@ def test_online_decoder_refuses_bad_chunks_and_only_decodes_finite_probabilities
             assert isinstance(r, (Decoded, Rejected))
             if isinstance(r, Decoded):
                 assert 0.0 <= r.p_error <= 1.0
+
+
+@FUZZ
+@given(queries=st.lists(st.tuples(st.integers(0, 2**64 - 1), mostly(st.integers(0, 21 * 21 * 11 - 1), st.integers(-5, 10**7)),
+                                  mostly(st.integers(0, 5), st.integers(-3, 300))), min_size=1, max_size=20))
+def test_oracle_refuses_queries_outside_the_task_and_judges_the_rest(reaching_env, queries):
+    from bci_eeg.oracle import NoisyOracle
+    good = reaching_env.table.optimal
+    oracle = NoisyOracle(good, 0.7, seed=3)
+    for query_id, state_id, action in queries:
+        try:
+            j = oracle.judge(query_id, state_id, action)
+        except ValueError:  # the node counts it as bad_query
+            assert not (0 <= state_id < good.shape[0] and 0 <= action < good.shape[1])
+            continue
+        assert j.label in (0, 1) and j.truth == int(good[state_id, action])
+        assert j.probability == pytest.approx(0.7 if j.label else 0.3)
+        assert oracle.judge(query_id, state_id, action) == j  # the same query, the same answer
+
+
+@FUZZ
+@given(actions=st.lists(mostly(st.integers(0, 5), st.one_of(st.integers(-3, 9), st.floats(allow_nan=True))),
+                        min_size=1, max_size=100))
+def test_the_sim_core_refuses_actions_outside_its_space_and_stays_in_the_grid(reaching_env, actions):
+    obs, info = reaching_env.reset(options={"episode": 0})
+    for action in actions:
+        try:
+            obs, reward, terminated, truncated, info = reaching_env.step(action)
+        except (ValueError, TypeError, OverflowError):  # the sim node counts it as bad_action
+            assert not (isinstance(action, int) and 0 <= action < 6)
+            continue
+        assert 0 <= info["state_id"] < reaching_env.config.n_states and np.isfinite(obs).all()
+        if terminated or truncated:
+            obs, info = reaching_env.reset()

@@ -1,7 +1,6 @@
 """The subject's view: the sim's pybullet window on a virtual X screen (Xvfb), read back
 pixel by pixel, and the on-screen onsets the queries carry."""
 import os
-import pathlib
 import subprocess
 import time
 
