@@ -272,6 +272,9 @@ def subject_view_figures(labels: int, pace: float = 0.5) -> dict:
         xvfb.terminate()
         os.environ.pop("DISPLAY")
     figures = {"onset_queries": labels}
+    state = {(m.episode, m.step): m.state_id for _, m in runs["screen"]["state"]}
+    figures["onset_still"] = sum(state.get((q.episode, q.step + 1)) == q.state_id  # a move the workspace blocked
+                                 for _, q in runs["screen"]["query"])
     for source, topics in runs.items():
         queries = [q for _, q in topics["query"]]
         delays = [q.onset_delay_s * 1e3 for q in queries if q.onset_source == source]
@@ -411,7 +414,8 @@ def main() -> int:
         (f"64 x 2048 Hz through DDS for {figures['eeg_stream_s']:.0f} s",
          f"{figures['eeg_stream_chunks']:,} chunks, {figures['eeg_stream_lost']} lost, "
          f"{figures['eeg_stream_out_of_order']} out of order", "0 lost", met["eeg_stream_lost"]),
-        (f"query onset on screen, p50 ({figures['onset_screen_seen']} of {figures['onset_queries']} queries seen)",
+        (f"query onset on screen, p50 ({figures['onset_screen_seen']} of {figures['onset_queries']} queries seen, "
+         f"{figures['onset_still']} did not move the arm)",
          f"{figures['onset_screen_p50_ms']:.1f} ms", "-", None),
         ("query onset on screen, p99", f"{figures['onset_screen_p99_ms']:.1f} ms", "-", None),
         ("query onset without a window (first moved joint_states), p50 / p99",

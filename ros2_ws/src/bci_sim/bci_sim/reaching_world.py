@@ -98,20 +98,20 @@ class ReachingWorld:
         except OSError:
             return None
 
-    def show(self, angles, wait_s: float = 0.0) -> bool:
-        """Pose the arm; with wait_s (GUI), block until the window's pixels change, at most
-        wait_s. True when the new pose was seen on screen."""
-        before = self.screen() if self.gui and wait_s > 0 else None
-        self.set_joints(angles)
-        if before is None:
-            return False
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
-            now = self.screen()
-            if now is not None and now.shape == before.shape and not np.array_equal(now, before):
-                return True
-            time.sleep(0.002)
-        return False
+    def first_seen(self, poses, period_s: float) -> int | None:
+        """Show `poses` one every period_s until the window's pixels differ from before the
+        first (a pose a fraction of a step on can look the same); the index of the pose that
+        made them change, or None (no readable screen, or no change)."""
+        before = self.screen() if self.gui else None
+        for i, angles in enumerate(poses):
+            self.set_joints(angles)
+            deadline = time.monotonic() + period_s
+            while before is not None and time.monotonic() < deadline:
+                now = self.screen()
+                if now is not None and now.shape == before.shape and not np.array_equal(now, before):
+                    return i
+                time.sleep(0.002)
+        return None
 
     def _box(self, lo, hi, rgba, collides: bool = True):
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)

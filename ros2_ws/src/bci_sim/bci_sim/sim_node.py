@@ -13,11 +13,11 @@ import time
 import numpy as np
 from bci_msgs.msg import Action, EpisodeResult, MotionOnset, Phase, State
 from PIL import Image
+from rclpy.duration import Duration
+from rclpy.time import Time
 from sensor_msgs.msg import CompressedImage, JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
-
-from rclpy.time import Time
 
 from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
 from .reaching import ReachingConfig
@@ -47,7 +47,6 @@ class SimNode(BciNode):
         self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
         self.frame_period = 1.0 / p["frame_rate"]
         self.onset_pub = self.create_publisher(MotionOnset, "onset", STREAM_QOS)
-        self.camera = None
         if p["camera_rate"] > 0:
             self.camera, self.camera_size = ReachingWorld(self.env.config), tuple(p["camera_size"])
             self.camera_pub = self.create_publisher(CompressedImage, "camera/image/compressed", SENSOR_QOS)
@@ -136,21 +135,26 @@ class SimNode(BciNode):
             self.finish_step(nxt, info)
 
     def animate(self, q0, q1, action: Action, nxt, info) -> None:
-        """The queried action's motion over pace_s, from its first moved frame: the onset."""
-        pace = action.pace_s
-        first = q0 + (q1 - q0) * min(1.0, self.frame_period / pace)
-        seen = self.view is not None and self.view.show(first, wait_s=0.25)
-        self.publish_joints(first, show=False)
-        onset = self.get_clock().now()
-        source = "screen" if seen else ("pose" if self.view is not None or not self.joint_period else "joint_states")
+        """The queried action's motion over pace_s, from its first frame seen moved: the onset."""
+        pace, period = action.pace_s, self.frame_period
+        frames = [q0 + (q1 - q0) * min(1.0, (k + 1) * period / pace) for k in range(max(1, round(pace / period)))]
+        tried = frames[:8]
+        seen = self.view.first_seen(tried, period) if self.view is not None else None
+        shown = seen + 1 if seen is not None else (len(tried) if self.view is not None else 1)
+        self.publish_joints(frames[shown - 1], show=False)
+        now = self.get_clock().now()
+        start = now - Duration(seconds=(shown - 1) * period)  # when the first moved frame was posed
+        onset = now if seen is not None else start
+        source = "screen" if seen is not None else (
+            "pose" if self.view is not None or not self.joint_period else "joint_states")
         msg = MotionOnset(episode=action.episode, step=action.step, source=source,
                           delay_s=(onset - Time.from_msg(action.header.stamp)).nanoseconds * 1e-9)
         msg.header.stamp = onset.to_msg()
         self.onset_pub.publish(msg)
 
         def tick():  # the final pose shows from one frame before pace_s; the next state follows at pace_s
-            elapsed = (self.get_clock().now() - onset).nanoseconds * 1e-9
-            self.publish_joints(q0 + (q1 - q0) * min(1.0, (elapsed + self.frame_period) / pace))
+            elapsed = (self.get_clock().now() - start).nanoseconds * 1e-9
+            self.publish_joints(q0 + (q1 - q0) * min(1.0, (elapsed + period) / pace))
             if elapsed >= pace:
                 self.destroy_timer(self.motion)
                 self.motion = None
@@ -176,7 +180,7 @@ class SimNode(BciNode):
         self.last_joints = time.monotonic()
         self.angles = angles
         if self.view is not None and show:
-            self.view.show(angles)
+            self.view.set_joints(angles)
         if not self.joint_period:
             return
         msg = JointState(name=self.env.table.joint_names, position=[float(a) for a in angles])
