@@ -4,12 +4,13 @@ A proposal whose confidence c_t >= eps_aq is released at once; one below it beco
 query, and so does any proposal in a state its episode has already been in (with
 query_revisits): a confident action that loops, such as pushing against the workspace's
 edge, would otherwise never be asked about again and the phase would stall (measured in
-docs/RESULTS.md). A query: the action runs at human pace, the gate waits for its label (or a timeout),
-passes the label on, and, when a learner is attached, releases nothing more until the
-learner reports that it has applied the label. With `wait_for_onset` the query is announced
-only when the sim reports that the motion started on screen, stamped with that onset, so
-that ErrP epochs lock to what the subject saw (or after `onset_timeout_s`, with the decision time). The node turns the returned effects into
-messages; the in-process driver calls the same methods.
+docs/RESULTS.md). A query: the action runs at human pace, the gate waits for its label (or
+a timeout), passes the label on, and, when a learner is attached, releases nothing more
+until the learner reports that it has applied the label. With `wait_for_onset` the query is
+announced only when the sim reports that the motion started on screen, stamped with that
+onset, so that ErrP epochs lock to what the subject saw (or after `onset_timeout_s`,
+stamped with the decision time). The node turns the returned effects into messages; the
+in-process driver calls the same methods.
 """
 from dataclasses import dataclass, field, replace
 import math
@@ -27,7 +28,7 @@ class GateConfig:
     step_budget: int = 0             # the phase ends after this many actions (0: no limit)
     wait_for_learner: bool = False   # hold the next step until the learner applied the label
     wait_for_onset: bool = False     # announce a query at its on-screen onset, reported by the sim
-    onset_timeout_s: float = 0.5     # ... or this long after the decision, stamped with the decision time
+    onset_timeout_s: float = 1.0     # ... or this long after the decision, stamped with the decision time
     n_actions: int = 6
 
     def validate(self) -> None:
