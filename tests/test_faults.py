@@ -121,26 +121,35 @@ def hf_learner_fed(run_dir, feedback) -> HFLearner:
     return learner
 
 
+def kill_after_checkpoint(proc, pids, node, checkpoint, wait_s, settle_s=0.5) -> None:
+    """Once `checkpoint` exists (and settle_s more), kill -9 the learner `node`: the run stops naming it."""
+    deadline = time.time() + wait_s
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert checkpoint.exists() and proc.poll() is None
+    time.sleep(settle_s)
+    _, _, rest, _ = kill_mid_run(proc, pids[node])
+    assert proc.returncode == 1 and f"node '{node}' exited" in rest
+
+
+def resume(out, first: str, second: str, timeout: float) -> None:
+    p = subprocess.run([*LAUNCH, "--out", str(out), "--run-id", second, "--quiet", "--resume", str(out / first)],
+                       capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
 def test_a_run_resumed_after_its_hf_learner_was_killed_counts_every_label_once(tmp_path):
     proc = launch(tmp_path, "first", "--labels", "16", "--no-aq", "--human-pace", "0.1", "--feedback-timeout", "1.0",
                   "--rl-steps", "0", "--hf-checkpoint-every", "4", "--seed", "5")
     _, pids, _ = read_start(proc)
     checkpoint = tmp_path / "first" / "hf_checkpoint.pt"
-    deadline = time.time() + 60
-    while not checkpoint.exists() and time.time() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.5)  # a few labels more than the checkpoint holds
-    os.kill(pids["hf_learner"], signal.SIGKILL)
-    rest = proc.communicate(timeout=60)[0]
-    assert proc.returncode == 1 and "node 'hf_learner' exited" in rest
+    kill_after_checkpoint(proc, pids, "hf_learner", checkpoint, 60)  # a few labels more than the checkpoint holds
     in_checkpoint = len(torch.load(checkpoint, weights_only=True)["query_ids"])
     first = read_topics(tmp_path / "first")
     labelled = [f for _, f in first["feedback"] if f.label >= 0]
     assert 4 <= in_checkpoint < len(labelled) < 16
 
-    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "second", "--quiet",
-                        "--resume", str(tmp_path / "first")], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stdout + p.stderr
+    resume(tmp_path, "first", "second", 120)
     second = read_topics(tmp_path / "second")
     stats = [m for _, m in second["hf/stats"]]
     # every label of the first run's log, once: from the checkpoint and re-applied from the MCAP
@@ -163,20 +172,11 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
                   "--rl-steps", "20000", "--rl-checkpoint-every", "2", "--seed", "8")
     _, pids, _ = read_start(proc)
     checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
-    deadline = time.time() + 120
-    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.1)
-    assert checkpoint.exists() and proc.poll() is None
-    time.sleep(0.5)
-    os.kill(pids["ppo_learner"], signal.SIGKILL)
-    rest = proc.communicate(timeout=60)[0]
-    assert proc.returncode == 1 and "node 'ppo_learner' exited" in rest
+    kill_after_checkpoint(proc, pids, "ppo_learner", checkpoint, 120)
     done_before = torch.load(checkpoint, weights_only=True)["steps"]
     assert 0 < done_before < 20000
 
-    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--run-id", "second", "--quiet",
-                        "--resume", str(tmp_path / "first")], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stdout + p.stderr
+    resume(tmp_path, "first", "second", 300)
     topics = read_topics(tmp_path / "second")
     stats = [m for _, m in topics["rl/stats"]]
     assert stats[0].steps >= done_before and stats[-1].steps >= 20000 and stats[-1].done
