@@ -38,9 +38,9 @@ def test_a_killed_node_stops_the_run_by_name_within_a_second_and_the_log_stays_a
     messages = bag_up_to(tmp_path / "run", killed_at)  # rosbags opens the run folder as a bag
     recovered = json.loads((tmp_path / "run" / "summary.json").read_text())["recovered"]
     assert recovered == (node == "recorder") == (tmp_path / "run" / "run.mcap.killed").exists()
-    if not rl:  # the arm's joint states at 30 Hz: no hole in what was kept
-        joints = np.array([t for topic, t, _ in messages if topic == "/bci/joint_states" and t <= killed_at])
-        assert np.diff(joints).max() < 0.5e9
+    # every node reports its counters each second: no hole in what was kept before the kill
+    reports = np.array([t for topic, t, _ in messages if topic.endswith("/diagnostics") and t <= killed_at])
+    assert np.diff(reports).max() < 1.5e9
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
