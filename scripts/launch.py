@@ -66,7 +66,7 @@ class ConfigError(ValueError):
 
 def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="reaching", help="task to learn (reaching)")
+    p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
     p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")
     p.add_argument("--subject", default="S2", help="--feedback eeg: the simulated subject who watches (S1..S6)")
@@ -91,7 +91,8 @@ def parse_args(argv):
     p.add_argument("--human-pace", type=float, default=1.0, help="seconds a queried action takes")
     p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
-    p.add_argument("--urdf", default="xarm/xarm6_robot.urdf", help="arm URDF (path, or relative to pybullet_data)")
+    p.add_argument("--urdf", default="", help="robot URDF (path, or relative to pybullet_data; default: the task's, "
+                                            "xarm/xarm6_robot.urdf or husky/husky.urdf)")
     p.add_argument("--gui", action="store_true",
                    help="show the subject the arm in a pybullet window (needs a display; queries are stamped with "
                         "the moment their motion is on screen)")
@@ -126,10 +127,11 @@ def resolve_config(args) -> dict:
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
     from bci_learning.ppo import PPOConfig
-    from bci_sim.tasks import TASKS
+    from bci_sim.tasks import TASKS, task_config
 
     if args.task not in TASKS:
         raise ConfigError(f"--task {args.task!r}: known tasks are {', '.join(TASKS)}")
+    urdf = args.urdf or task_config(args.task).urdf
     eeg = {}
     if args.feedback == "eeg":
         from bci_eeg.simulated_eeg import SUBJECTS
@@ -163,7 +165,7 @@ def resolve_config(args) -> dict:
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
                       human_pace_s=args.human_pace,
                       feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True,
-                      wait_for_onset=True)
+                      wait_for_onset=True, n_actions=task_config(args.task)().n_actions)
     hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,
                   label_budget=args.labels)
     ppo = PPOConfig(total_steps=max(args.rl_steps, 1), guided_fraction=0.0 if args.no_hf else args.guided_fraction)
@@ -190,7 +192,7 @@ def resolve_config(args) -> dict:
     for k in range(args.actors if args.rl_steps else 0):
         # seeds as driver.run_rl gives them: actor k's episodes and draws are its own
         actors[f"actor_{k}/sim"] = {"seed": args.seed * 1000 + k, "task": args.task, "reward": args.reward,
-                                    "urdf": args.urdf, "gui": False, "phase": "rl", "joint_state_rate": 0.0}
+                                    "urdf": urdf, "gui": False, "phase": "rl", "joint_state_rate": 0.0}
         actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
@@ -198,7 +200,7 @@ def resolve_config(args) -> dict:
                 "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
                 "only": args.only},
-        "sim": {**common, "reward": args.reward, "urdf": args.urdf, "gui": args.gui, "camera_rate": args.camera_rate},
+        "sim": {**common, "reward": args.reward, "urdf": urdf, "gui": args.gui, "camera_rate": args.camera_rate},
         "actor": {**common, "policy": "hf", "hidden": hf.hidden, "temperature": hf.temperature},
         "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},
         "oracle": {**common, "accuracy": args.accuracy},
@@ -211,7 +213,7 @@ def resolve_config(args) -> dict:
         "ppo_learner": {**common, "run_dir": run_dir, "checkpoint_every": args.rl_checkpoint_every,
                         **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
         **actors,
-        "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove, "urdf": args.urdf,
+        "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove, "urdf": urdf,
                      "foxglove_host": "0.0.0.0" if args.network else "127.0.0.1"},
     }
 

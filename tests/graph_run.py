@@ -7,6 +7,10 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+import pytest
+from bci_sim.tasks import make_env
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
 
@@ -74,3 +78,27 @@ def bag_up_to(run_dir, killed_at) -> list:
     before_kill = max(t for _, t, _ in messages if t <= killed_at)
     assert killed_at - before_kill < 1e9  # at most the last second before the kill is lost
     return messages
+
+
+def replay_matches(topics, seed, task="reaching"):
+    """The logged states equal the env core replayed on the logged actions."""
+    env = make_env(task, seed=seed)
+    states = [m for _, m in topics["state"]]
+    actions = [m for _, m in topics["action"]]
+    assert states and actions
+    by_step = {(s.episode, s.step): s for s in states}
+    episode = -1
+    for a in actions:
+        if a.episode != episode:
+            obs, info = env.reset(options={"episode": a.episode})
+            episode = a.episode
+            first = by_step[(a.episode, 0)]
+            assert first.state_id == info["state_id"] and np.allclose(first.observation, obs)
+        obs, reward, term, trunc, info = env.step(a.action)
+        logged = by_step.get((a.episode, a.step + 1))
+        if logged is None:  # the run stopped before the sim answered the last action
+            assert a is actions[-1]
+            continue
+        assert logged.state_id == info["state_id"] and np.allclose(logged.observation, obs)
+        assert logged.reward == pytest.approx(reward) and logged.done == (term or trunc)
+    return len(actions)

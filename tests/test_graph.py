@@ -12,8 +12,8 @@ import pytest
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
-from bci_sim.reaching_world import package_asset
-from graph_run import LAUNCH, ROOT, launch, read_bag, stamp
+from bci_sim.scene import package_asset
+from graph_run import LAUNCH, ROOT, launch, read_bag, replay_matches, stamp
 
 
 @pytest.fixture(scope="module")
@@ -32,32 +32,6 @@ def runs(tmp_path_factory):
     for name, p in procs.items():
         assert p.returncode == 0, logs[name]
     return {name: (out / name, logs[name]) for name in procs}
-
-
-
-
-def replay_matches(topics, seed):
-    """The logged states equal the env core replayed on the logged actions."""
-    env = ReachingEnv(seed=seed)
-    states = [m for _, m in topics["state"]]
-    actions = [m for _, m in topics["action"]]
-    assert states and actions
-    by_step = {(s.episode, s.step): s for s in states}
-    episode = -1
-    for a in actions:
-        if a.episode != episode:
-            obs, info = env.reset(options={"episode": a.episode})
-            episode = a.episode
-            first = by_step[(a.episode, 0)]
-            assert first.state_id == info["state_id"] and np.allclose(first.observation, obs)
-        obs, reward, term, trunc, info = env.step(a.action)
-        logged = by_step.get((a.episode, a.step + 1))
-        if logged is None:  # the run stopped before the sim answered the last action
-            assert a is actions[-1]
-            continue
-        assert logged.state_id == info["state_id"] and np.allclose(logged.observation, obs)
-        assert logged.reward == pytest.approx(reward) and logged.done == (term or trunc)
-    return len(actions)
 
 
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 from bci_sim.grid import UNREACHABLE, shortest_path_lengths
-from bci_sim.reaching import (OUTCOME_COLLISION, OUTCOME_GOAL, OUTCOME_TIMEOUT, ReachingConfig, ReachingEnv,
-                              transitions)
+from bci_sim.reaching import ReachingConfig, ReachingEnv, transitions
+from bci_sim.table_env import OUTCOME_COLLISION, OUTCOME_GOAL, OUTCOME_TIMEOUT
 
 
 def test_paper_geometry(reaching_env):

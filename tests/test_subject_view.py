@@ -48,8 +48,11 @@ def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp
         shot = shot.astype(int)
         return (shot.max(axis=2) < 70).mean(), (shot.max(axis=2) - shot.min(axis=2) > 100).mean()
 
-    showing = [s for s in shots if scene(s)[0] > 0.01 and scene(s)[1] > 0.001]
-    assert len(showing) >= len(shots) // 2, [scene(s) for s in shots]
+    shows = [scene(s)[0] > 0.01 and scene(s)[1] > 0.001 for s in shots]
+    assert any(shows), [scene(s) for s in shots]
+    shown = shots[shows.index(True):]  # from the window's first frame (the nodes' start-up varies with load)
+    showing = [s for s, ok in zip(shots, shows) if ok]
+    assert len(showing) >= len(shown) // 2, [scene(s) for s in shown]
     moved = [(a != b).any(axis=2).sum() for a, b in zip(showing, showing[1:])]
     assert max(moved) > 200  # the arm moves on screen between frames
     if os.environ.get("BCI_SCREENSHOT"):  # the README's picture

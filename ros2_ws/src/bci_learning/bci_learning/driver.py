@@ -8,7 +8,7 @@ state. The clock is virtual: a query costs human_pace_s of (simulated) human tim
 from dataclasses import dataclass, field, replace
 
 from bci_eeg.oracle import NoisyOracle
-from bci_sim.reaching import OUTCOME_GOAL
+from bci_sim.table_env import OUTCOME_GOAL
 from bci_sim.tasks import make_env
 
 from . import gating

@@ -9,7 +9,7 @@ import importlib
 
 from bci_sim.node_utils import BciNode, run
 from bci_sim.reaching import ReachingConfig
-from bci_sim.reaching_world import package_asset
+from bci_sim.scene import package_asset
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .mcap_log import RunLog
@@ -44,7 +44,7 @@ class RecorderNode(BciNode):
         self.declare_parameter("flush_period_s", 0.5)  # what a killed recorder can lose
         self.declare_parameter("foxglove_port", 0)          # 0: no live view
         self.declare_parameter("foxglove_host", "127.0.0.1")
-        self.declare_parameter("urdf", ReachingConfig.urdf)  # the run's arm: the live view serves its meshes
+        self.declare_parameter("urdf", ReachingConfig.urdf)  # the run's robot: the live view serves its meshes
         self.log = RunLog(self.get_parameter("run_dir").value)
         config = self.log.dir / "config.yaml"  # written by the launcher: the log carries its own config
         if config.exists():

@@ -3,7 +3,8 @@ std_msgs/Header header        # stamp: when the state was reached; frame_id: tas
 uint32 episode                # episode counter of this sim, from 0
 uint32 step                   # steps taken in this episode (0 right after reset)
 uint32 state_id               # index of the discrete cell of the task grid (ground truth key)
-float32[] observation         # the policy input s_t (reaching: 3 position + 6 laser ranges, m)
+float32[] observation         # the policy input s_t (reaching: 3 position + 6 laser ranges, m; navigation: 10
+                              # laser ranges, m, distance (m) and angle (rad) to the goal, yaw (rad))
 float32[3] position           # end-effector / robot position in the task frame, m
 float32 reward                # reward of the transition into this state (0 after reset)
 bool done                     # true when the episode ended in this state

@@ -1,33 +1,26 @@
 """Discrete grids, shortest paths and SPL: task-independent and pure numpy."""
-from collections import deque
-
 import numpy as np
 
 UNREACHABLE = np.iinfo(np.int32).max
 
 
-def shortest_path_lengths(next_state: np.ndarray, free: np.ndarray, goal: int) -> np.ndarray:
-    """Steps from every state to `goal` by breadth-first search on the reversed graph.
+def shortest_path_lengths(next_state: np.ndarray, free: np.ndarray, goal) -> np.ndarray:
+    """Steps from every state to the nearest of `goal` (one state or many), breadth first.
 
     next_state[s, a] is the state reached by action a from s (itself when blocked);
-    transitions into non-free states (collisions) are not part of any path.
+    transitions into non-free states (collisions) are not part of any path. Vectorised by
+    levels: the states one step before the frontier are found with one array pass each.
     """
-    n_states, n_actions = next_state.shape
-    predecessors = [[] for _ in range(n_states)]
-    for s in np.flatnonzero(free):
-        for a in range(n_actions):
-            t = next_state[s, a]
-            if t != s and free[t]:
-                predecessors[t].append(s)
+    n_states = len(next_state)
+    moves = (next_state != np.arange(n_states)[:, None]) & free[next_state] & free[:, None]
     dist = np.full(n_states, UNREACHABLE, dtype=np.int32)
-    dist[goal] = 0
-    queue = deque([goal])
-    while queue:
-        t = queue.popleft()
-        for s in predecessors[t]:
-            if dist[s] == UNREACHABLE:
-                dist[s] = dist[t] + 1
-                queue.append(s)
+    frontier = np.zeros(n_states, bool)
+    frontier[np.atleast_1d(goal)] = True
+    level = 0
+    while frontier.any():
+        dist[frontier] = level
+        level += 1
+        frontier = (dist == UNREACHABLE) & (frontier[next_state] & moves).any(axis=1)
     return dist
 
 

@@ -7,20 +7,13 @@ start cells and the goal; the arm has to go over it. Everything pybullet decides
 cell is computed once, cached on disk, and a step is a table lookup (backend "table");
 backend "pybullet" asks pybullet again at every step and must agree with the table.
 """
-from dataclasses import asdict, dataclass, field
-import hashlib
-import json
-import os
-import pathlib
+from dataclasses import dataclass
 
-import gymnasium as gym
 import numpy as np
 
-from .grid import optimal_actions, shortest_path_lengths, spl
-from .reaching_world import AXES, ReachingWorld, resolve_urdf
-from .seeding import keyed_rng
-
-OUTCOME_RUNNING, OUTCOME_GOAL, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
+from .reaching_world import AXES, ReachingWorld
+from .scene import resolve_urdf
+from .table_env import TableEnv, TaskTable, cached_table, geometry_key, paths
 ACTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 @dataclass(frozen=True)
@@ -68,6 +61,10 @@ class ReachingConfig:
     def n_states(self) -> int:
         return int(np.prod(self.shape))
 
+    @property
+    def n_actions(self) -> int:
+        return len(ACTION_NAMES)
+
     def cell_position(self, cell) -> np.ndarray:
         return np.asarray(self.ws_lo) + np.asarray(cell) * self.spacing
 
@@ -91,12 +88,7 @@ class ReachingConfig:
         return np.ravel_multi_index(cells.T, self.shape).astype(np.int64)
 
     def geometry_key(self) -> str:
-        """Hash of everything the cached table depends on (reward settings excluded)."""
-        geometry = {k: v for k, v in asdict(self).items() if k not in (
-            "max_steps", "reward", "step_reward", "goal_reward", "collision_reward", "c_d")}
-        urdf = pathlib.Path(resolve_urdf(self.urdf)).read_bytes()
-        blob = json.dumps(geometry, sort_keys=True).encode() + urdf
-        return hashlib.sha256(blob).hexdigest()[:16]
+        return geometry_key(self)
 
     @classmethod
     def from_dict(cls, values: dict) -> "ReachingConfig":
@@ -107,30 +99,9 @@ class ReachingConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 @dataclass
-class ReachingTable:
-    """Per-cell facts from pybullet plus the shortest paths derived from them."""
-    reachable: np.ndarray      # (S,) bool
-    collision: np.ndarray      # (S,) bool
-    observation: np.ndarray    # (S, 9) float32: position + lasers
-    joints: np.ndarray         # (S, J) float32
-    next_state: np.ndarray     # (S, 6) int64: where each action leads (itself when blocked)
-    dist: np.ndarray           # (S,) int32: steps to the goal (UNREACHABLE if none)
-    optimal: np.ndarray        # (S, 6) bool: action starts a shortest path
-    joint_names: list = field(default_factory=list)
+class ReachingTable(TaskTable):
+    reachable: np.ndarray      # (S,) bool: IK reaches the cell
 
-    def save(self, path: pathlib.Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez_compressed(tmp, joint_names=np.array(self.joint_names), **{
-            k: v for k, v in asdict(self).items() if k != "joint_names"})
-        os.replace(tmp, path)
-
-    @classmethod
-    def load(cls, path: pathlib.Path) -> "ReachingTable":
-        with np.load(path, allow_pickle=False) as data:
-            values = {k: data[k] for k in data.files}
-        values["joint_names"] = [str(n) for n in values["joint_names"]]
-        return cls(**values)
 
 def transitions(config: ReachingConfig, free_to_stand: np.ndarray) -> np.ndarray:
     """next_state[s, a]: a move off the grid or into an unreachable cell leaves s where it is."""
@@ -157,28 +128,20 @@ def build_table(config: ReachingConfig, world: ReachingWorld | None = None) -> R
     observation = np.concatenate([positions, np.stack([i.lasers for i in infos])], 1).astype(np.float32)
     # A cell can be entered when IK reaches it; entering a colliding one ends the episode.
     next_state = transitions(config, reachable)
-    free = reachable & ~collision
-    goal = config.cell_index(config.goal_cell)
-    dist = shortest_path_lengths(next_state, free, goal)
-    return ReachingTable(reachable, collision, observation, np.stack([i.joints for i in infos]).astype(np.float32),
-                         next_state, dist, optimal_actions(next_state, free, dist), joint_names)
-
-def cache_dir() -> pathlib.Path:
-    return pathlib.Path(os.environ.get("BCI_CACHE_DIR", pathlib.Path.home() / ".cache" / "bci"))
+    collision = collision | ~reachable  # an unreachable cell is never entered; it is no path either
+    goal = np.zeros(config.n_states, bool)
+    goal[config.cell_index(config.goal_cell)] = True
+    dist, optimal = paths(next_state, collision, goal)
+    return ReachingTable(collision, observation, np.stack([i.joints for i in infos]).astype(np.float32),
+                         next_state, goal, dist, optimal, joint_names, reachable)
 
 def load_table(config: ReachingConfig) -> ReachingTable:
     """The table for `config`, built with pybullet on first use and cached on disk."""
-    path = cache_dir() / f"reaching-{config.geometry_key()}.npz"
-    if path.exists():
-        return ReachingTable.load(path)
-    table = build_table(config)
-    table.save(path)
-    return table
+    return cached_table(ReachingTable, f"reaching-{config.geometry_key()}", lambda: build_table(config))
 
-class ReachingEnv(gym.Env):
-    """Gymnasium reaching task. info carries state_id, outcome, optimal_steps and spl."""
 
-    metadata = {"render_modes": []}
+class ReachingEnv(TableEnv):
+    """The reaching task; backend "pybullet" asks pybullet at every step instead of the table."""
 
     def __init__(self, config: ReachingConfig = ReachingConfig(), backend: str = "table", seed: int = 0):
         if backend not in ("table", "pybullet"):
@@ -187,24 +150,17 @@ class ReachingEnv(gym.Env):
         self.table = load_table(config)
         self.backend = backend
         self.world = ReachingWorld(config) if backend == "pybullet" else None
-        self.seed_value = int(seed)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
-        self.action_space = gym.spaces.Discrete(6)
+        self.blocked_collides = config.boundary_collides
         self.goal_state = config.cell_index(config.goal_cell)
         self.goal_position = config.cell_position(config.goal_cell)
         self.starts = config.start_states()
-        self.episode = -1
-        self.state = int(self.starts[0])
-        self.steps = 0
-        self.start_state = self.state
-        self.episode_return = 0.0
+        super().__init__(seed)
 
     # -- the two backends answer the same three questions -------------------------------
     def _move(self, s: int, a: int) -> tuple:
         """(next state, collided): blocked moves stay put; they collide if boundary_collides."""
         if self.world is None:
-            t = int(self.table.next_state[s, a])
-            return t, bool(self.table.collision[t]) or (t == s and self.config.boundary_collides)
+            return super()._move(s, a)
         cell = np.add(self.config.index_cell(s), AXES[a])
         inside = np.all(cell >= 0) and np.all(cell < self.config.shape)
         if not inside or not self.world.probe(tuple(cell)).reachable:
@@ -213,93 +169,26 @@ class ReachingEnv(gym.Env):
 
     def observe(self, s: int) -> np.ndarray:
         if self.world is None:
-            return self.table.observation[s].copy()
+            return super().observe(s)
         cell = self.config.index_cell(s)
         position = self.config.cell_position(cell)
         return np.concatenate([position, self.world.probe(cell).lasers]).astype(np.float32)
 
-    # -- gymnasium API -----------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self.seed_value = int(seed)
-            self.episode = -1
-        options = options or {}
-        self.episode = int(options.get("episode", self.episode + 1))
-        if "start_state" in options:
-            self.state = int(options["start_state"])
-        else:
-            pick = keyed_rng(self.seed_value, "start", self.episode).integers(len(self.starts))
-            self.state = int(self.starts[pick])
-        self.start_state = self.state
-        self.steps = 0
-        self.episode_return = 0.0
-        return self.observe(self.state), self._info(OUTCOME_RUNNING)
+    def shaping(self, s: int) -> float:
+        """Rich reward (paper, Experiments): c_d * distance to the goal."""
+        return self.config.c_d * float(np.linalg.norm(self.config.cell_position(self.config.index_cell(s))
+                                                      - self.goal_position))
 
-    def step(self, action):
-        a = int(action)
-        if not 0 <= a < 6:
-            raise ValueError(f"action must be in 0..5, got {action!r}")
-        cfg = self.config
-        self.state, collided = self._move(self.state, a)
-        self.steps += 1
-        if collided:
-            outcome, reward = OUTCOME_COLLISION, cfg.collision_reward
-        elif self.state == self.goal_state:
-            outcome, reward = OUTCOME_GOAL, cfg.goal_reward
-        else:
-            outcome, reward = OUTCOME_RUNNING, 0.0
-        obs = self.observe(self.state)
-        if cfg.reward == "rich":
-            reward += cfg.c_d * float(np.linalg.norm(obs[:3] - self.goal_position))
-        else:
-            reward += cfg.step_reward
-        terminated = outcome != OUTCOME_RUNNING
-        truncated = not terminated and self.steps >= cfg.max_steps
-        if truncated:
-            outcome = OUTCOME_TIMEOUT
-        self.episode_return += reward
-        return obs, float(reward), terminated, truncated, self._info(outcome)
+    def position(self, s: int) -> np.ndarray:
+        """The end effector's position in the state, m."""
+        return self.config.cell_position(self.config.index_cell(s))
 
-    def _info(self, outcome: int) -> dict:
-        optimal = int(self.table.dist[self.start_state])
-        return {"state_id": self.state, "episode": self.episode, "step": self.steps, "outcome": outcome,
-                "optimal_steps": optimal, "episode_return": self.episode_return,
-                "spl": spl(outcome == OUTCOME_GOAL, optimal, self.steps)}
+    def robot_description(self) -> str:
+        with open(resolve_urdf(self.config.urdf)) as f:
+            return f.read()
 
-    def observation_bounds(self) -> tuple:
-        """Per-dimension (low, high) of every observation the task can produce."""
-        return self.table.observation.min(0), self.table.observation.max(0)
-
-    def evaluate(self, act) -> dict:
-        """Run a deterministic policy from every start cell at once (on the table), as SPL.
-
-        `act` maps a batch of observations to actions. Collision is checked before the goal,
-        as in step(); an episode ends at the goal, a collision or max_steps.
-        """
-        t, starts = self.table, self.starts
-        states, steps = starts.copy(), np.zeros(len(starts), np.int64)
-        alive, success = np.ones(len(starts), bool), np.zeros(len(starts), bool)
-        for _ in range(self.config.max_steps):
-            idx = np.flatnonzero(alive)
-            if not len(idx):
-                break
-            before = states[idx]
-            states[idx] = t.next_state[before, np.asarray(act(t.observation[before]), np.int64)]
-            steps[idx] += 1
-            hit = t.collision[states[idx]] | ((states[idx] == before) & self.config.boundary_collides)
-            goal = states[idx] == self.goal_state
-            success[idx[goal & ~hit]] = True
-            alive[idx[hit | goal]] = False
-        optimal = t.dist[starts]
-        per_start = np.where(success, optimal / np.maximum(steps, optimal), 0.0)
-        return {"spl": float(per_start.mean()), "success_rate": float(success.mean()), "n_starts": len(starts)}
-
-    def good_actions(self, state_id: int) -> np.ndarray:
-        """Ground truth of the oracle: actions that start a shortest path from the state."""
-        return self.table.optimal[int(state_id)]
-
-    def joint_angles(self, state_id: int) -> np.ndarray:
-        return self.table.joints[int(state_id)]
+    def scene(self, gui: bool = False) -> ReachingWorld:
+        return ReachingWorld(self.config, gui=gui)
 
     def close(self):
         if self.world is not None:

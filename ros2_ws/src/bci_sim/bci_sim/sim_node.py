@@ -1,6 +1,6 @@
 """sim: runs the task core, executes released actions, publishes states and episodes.
 
-Non-query actions are applied at once; a queried action takes `pace_s` (the arm is
+Non-query actions are applied at once; a queried action takes `pace_s` (the robot is
 animated at `frame_rate` on `joint_states` and in the subject's window meanwhile) before the
 next state is published, so that a person watching can judge it. The moment its first moved
 frame is on screen (seen in the window's pixels; without a window, the first moved pose on
@@ -20,8 +20,6 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
-from .reaching import ReachingConfig
-from .reaching_world import ReachingWorld, resolve_urdf
 from .tasks import make_env
 
 
@@ -31,7 +29,7 @@ class SimNode(BciNode):
         self.declare_parameter("task", "reaching")
         self.declare_parameter("seed", 0)
         self.declare_parameter("reward", "sparse")
-        self.declare_parameter("urdf", ReachingConfig.urdf)
+        self.declare_parameter("urdf", "")  # empty: the task's own robot
         self.declare_parameter("joint_state_rate", 30.0)
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
@@ -42,20 +40,20 @@ class SimNode(BciNode):
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui",
                                                         "frame_rate", "camera_rate", "camera_size")}
         self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
-        # the pybullet scenes the arm is shown in (the subject's window, the camera); the core never needs them
-        self.view = ReachingWorld(self.env.config, gui=True) if p["gui"] else None
+        # the pybullet scenes the robot is shown in (the subject's window, the camera); the core never needs them
+        self.view = self.env.scene(gui=True) if p["gui"] else None
         self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
         self.frame_period = 1.0 / p["frame_rate"]
         self.onset_pub = self.create_publisher(MotionOnset, "onset", STREAM_QOS)
         if p["camera_rate"] > 0:
-            self.camera, self.camera_size = ReachingWorld(self.env.config), tuple(p["camera_size"])
+            self.camera, self.camera_size = self.env.scene(), tuple(p["camera_size"])
             self.camera_pub = self.create_publisher(CompressedImage, "camera/image/compressed", SENSOR_QOS)
             self.create_timer(1.0 / p["camera_rate"], self.publish_camera)
         self.state_pub = self.create_publisher(State, "state", STREAM_QOS)
         self.episode_pub = self.create_publisher(EpisodeResult, "episode", STREAM_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.create_subscription(Action, "action", self.on_action, STREAM_QOS)
-        self.publish_scene(p["urdf"])
+        self.publish_scene()
         self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.active_phase = {"hf": Phase.PHASE_HF, "rl": Phase.PHASE_RL}[self.get_parameter("phase").value]
         self.running = False
@@ -65,13 +63,12 @@ class SimNode(BciNode):
         self.last_joints = 0.0
         self.angles = None           # the pose shown last
 
-    def publish_scene(self, urdf: str) -> None:
-        """What a viewer needs to draw the run, once and latched: the arm's URDF (Foxglove's 3D
+    def publish_scene(self) -> None:
+        """What a viewer needs to draw the run, once and latched: the robot's URDF (Foxglove's 3D
         panel moves it with joint_states) and the boxes of the scene in the URDF's root frame."""
         self.description_pub = self.create_publisher(String, "robot_description", LATCHED_QOS)
         self.scene_pub = self.create_publisher(MarkerArray, "scene", LATCHED_QOS)
-        with open(resolve_urdf(urdf)) as f:
-            self.description_pub.publish(String(data=f.read()))
+        self.description_pub.publish(String(data=self.env.robot_description()))
         markers = MarkerArray()
         for i, (name, lo, hi, rgba) in enumerate(self.env.config.scene_boxes()):
             m = Marker(ns=name, id=i, type=Marker.CUBE, action=Marker.ADD, frame_locked=True)
@@ -101,7 +98,7 @@ class SimNode(BciNode):
         msg = State(episode=info["episode"], step=info["step"], state_id=info["state_id"],
                     observation=obs.tolist(), reward=float(reward), done=bool(done),
                     outcome=info["outcome"], optimal_steps=info["optimal_steps"])
-        msg.position = obs[:3].astype(np.float32)
+        msg.position = self.env.position(info["state_id"]).astype(np.float32)
         msg.header.frame_id = "world"
         return msg
 
@@ -137,7 +134,8 @@ class SimNode(BciNode):
     def animate(self, q0, q1, action: Action, nxt, info) -> None:
         """The queried action's motion over pace_s, from its first frame seen moved: the onset."""
         pace, period = action.pace_s, self.frame_period
-        frames = [q0 + (q1 - q0) * min(1.0, (k + 1) * period / pace) for k in range(max(1, round(pace / period)))]
+        pose = lambda fraction: self.env.interpolate(q0, q1, min(1.0, fraction))
+        frames = [pose((k + 1) * period / pace) for k in range(max(1, round(pace / period)))]
         tried = frames[:8]
         seen = self.view.first_seen(tried, period) if self.view is not None else None
         shown = seen + 1 if seen is not None else (len(tried) if self.view is not None else 1)
@@ -154,7 +152,7 @@ class SimNode(BciNode):
 
         def tick():  # the final pose shows from one frame before pace_s; the next state follows at pace_s
             elapsed = (self.get_clock().now() - start).nanoseconds * 1e-9
-            self.publish_joints(q0 + (q1 - q0) * min(1.0, (elapsed + period) / pace))
+            self.publish_joints(pose((elapsed + period) / pace))
             if elapsed >= pace:
                 self.destroy_timer(self.motion)
                 self.motion = None
