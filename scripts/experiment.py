@@ -11,7 +11,10 @@
     python scripts/experiment.py capacity      # F-hat fitted to the ground truth of every state:
                                                # can the network represent pi_HF at all?
     python scripts/experiment.py paper         # the reaching figures: Active HF+RL, no AQ, no PB,
-                                               # RL sparse, RL rich; SPL vs RL steps, 10 seeds
+                                               # Akinola et al. 2019, RL sparse, RL rich; SPL vs RL steps, 10 seeds
+    python scripts/experiment.py paper --task navigation
+                                               # the navigation figure: Active HF+RL at 0.7 / 450 and
+                                               # 0.6 / 1000 labels, Akinola et al. 2019, RL sparse, RL rich
     python scripts/experiment.py subjects      # the EEG path per simulated subject S1..S6:
                                                # calibration, decoded feedback, pi_HF, pi_RL
 
@@ -25,7 +28,6 @@ import os
 import pathlib
 import sys
 import time
-from dataclasses import replace
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 from workspace import reenter  # noqa: E402
@@ -34,18 +36,23 @@ reenter(__file__)
 
 import numpy as np  # noqa: E402
 
-SETTINGS = {0.6: 1000, 0.7: 300}  # simulated accuracy C -> label budget K (paper)
+# simulated accuracy C -> label budget K (paper, Experiments)
+SETTINGS = {"reaching": {0.6: 1000, 0.7: 300}, "navigation": {0.6: 1000, 0.7: 450}}
 VARIANTS = ("full", "no_aq", "no_pb")
-RL_METHODS = ("active_hf_rl", "no_aq", "no_pb", "rl_sparse", "rl_rich")  # the paper's figure 3 and 4 lines
+# the lines of the paper's figures 3 and 4 (ablations on reaching only, as there), and Akinola et al. 2019
+RL_METHODS = {"reaching": ("active_hf_rl", "no_aq", "no_pb", "akinola2019", "rl_sparse", "rl_rich"),
+              "navigation": ("active_hf_rl", "akinola2019", "rl_sparse", "rl_rich")}
+RL_BASELINES = ("rl_sparse", "rl_rich")  # no feedback at all
+RL_STEPS = {"reaching": 100_000, "navigation": 60_000}  # default t_RL
 
 
-def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s):
+def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching"):
     from bci_learning.driver import HFRunConfig
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
     gate = GateConfig(eps_aq=eps_aq, active_query=variant != "no_aq", human_pace_s=human_pace_s)
     hf = HFConfig(label_budget=labels, eps_pb=eps_pb, purified_buffer=variant != "no_pb")
-    return HFRunConfig(seed=seed, accuracy=accuracy, gate=gate, hf=hf, max_steps=50 * labels)
+    return HFRunConfig(task=task, seed=seed, accuracy=accuracy, gate=gate, hf=hf, max_steps=50 * labels)
 
 
 def one_run(job: dict) -> dict:
@@ -62,20 +69,29 @@ def one_run(job: dict) -> dict:
 
 
 def paper_run(job: dict) -> dict:
-    """One line of the paper's reaching figures: pi_HF (unless an RL baseline), then PPO + SIL."""
+    """One line of the paper's figures: pi_HF (unless a baseline without it), then PPO + SIL; or
+    the baseline of Akinola et al. 2019 (its feedback policy mixed into PPO, no SIL)."""
     import torch
+    from bci_learning.akinola2019 import BaselineConfig
     from bci_learning.driver import RLRunConfig, run_hf, run_rl
     from bci_learning.ppo import PPOConfig
     torch.set_num_threads(1)
     t0 = time.time()
-    method, hf, hf_spl = job["method"], None, float("nan")
-    if method not in ("rl_sparse", "rl_rich"):
+    method, hf, hf_spl, task = job["method"], None, float("nan"), job["task"]
+    ppo, akinola = job["ppo"], None
+    if method == "akinola2019":
+        ppo, akinola = {**ppo, "sil_updates": 0}, BaselineConfig()
+    elif method not in RL_BASELINES:
         variant = {"active_hf_rl": "full"}.get(method, method)
-        r = run_hf(configs(job["accuracy"], job["labels"], variant, job["seed"], job["eps_aq"], job["eps_pb"], 1.0))
+        r = run_hf(configs(job["accuracy"], job["labels"], variant, job["seed"], job["eps_aq"], job["eps_pb"], 1.0,
+                           task))
         hf, hf_spl = r.policy, r.spl
-    rl = run_rl(RLRunConfig(seed=job["seed"], reward="rich" if method == "rl_rich" else "sparse",
-                            ppo=PPOConfig(total_steps=job["rl_steps"], **job["ppo"]), eval_every=job["eval_every"]),
-                hf)
+    rl = run_rl(RLRunConfig(task=task, seed=job["seed"], reward="rich" if method == "rl_rich" else "sparse",
+                            ppo=PPOConfig(total_steps=job["rl_steps"], **ppo), eval_every=job["eval_every"],
+                            akinola=akinola, accuracy=job["accuracy"] or 0.0), hf)
+    if akinola is not None:  # its labels are one per step while the feedback policy acts; its "pi_HF" is argmax F
+        job = {**job, "labels": rl.labels}
+        hf_spl = rl.feedback_spl
     return {**job, "hf_spl": hf_spl, "rl_spl": rl.spl, "rl_steps_used": rl.steps, "episodes": rl.episodes,
             "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
             "curve": [(n, s) for n, s, _ in rl.curve]}
@@ -135,11 +151,12 @@ def paper_plot(rows, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    accs = sorted({r["accuracy"] for r in rows if r["method"] not in ("rl_sparse", "rl_rich")})
+    accs = sorted({r["accuracy"] for r in rows if r["method"] not in RL_BASELINES})
+    task = rows[0]["task"]
     fig, axes = plt.subplots(1, len(accs), figsize=(6 * len(accs), 4), squeeze=False)
     for ax, acc in zip(axes[0], accs):
-        for i, method in enumerate(RL_METHODS):
-            group = [r for r in rows if r["method"] == method and (r["accuracy"] == acc or method.startswith("rl_"))]
+        for i, method in enumerate(RL_METHODS[task]):
+            group = [r for r in rows if r["method"] == method and (r["accuracy"] == acc or method in RL_BASELINES)]
             if not group:
                 continue
             xs = sorted({n for r in group for n, _ in r["curve"]})
@@ -150,7 +167,7 @@ def paper_plot(rows, path):
             hf = [r["hf_spl"] for r in group if r["hf_spl"] == r["hf_spl"]]
             if hf:
                 ax.axhline(np.mean(hf), ls="--", lw=1, color=line.get_color())
-        ax.set(title=f"reaching, accuracy {acc}", xlabel="RL steps", ylabel="SPL (greedy pi_RL, all starts)",
+        ax.set(title=f"{task}, accuracy {acc}", xlabel="RL steps", ylabel="SPL (greedy pi_RL, all starts)",
                ylim=(-0.02, 1.02))
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -160,10 +177,11 @@ def paper_plot(rows, path):
 
 def paper_table(rows) -> list:
     out = []
-    for method in RL_METHODS:
-        for acc in sorted({r["accuracy"] for r in rows if r["method"] == method}):
+    for method in RL_METHODS[rows[0]["task"]]:
+        for acc in sorted({r["accuracy"] for r in rows if r["method"] == method}, key=lambda a: a or 0):
             group = [r for r in rows if r["method"] == method and r["accuracy"] == acc]
-            entry = {"method": method, "accuracy": acc, "labels": group[0]["labels"], "seeds": len(group),
+            entry = {"method": method, "accuracy": acc, "labels": round(float(np.mean([r["labels"] for r in group]))),
+                     "seeds": len(group),
                      "rl_steps": group[0]["rl_steps"], "seeds_spl_0.9": sum(r["rl_spl"] >= 0.9 for r in group),
                      "guided_goals": float(np.mean([r["guided_goals"] for r in group])),
                      "wall_s": sum(r["wall_s"] for r in group)}
@@ -174,15 +192,16 @@ def paper_table(rows) -> list:
 
 
 def paper_markdown(summary, command, machine_s) -> str:
-    header = ["method", "C", "K", "seeds", "final pi_RL SPL", "seeds with SPL >= 0.9", "pi_HF SPL",
-              "goals while pi_HF acted", "RL steps", "compute (s)"]
+    header = ["method", "C", "labels", "seeds", "final pi_RL SPL", "seeds with SPL >= 0.9",
+              "pi_HF SPL (Akinola: argmax F)", "goals while pi_HF acted", "RL steps", "compute (s)"]
     body = []
     for e in summary:
-        hf = not e["method"].startswith("rl_")
-        body.append([e["method"].replace("_", " "), e["accuracy"] if hf else "-", e["labels"] if hf else "-", e["seeds"],
+        feedback, guided = e["method"] not in RL_BASELINES, e["method"] not in RL_BASELINES + ("akinola2019",)
+        body.append([e["method"].replace("_", " "), e["accuracy"] if feedback else "-",
+                     e["labels"] if feedback else "-", e["seeds"],
                      f"{e['rl_spl']:.3f} ± {e['rl_spl_std']:.3f}", e["seeds_spl_0.9"],
-                     f"{e['hf_spl']:.3f}" if hf else "-", f"{e['guided_goals']:.1f}" if hf else "-", e["rl_steps"],
-                     f"{e['wall_s']:.0f}"])
+                     f"{e['hf_spl']:.3f}" if feedback else "-", f"{e['guided_goals']:.1f}" if guided else "-",
+                     e["rl_steps"], f"{e['wall_s']:.0f}"])
     return md_report(command, machine_s, header, body)
 
 
@@ -331,7 +350,9 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("what", choices=["hf", "grid", "coverage", "capacity", "paper", "subjects"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
-    p.add_argument("--rl-steps", type=int, default=100_000, help="paper: t_RL of every run")
+    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, paper: the task")
+    p.add_argument("--rl-steps", type=int, default=None,
+                   help="paper: t_RL of every run (default: 100000 reaching, 60000 navigation)")
     p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
     p.add_argument("--labels", type=int, default=300, help="coverage: label budget")
     p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
@@ -350,12 +371,16 @@ def main() -> int:
     p.add_argument("--out", default=str(ROOT / "docs"))
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
+    from bci_learning.akinola2019 import BaselineConfig
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
+    from bci_sim.tasks import make_env
     eps_aq = GateConfig().eps_aq if args.eps_aq is None else args.eps_aq
     eps_pb = HFConfig().eps_pb if args.eps_pb is None else args.eps_pb
     seeds = range(2 if args.quick else args.seeds)
-    chosen = {float(c): int(k) for c, k in (x.split(":") for x in args.setting)} if args.setting else SETTINGS
+    chosen = {float(c): int(k) for c, k in (x.split(":") for x in args.setting)} if args.setting \
+        else SETTINGS[args.task]
+    starts = f"all {len(make_env(args.task).starts)} start states"
     settings = {acc: 30 for acc in chosen} if args.quick else chosen
     out = pathlib.Path(args.out)
     (out / "results").mkdir(parents=True, exist_ok=True)
@@ -370,19 +395,22 @@ def main() -> int:
         return 0
     if args.what == "hf":
         jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
-                     human_pace_s=args.human_pace) for acc, k in settings.items() for v in VARIANTS for s in seeds]
+                     human_pace_s=args.human_pace, task=args.task)
+                for acc, k in settings.items() for v in VARIANTS for s in seeds]
         rows = run_all(jobs, args.workers)
         summary = table(rows)
-        publish(out, "hf", args.quick, rows, markdown(summary, command, time.time() - t0),
+        name = "hf" if args.task == "reaching" else f"hf_{args.task}"
+        publish(out, name, args.quick, rows, markdown(summary, command, time.time() - t0),
                 summary if args.json else None, lambda text: (
-                    f"## pi_HF: active query and purified buffer (stage 2)\n\n![SPL vs labels](results/hf.png)\n\n"
-                    f"{text}\nSPL of greedy pi_HF over all 81 start cells after the last label (mean ± std over "
+                    f"## pi_HF on {args.task}: active query and purified buffer (stage 2)\n\n"
+                    f"![SPL vs labels](results/{name}.png)\n\n"
+                    f"{text}\nSPL of greedy pi_HF over {starts} after the last label (mean ± std over "
                     f"seeds); goal rate: the fraction of 100 episodes in which pi_HF, sampling its actions as "
                     f"it does in RL's guided steps, reaches the goal; B_PB accuracy against the oracle's ground "
                     f"truth; human time = queries x "
                     f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
-                    f"its queries are below K. Per-run figures: [results/hf.csv](results/hf.csv).\n"), plot)
+                    f"its queries are below K. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), plot)
         return 0
     if args.what == "subjects":
         from bci_eeg.simulated_eeg import SUBJECTS
@@ -401,21 +429,27 @@ def main() -> int:
                     f"steps guided by it. The paper's six real subjects decoded at 0.51-0.73; 4 of 6 succeeded.\n"))
         return 0
     if args.what == "paper":
-        rl_steps = 2048 if args.quick else args.rl_steps
+        rl_steps = 2048 if args.quick else (args.rl_steps or RL_STEPS[args.task])
         ppo = {k: v for k, v in (("sil_updates", args.sil_updates), ("learning_rate", args.ppo_lr)) if v is not None}
-        common = dict(eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps, eval_every=max(rl_steps // 20, 512), ppo=ppo)
+        common = dict(task=args.task, eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps,
+                      eval_every=max(rl_steps // 20, 512), ppo=ppo)
+        methods = RL_METHODS[args.task]
         jobs = [dict(method=m, accuracy=acc, labels=k, seed=s, **common)
-                for acc, k in settings.items() for m in RL_METHODS[:3] for s in seeds]
-        jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common) for m in RL_METHODS[3:] for s in seeds]
+                for acc, k in settings.items() for m in methods if m not in RL_BASELINES for s in seeds]
+        jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common) for m in RL_BASELINES for s in seeds]
         rows = run_all(jobs, args.workers, paper_run)
         summary = paper_table(rows)
-        publish(out, "paper", args.quick, rows, paper_markdown(summary, command, time.time() - t0),
+        name = "paper" if args.task == "reaching" else f"paper_{args.task}"
+        publish(out, name, args.quick, rows, paper_markdown(summary, command, time.time() - t0),
                 summary if args.json else None, lambda text: (
-                    f"## Reaching: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps]"
-                    f"(results/paper.png)\n\n{text}\nSPL of greedy pi_RL over all 81 start cells after t_RL steps "
+                    f"## {args.task.capitalize()}: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps]"
+                    f"(results/{name}.png)\n\n{text}\nSPL of greedy pi_RL over {starts} after t_RL steps "
                     f"(mean ± std over seeds; the plot shows mean ± std/3 and pi_HF's mean SPL as dashed lines). "
                     f"pi_HF acts for the first 20% of t_RL; RL sparse and RL rich keep the self-imitation buffer too "
-                    f"(paper). Per-run figures: [results/paper.csv](results/paper.csv).\n"), paper_plot)
+                    f"(paper). akinola2019: the baseline of Akinola et al. 2019 (every step judged while its feedback "
+                    f"policy has a weight, {BaselineConfig().feedback_steps} steps; no active query, no purified buffer, no "
+                    f"self-imitation; bci_learning/akinola2019.py). "
+                    f"Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), paper_plot)
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each
     grid = [(a, b) for a in (0.3, 0.4, 0.5, 0.6, 0.7) for b in (0.4, 0.5, 0.6)]

@@ -25,12 +25,27 @@ def test_quick_paper_experiment_writes_its_artefacts(tmp_path):
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout[p.stdout.index("["):])
-    assert {e["method"] for e in summary} == {"active_hf_rl", "no_aq", "no_pb", "rl_sparse", "rl_rich"}
+    assert {e["method"] for e in summary} == {"active_hf_rl", "no_aq", "no_pb", "akinola2019", "rl_sparse", "rl_rich"}
     assert all(e["seeds"] == 2 and e["rl_steps"] == 2048 for e in summary)
     rows = list(csv.DictReader(open(tmp_path / "results" / "paper_quick.csv")))
-    assert len(rows) == 16 and all(int(r["rl_steps_used"]) >= 2048 for r in rows)
+    assert len(rows) == 20 and all(int(r["rl_steps_used"]) >= 2048 for r in rows)
     assert (tmp_path / "results" / "paper_quick.png").stat().st_size > 10_000
     assert not (tmp_path / "RESULTS.md").exists()  # a quick run never overwrites the reported figures
+
+
+def test_quick_navigation_paper_experiment_has_the_akinola_baseline(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "paper", "--task", "navigation",
+                        "--quick", "--json", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout[p.stdout.index("["):])
+    assert {(e["method"], e["accuracy"]) for e in summary} == {
+        ("active_hf_rl", 0.6), ("active_hf_rl", 0.7), ("akinola2019", 0.6), ("akinola2019", 0.7),
+        ("rl_sparse", None), ("rl_rich", None)}
+    baseline = [e for e in summary if e["method"] == "akinola2019"]
+    assert all(e["labels"] >= 2048 for e in baseline)  # every step it took was judged (2048 < its feedback phase)
+    rows = list(csv.DictReader(open(tmp_path / "results" / "paper_navigation_quick.csv")))
+    assert len(rows) == 12 and {r["task"] for r in rows} == {"navigation"}
+    assert (tmp_path / "results" / "paper_navigation_quick.png").stat().st_size > 10_000
 
 
 def test_quick_subjects_experiment_runs_the_eeg_path_end_to_end(tmp_path):

@@ -12,6 +12,7 @@ from bci_sim.table_env import OUTCOME_GOAL
 from bci_sim.tasks import make_env
 
 from . import gating
+from .akinola2019 import BaselineConfig, FeedbackLearner, MixturePolicy, rl_importance
 from .hf_learning import HFConfig, HFLearner
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo import PPOConfig, PPOLearner
@@ -117,6 +118,9 @@ class RLRunConfig:
     actors: int = 1
     ppo: PPOConfig = field(default_factory=PPOConfig)
     eval_every: int = 5_000          # evaluate greedy pi_RL every this many RL steps
+    akinola: BaselineConfig | None = None  # the baseline of Akinola et al. 2019: feedback at every step mixed
+                                           # into pi_RL (bci_learning.akinola2019) instead of pi_HF's guidance
+    accuracy: float = 0.7            # ... judged by the noisy oracle at this accuracy
 
 
 @dataclass
@@ -129,10 +133,13 @@ class RLRunResult:
     rl_goals: int                   # ... and while pi_RL acted
     learner: PPOLearner
     policy: RLPolicy
+    labels: int = 0                 # the baseline's judgements (one per step while its feedback policy acts)
+    feedback_spl: float = float("nan")  # the baseline's feedback policy alone (argmax F), greedy, at the end
 
 
 def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
-    """Stage 3 of Algorithm 1 with K actors stepped in turn; hf_policy None: no guidance (RL sparse/rich)."""
+    """Stage 3 of Algorithm 1 with K actors stepped in turn; hf_policy None: no guidance (RL sparse/rich,
+    or the Akinola et al. 2019 baseline when config.akinola is set)."""
     cfg = config.ppo
     envs = [make_env(config.task, seed=config.seed * 1000 + k, reward=config.reward) for k in range(config.actors)]
     low, high = envs[0].observation_bounds()
@@ -140,9 +147,20 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
     learner = PPOLearner(cfg, low, high, n_actions, config.seed)
     guided_steps = int(cfg.guided_fraction * cfg.total_steps) // config.actors if hf_policy is not None else 0
     segment_steps = max(1, cfg.rollout_steps // config.actors)
-    actors = [GuidedActor(k, config.seed, hf_policy or UniformPolicy(low, high, n_actions),
-                          RLPolicy(low, high, n_actions, cfg.hidden, config.seed), guided_steps, segment_steps)
-              for k in range(config.actors)]
+    baseline = config.akinola
+    if baseline is not None:
+        truth = envs[0].table.optimal
+        feedback, oracle = FeedbackLearner(baseline, low, high, n_actions, config.seed, truth), \
+            NoisyOracle(truth, config.accuracy, config.seed)
+        make_policy = lambda: MixturePolicy(low, high, n_actions, cfg.hidden, config.seed, baseline)
+    else:
+        make_policy = lambda: RLPolicy(low, high, n_actions, cfg.hidden, config.seed)
+    actors = [GuidedActor(k, config.seed, hf_policy or UniformPolicy(low, high, n_actions), make_policy(),
+                          guided_steps, segment_steps) for k in range(config.actors)]
+    if baseline is not None:
+        for a in actors:
+            a.rl_policy.feedback_params = feedback.params()
+    taken = 0  # actions taken by all actors
     evaluator = RLPolicy(low, high, n_actions, cfg.hidden, config.seed)
     curve = [(0, *_evaluate(envs[0], evaluator))]
     goals = {True: 0, False: 0}
@@ -155,8 +173,12 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
             action, segment = actor.on_state(obs, reward, done, info["episode"], info["step"])
             if segment is not None and learner.add(segment):
                 weights = _as_message(learner.weights())
+                if baseline is not None:
+                    feedback.update()
                 for a in actors:
                     a.rl_policy.load(learner.version, *weights)
+                    if baseline is not None:
+                        a.rl_policy.feedback_params = feedback.params()
                 if learner.steps // config.eval_every > curve[-1][0] // config.eval_every:
                     evaluator.load(learner.version, *weights)
                     curve.append((learner.steps, *_evaluate(envs[0], evaluator)))
@@ -165,13 +187,22 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
                 goals[not was_guided] += int(info["outcome"] == 1)
                 states[k] = env.reset() + (0.0, False)
                 continue
+            if baseline is not None:  # every step judged while the feedback policy acts
+                if taken < baseline.feedback_steps:
+                    feedback.add_label(obs, action, oracle.judge(taken, info["state_id"], action).label,
+                                       info["state_id"])
+                for a in actors:
+                    a.rl_policy.rho = rl_importance(taken + 1, baseline)
+            taken += 1
             obs, reward, term, trunc, info = env.step(action)
             states[k] = (obs, info, reward, term or trunc)
     evaluator.load(learner.version, *_as_message(learner.weights()))
     spl, success = _evaluate(envs[0], evaluator)
     if curve[-1][0] != learner.steps:
         curve.append((learner.steps, spl, success))
-    return RLRunResult(curve, spl, learner.steps, episodes, goals[False], goals[True], learner, evaluator)
+    extra = {} if baseline is None else {"labels": len(feedback.labels),
+                                         "feedback_spl": envs[0].evaluate(feedback.greedy)["spl"]}
+    return RLRunResult(curve, spl, learner.steps, episodes, goals[False], goals[True], learner, evaluator, **extra)
 
 
 def _evaluate(env, policy) -> tuple:
