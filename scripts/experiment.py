@@ -237,7 +237,7 @@ def coverage(config) -> dict:
     from bci_sim.tasks import make_env
     r = run_hf(config)
     table = make_env(config.task).table
-    free = np.flatnonzero(table.reachable & ~table.collision & (table.dist < np.iinfo(np.int32).max))
+    free = np.flatnonzero(~table.collision & (table.dist < np.iinfo(np.int32).max))
     right = table.optimal[free, r.policy.greedy(table.observation[free])]
     labelled = np.isin(free, r.learner.buffer.state_ids)
     return {"accuracy": config.accuracy, "labels": r.labels, "steps": r.steps, "spl": r.spl, "goal_rate": r.goal_rate,
@@ -258,7 +258,7 @@ def capacity(seed: int = 0, updates: int = 4000, batch: int = 256) -> dict:
     from bci_sim.tasks import make_env
     env = make_env("reaching")
     t = env.table
-    free = np.flatnonzero(t.reachable & ~t.collision & (t.dist < np.iinfo(np.int32).max))
+    free = np.flatnonzero(~t.collision & (t.dist < np.iinfo(np.int32).max))
     states, actions = (a.ravel() for a in np.meshgrid(free, np.arange(6), indexing="ij"))
     net = make_net(*env.observation_bounds(), 6, HFConfig().hidden, seed)
     optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
@@ -350,7 +350,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("what", choices=["hf", "grid", "coverage", "capacity", "paper", "subjects"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
-    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, paper: the task")
+    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, paper, grid, coverage: the task")
     p.add_argument("--rl-steps", type=int, default=None,
                    help="paper: t_RL of every run (default: 100000 reaching, 60000 navigation)")
     p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
@@ -391,7 +391,7 @@ def main() -> int:
         return 0
     if args.what == "coverage":
         print(json.dumps(coverage(configs(args.accuracy, args.labels, args.variant, 0, eps_aq, eps_pb,
-                                          args.human_pace)), indent=2))
+                                          args.human_pace, args.task)), indent=2))
         return 0
     if args.what == "hf":
         jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
@@ -453,8 +453,8 @@ def main() -> int:
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each
     grid = [(a, b) for a in (0.3, 0.4, 0.5, 0.6, 0.7) for b in (0.4, 0.5, 0.6)]
-    jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=a, eps_pb=b, human_pace_s=args.human_pace)
-            for acc, k in settings.items() for a, b in grid for s in range(2 if args.quick else 3)]
+    jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=a, eps_pb=b, human_pace_s=args.human_pace,
+                 task=args.task) for acc, k in settings.items() for a, b in grid for s in range(2 if args.quick else 3)]
     rows = run_all(jobs, args.workers)
     best = {}
     for acc in settings:
@@ -465,7 +465,8 @@ def main() -> int:
         best[acc] = max(scores, key=lambda ab: (*scores[ab], -ab[0]))
         print(f"accuracy {acc}: best eps_AQ, eps_PB = {best[acc]} (SPL {scores[best[acc]][0]:.3f}, "
               f"goal rate {scores[best[acc]][1]:.3f})")
-    write_csv(rows, out / "results" / ("grid_quick.csv" if args.quick else "grid.csv"))
+    name = "grid" if args.task == "reaching" else f"grid_{args.task}"
+    write_csv(rows, out / "results" / (f"{name}_quick.csv" if args.quick else f"{name}.csv"))
     if args.json:
         print(json.dumps({str(k): v for k, v in best.items()}))
     return 0
