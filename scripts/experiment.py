@@ -15,6 +15,8 @@
     python scripts/experiment.py paper --task navigation
                                                # the navigation figure: Active HF+RL at 0.7 / 450 and
                                                # 0.6 / 1000 labels, Akinola et al. 2019, RL sparse, RL rich
+    python scripts/experiment.py random --task navigation
+                                               # how often a uniform random policy reaches the goal
     python scripts/experiment.py subjects      # the EEG path per simulated subject S1..S6:
                                                # calibration, decoded feedback, pi_HF, pi_RL
 
@@ -348,7 +350,7 @@ def markdown(summary, command, machine_s) -> str:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "grid", "coverage", "capacity", "paper", "subjects"])
+    p.add_argument("what", choices=["hf", "grid", "coverage", "capacity", "paper", "subjects", "random"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, paper, grid, coverage: the task")
     p.add_argument("--rl-steps", type=int, default=None,
@@ -388,6 +390,14 @@ def main() -> int:
     t0 = time.time()
     if args.what == "capacity":
         print(json.dumps(capacity(), indent=2))
+        return 0
+    if args.what == "random":  # how often exploration alone finds the goal: what RL sparse starts from
+        from bci_learning.driver import behaviour_goal_rate
+        from bci_learning.policies import UniformPolicy
+        env = make_env(args.task)
+        episodes = 20 * len(seeds) * 100
+        rate = behaviour_goal_rate(env, UniformPolicy(*env.observation_bounds(), env.action_space.n), 0, episodes)
+        print(json.dumps({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
         return 0
     if args.what == "coverage":
         print(json.dumps(coverage(configs(args.accuracy, args.labels, args.variant, 0, eps_aq, eps_pb,
