@@ -68,3 +68,15 @@ def test_f_hat_can_represent_the_reaching_policy():
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout[p.stdout.index("{"):])
     assert result["greedy_optimal"] > 0.99 and result["spl"] > 0.9
+
+
+def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one():
+    rates = {}
+    for task in ("navigation", "reaching"):
+        p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "random", "--task", task,
+                            "--quick"], capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        result = json.loads(p.stdout[p.stdout.index("{"):])
+        assert result["task"] == task and result["episodes"] == 4000
+        rates[task] = result["uniform_policy_goal_rate"]
+    assert rates["reaching"] == 0.0 < rates["navigation"] < 0.01
