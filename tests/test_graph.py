@@ -243,6 +243,7 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
     assert rl_evals and rl_evals[-1].steps == stats[-1].steps
     # each actor's sim only moved in the RL phase, on its own topics
     assert topics["actor_0/state"] and topics["actor_1/state"]
-    first_rl_state = min(t for name in ("actor_0/state", "actor_1/state") for t, _ in topics[name])
-    rl_start = next(t for t, m in topics["phase"] if m.phase == Phase.PHASE_RL)
+    # (by the stamps the publishers set: the recorder may receive a sim's first state before the phase itself)
+    first_rl_state = min(stamp(m) for name in ("actor_0/state", "actor_1/state") for _, m in topics[name])
+    rl_start = min(stamp(m) for _, m in topics["phase"] if m.phase == Phase.PHASE_RL)  # arbiter or hf_learner
     assert first_rl_state >= rl_start

@@ -150,7 +150,7 @@ def near_obstacles(config: NavigationConfig, xy: np.ndarray, margin: float) -> n
 def build_table(config: NavigationConfig, world: NavigationWorld | None = None) -> TaskTable:
     own = world is None
     world = world or NavigationWorld(config)
-    nx, ny, nh = config.shape
+    nh = config.n_headings
     poses = lattice_poses(config)
     try:
         # Collision: pybullet for every pose within the Husky's reach (1 m) of a wall or obstacle.
