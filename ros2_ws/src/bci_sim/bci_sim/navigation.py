@@ -15,14 +15,15 @@ import numpy as np
 
 from .navigation_world import JOINT_NAMES, NavigationWorld
 from .scene import resolve_urdf
-from .table_env import TableEnv, TaskTable, cached_table, geometry_key, paths
+from .table_env import TableEnv, TaskConfig, TaskTable, cached_table, paths
 
 FORWARD, LEFT, RIGHT = 0, 1, 2
 ACTION_NAMES = ("forward", "left", "right")
 
 
 @dataclass(frozen=True)
-class NavigationConfig:
+class NavigationConfig(TaskConfig):
+    task = "navigation"
     urdf: str = "husky/husky.urdf"
     arena: tuple = (11.0, 12.0)                         # m, walls along its edges
     wall: float = 0.1                                   # wall thickness, inside the arena
@@ -60,10 +61,6 @@ class NavigationConfig:
         return nx, ny, self.n_headings
 
     @property
-    def n_states(self) -> int:
-        return int(np.prod(self.shape))
-
-    @property
     def n_actions(self) -> int:
         return len(ACTION_NAMES)
 
@@ -97,17 +94,6 @@ class NavigationConfig:
         ix, iy = np.meshgrid(lo[0] + np.arange(n), lo[1] + np.arange(n), indexing="ij")
         return np.ravel_multi_index((ix.ravel(), iy.ravel(), np.full(n * n, self.start_heading)),
                                     self.shape).astype(np.int64)
-
-    def geometry_key(self) -> str:
-        return geometry_key(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "NavigationConfig":
-        unknown = set(values) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"unknown navigation config keys: {sorted(unknown)}")
-        as_tuple = lambda v: tuple(as_tuple(x) for x in v) if isinstance(v, (list, tuple)) else v
-        return cls(**{k: as_tuple(v) for k, v in values.items()})
 
 
 def wrap(angle):

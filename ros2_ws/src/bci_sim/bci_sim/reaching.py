@@ -13,11 +13,12 @@ import numpy as np
 
 from .reaching_world import AXES, ReachingWorld
 from .scene import resolve_urdf
-from .table_env import TableEnv, TaskTable, cached_table, geometry_key, paths
+from .table_env import TableEnv, TaskConfig, TaskTable, cached_table, paths
 ACTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 @dataclass(frozen=True)
-class ReachingConfig:
+class ReachingConfig(TaskConfig):
+    task = "reaching"
     urdf: str = "xarm/xarm6_robot.urdf"
     ee_link: int = -1                                   # -1: the last link
     base_position: tuple = (0.0, 0.0, 0.0)
@@ -58,10 +59,6 @@ class ReachingConfig:
         return np.divide(self.ws_size, np.subtract(self.shape, 1))
 
     @property
-    def n_states(self) -> int:
-        return int(np.prod(self.shape))
-
-    @property
     def n_actions(self) -> int:
         return len(ACTION_NAMES)
 
@@ -87,16 +84,6 @@ class ReachingConfig:
         cells = offsets.reshape(-1, 3) + np.asarray(self.start_lo)
         return np.ravel_multi_index(cells.T, self.shape).astype(np.int64)
 
-    def geometry_key(self) -> str:
-        return geometry_key(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "ReachingConfig":
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"unknown reaching config keys: {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 @dataclass
 class ReachingTable(TaskTable):

@@ -59,6 +59,29 @@ TABLE_FORMAT = 2  # bumped when the table's fields change: old caches are rebuil
 EPISODE_FIELDS = ("max_steps", "reward", "step_reward", "goal_reward", "collision_reward", "c_d", "c_theta")
 
 
+class TaskConfig:
+    """What both tasks' config dataclasses share; each sets `task` and defines `shape` (the
+    table's state grid) and `n_actions`."""
+
+    task = ""
+
+    @property
+    def n_states(self) -> int:
+        return int(np.prod(self.shape))
+
+    def geometry_key(self) -> str:
+        return geometry_key(self)
+
+    @classmethod
+    def from_dict(cls, values: dict):
+        """The config from plain values (a params YAML, a launcher): lists become tuples."""
+        unknown = set(values) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown {cls.task} config keys: {sorted(unknown)}")
+        as_tuple = lambda v: tuple(as_tuple(x) for x in v) if isinstance(v, (list, tuple)) else v
+        return cls(**{k: as_tuple(v) for k, v in values.items()})
+
+
 def geometry_key(config) -> str:
     """Hash of everything a task's cached table depends on: the config without its episode
     and reward settings, the robot's URDF and the table format."""
