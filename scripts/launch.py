@@ -378,6 +378,10 @@ class Monitor:
     def on_eval(self, msg):
         setattr(self, "eval" if msg.policy_id == "hf" else "rl_eval", msg)
 
+    def final_stats_seen(self) -> bool:
+        """The PPO learner's last stats (done) reached us: they reach the recorder beside us too."""
+        return not self.rl_started or (self.rl is not None and self.rl.done)
+
     def on_phase(self, msg):
         if msg.phase == self.Phase.PHASE_DONE:
             self.done_reason = msg.reason or "done"
@@ -492,6 +496,9 @@ def main(argv=None) -> int:
                 time.sleep(0.05)
     finally:
         print(f"[launch] stopping: {reason or (failed and f'{failed[0]} died')}", flush=True)
+        deadline = time.time() + 2.0  # a finished run's last stats can trail its DONE on a loaded machine
+        while monitor.done_reason and not monitor.final_stats_seen() and time.time() < deadline:
+            time.sleep(0.05)
         time.sleep(0.3)  # in-flight messages reach the recorder
         monitor.close()
         graph.stop([key for key in graph.procs if key != "recorder"])
