@@ -1,5 +1,6 @@
 """What every task's pybullet scene shares: a private client (DIRECT, or the subject's GUI
 window), boxes, the camera image and the window's pixels read back from the X server."""
+import abc
 import os
 import time
 
@@ -30,7 +31,7 @@ def package_asset(uri: str, urdf: str) -> bytes | None:
         return f.read()
 
 
-class PybulletScene:
+class PybulletScene(abc.ABC):
     """Subclasses load their robot and bodies, and say where the camera looks (camera())
     and how a pose is shown (set_joints())."""
 
@@ -50,11 +51,13 @@ class PybulletScene:
             self.client.configureDebugVisualizer(pybullet.COV_ENABLE_SHADOWS, 0)  # frames fast on software GL too
             self.client.resetDebugVisualizerCamera(**self.camera())
 
+    @abc.abstractmethod
     def camera(self) -> dict:
-        raise NotImplementedError
+        """resetDebugVisualizerCamera's arguments: where the subject looks from."""
 
+    @abc.abstractmethod
     def set_joints(self, angles) -> None:
-        raise NotImplementedError
+        """Show the robot at a pose of the task's joint_states."""
 
     def box(self, lo, hi, rgba, collides: bool = True) -> int:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)

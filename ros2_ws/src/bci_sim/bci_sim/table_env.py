@@ -5,6 +5,7 @@ A task supplies its table (collision, observation, pose and transitions of every
 the goal states) and its start states; shortest paths, the oracle's ground truth, SPL,
 rewards, episode ends and the batched evaluation of a policy are decided here, once.
 """
+import abc
 from dataclasses import asdict, dataclass
 import hashlib
 import json
@@ -105,7 +106,7 @@ def cached_table(table_class, name: str, build):
     return table
 
 
-class TableEnv(gym.Env):
+class TableEnv(gym.Env, abc.ABC):
     """A task as a gymnasium env; info carries state_id, outcome, optimal_steps and spl.
 
     Subclasses set `config` (max_steps, reward, step_reward, goal_reward,
@@ -134,8 +135,9 @@ class TableEnv(gym.Env):
     def observe(self, s: int) -> np.ndarray:
         return self.table.observation[s].copy()
 
+    @abc.abstractmethod
     def shaping(self, s: int) -> float:
-        raise NotImplementedError
+        """The rich reward of entering state s (paper, Experiments)."""
 
     # -- gymnasium API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
