@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .hf_learning import FeedbackBuffer
 from .policies import RLPolicy, sample_action
 from .weights import numpy_params, register_input_scaling, scale_input, scaled_input_numpy
 
@@ -113,22 +114,23 @@ class FeedbackLearner:
             self.net = FeedbackRegressor(obs_low, obs_high, n_actions, config.hidden)
         self.optimizer = torch.optim.SGD(self.net.parameters(), lr=config.learning_rate)
         self.config, self.rng, self.truth = config, np.random.default_rng(seed), truth
-        self.obs, self.actions, self.labels, self.state_ids = [], [], [], []
+        self.buffer = FeedbackBuffer(len(obs_low))
+
+    @property
+    def labels(self) -> int:
+        return len(self.buffer)
 
     def add_label(self, obs, action: int, label: int, state_id: int) -> None:
-        self.obs.append(np.asarray(obs, np.float32))
-        self.actions.append(int(action))
-        self.labels.append(float(label))
-        self.state_ids.append(int(state_id))
+        self.buffer.add(obs, action, label, state_id)
 
     def update(self) -> None:
-        if not self.labels:
+        b = self.buffer
+        if not len(b):
             return
-        obs, actions, labels = np.stack(self.obs), np.asarray(self.actions), np.asarray(self.labels, np.float32)
         for _ in range(self.config.updates):
-            idx = self.rng.integers(len(labels), size=min(self.config.batch, len(labels)))
-            loss = feedback_loss(self.net(torch.as_tensor(obs[idx])), torch.as_tensor(actions[idx]),
-                                 torch.as_tensor(labels[idx]))
+            idx = self.rng.integers(len(b), size=min(self.config.batch, len(b)))
+            loss = feedback_loss(self.net(torch.as_tensor(b.obs[idx])), torch.as_tensor(b.actions[idx]),
+                                 torch.as_tensor(b.labels[idx], dtype=torch.float32))
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
@@ -142,6 +144,7 @@ class FeedbackLearner:
 
     def label_accuracy(self) -> float:
         """Share of the judgements that agree with the ground truth (the oracle's noise)."""
-        if self.truth is None or not self.labels:
+        b = self.buffer
+        if self.truth is None or not len(b):
             return float("nan")
-        return float(np.mean(np.asarray(self.labels) == self.truth[self.state_ids, self.actions]))
+        return float(np.mean(b.labels == self.truth[b.state_ids, b.actions]))

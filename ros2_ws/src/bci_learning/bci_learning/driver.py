@@ -158,8 +158,7 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
     actors = [GuidedActor(k, config.seed, hf_policy or UniformPolicy(low, high, n_actions), make_policy(),
                           guided_steps, segment_steps) for k in range(config.actors)]
     if baseline is not None:
-        for a in actors:
-            a.rl_policy.feedback_params = feedback.params()
+        _share_feedback(actors, feedback)
     taken = 0  # actions taken by all actors
     evaluator = RLPolicy(low, high, n_actions, cfg.hidden, config.seed)
     curve = [(0, *_evaluate(envs[0], evaluator))]
@@ -173,12 +172,11 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
             action, segment = actor.on_state(obs, reward, done, info["episode"], info["step"])
             if segment is not None and learner.add(segment):
                 weights = _as_message(learner.weights())
-                if baseline is not None:
-                    feedback.update()
                 for a in actors:
                     a.rl_policy.load(learner.version, *weights)
-                    if baseline is not None:
-                        a.rl_policy.feedback_params = feedback.params()
+                if baseline is not None:
+                    feedback.update()
+                    _share_feedback(actors, feedback)
                 if learner.steps // config.eval_every > curve[-1][0] // config.eval_every:
                     evaluator.load(learner.version, *weights)
                     curve.append((learner.steps, *_evaluate(envs[0], evaluator)))
@@ -200,9 +198,16 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
     spl, success = _evaluate(envs[0], evaluator)
     if curve[-1][0] != learner.steps:
         curve.append((learner.steps, spl, success))
-    extra = {} if baseline is None else {"labels": len(feedback.labels),
+    extra = {} if baseline is None else {"labels": feedback.labels,
                                          "feedback_spl": envs[0].evaluate(feedback.greedy)["spl"]}
     return RLRunResult(curve, spl, learner.steps, episodes, goals[False], goals[True], learner, evaluator, **extra)
+
+
+def _share_feedback(actors, feedback: FeedbackLearner) -> None:
+    """The baseline's current F to every actor's mixture policy (one copy of the parameters)."""
+    params = feedback.params()
+    for a in actors:
+        a.rl_policy.feedback_params = params
 
 
 def _evaluate(env, policy) -> tuple:

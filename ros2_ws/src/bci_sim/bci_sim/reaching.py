@@ -151,7 +151,7 @@ class ReachingEnv(TableEnv):
         cell = np.add(self.config.index_cell(s), AXES[a])
         inside = np.all(cell >= 0) and np.all(cell < self.config.shape)
         if not inside or not self.world.probe(tuple(cell)).reachable:
-            return s, self.config.boundary_collides
+            return s, self.blocked_collides
         return self.config.cell_index(cell), self.world.probe(tuple(cell)).collision
 
     def observe(self, s: int) -> np.ndarray:
