@@ -8,6 +8,8 @@
     python scripts/experiment.py hf --json     # print the table's figures as JSON
     python scripts/experiment.py coverage --accuracy 0.85 --labels 700 --variant no_aq
                                                # where greedy pi_HF is right: labelled states vs the rest
+    python scripts/experiment.py budget        # pi_HF (full method) over accuracies x label budgets,
+                                               # against the bits the labels can carry
     python scripts/experiment.py capacity      # F-hat fitted to the ground truth of every state:
                                                # can the network represent pi_HF at all?
     python scripts/experiment.py paper         # the reaching figures: Active HF+RL, no AQ, no PB,
@@ -46,6 +48,9 @@ RL_METHODS = {"reaching": ("active_hf_rl", "no_aq", "no_pb", "akinola2019", "rl_
               "navigation": ("active_hf_rl", "akinola2019", "rl_sparse", "rl_rich")}
 RL_BASELINES = ("rl_sparse", "rl_rich")  # no feedback at all
 RL_STEPS = {"reaching": 100_000, "navigation": 60_000}  # default t_RL
+# budget: accuracies x label budgets of the full method (quick: a corner of it)
+BUDGET_GRID = {"accuracies": (0.6, 0.7, 0.8, 0.9, 1.0), "labels": (100, 300, 1000, 3000)}
+BUDGET_QUICK = {"accuracies": (0.7, 1.0), "labels": (20, 40)}
 
 
 def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching"):
@@ -153,7 +158,7 @@ def paper_plot(rows, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    accs = sorted({r["accuracy"] for r in rows if r["method"] not in RL_BASELINES})
+    accs = sorted({r["accuracy"] for r in rows if r["method"] not in RL_BASELINES}) or [None]
     task = rows[0]["task"]
     fig, axes = plt.subplots(1, len(accs), figsize=(6 * len(accs), 4), squeeze=False)
     for ax, acc in zip(axes[0], accs):
@@ -169,7 +174,7 @@ def paper_plot(rows, path):
             hf = [r["hf_spl"] for r in group if r["hf_spl"] == r["hf_spl"]]
             if hf:
                 ax.axhline(np.mean(hf), ls="--", lw=1, color=line.get_color())
-        ax.set(title=f"{task}, accuracy {acc}", xlabel="RL steps", ylabel="SPL (greedy pi_RL, all starts)",
+        ax.set(title=task + (f", accuracy {acc}" if acc else ""), xlabel="RL steps", ylabel="SPL (greedy pi_RL, all starts)",
                ylim=(-0.02, 1.02))
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -329,6 +334,52 @@ def plot(rows, path):
     plt.close(fig)
 
 
+def budget_table(rows) -> list:
+    from bci_eeg.oracle import bits_per_label
+    out = []
+    for acc in sorted({r["accuracy"] for r in rows}):
+        for k in sorted({r["labels"] for r in rows if r["accuracy"] == acc}):
+            group = [r for r in rows if (r["accuracy"], r["labels"]) == (acc, k)]
+            entry = {"accuracy": acc, "labels": k, "bits": k * bits_per_label(acc), "seeds": len(group),
+                     "success_seeds": sum(r["spl"] > 0 for r in group), "wall_s": sum(r["wall_s"] for r in group)}
+            for key in ("spl", "goal_rate", "purified_accuracy", "steps"):
+                entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
+            out.append(entry)
+    return out
+
+
+def budget_markdown(summary, command, machine_s) -> str:
+    header = ["C", "K", "bits the labels can carry", "seeds", "pi_HF SPL", "seeds with SPL > 0",
+              "pi_HF goal rate (acting)", "B_PB accuracy", "steps", "compute (s)"]
+    body = [[e["accuracy"], e["labels"], f"{e['bits']:.0f}", e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
+             e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}",
+             f"{e['purified_accuracy']:.3f}", f"{e['steps']:.0f}", f"{e['wall_s']:.0f}"] for e in summary]
+    return md_report(command, machine_s, header, body)
+
+
+def budget_plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from bci_eeg.oracle import bits_per_label
+    fig, (by_k, by_bits) = plt.subplots(1, 2, figsize=(12, 4))
+    for i, acc in enumerate(sorted({r["accuracy"] for r in rows})):
+        group = [r for r in rows if r["accuracy"] == acc]
+        ks = sorted({r["labels"] for r in group})
+        mean = [np.mean([r["spl"] for r in group if r["labels"] == k]) for k in ks]
+        by_k.plot(ks, mean, "o-", color=f"C{i}", label=f"C = {acc}")
+        by_bits.scatter([r["labels"] * bits_per_label(acc) for r in group], [r["spl"] for r in group],
+                        color=f"C{i}", s=14, label=f"C = {acc}")
+    by_k.set(xscale="log", xlabel="label budget K", ylabel="pi_HF SPL (greedy, mean over seeds)", ylim=(-0.02, 1.02))
+    by_bits.set(xscale="log", xlabel="bits the labels can carry, K (1 - H2(C))", ylabel="pi_HF SPL (each run)",
+                ylim=(-0.02, 1.02))
+    for ax in (by_k, by_bits):
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def write_csv(rows, path):
     keys = [k for k in rows[0] if k != "curve"]
     with open(path, "w", newline="") as f:
@@ -350,9 +401,9 @@ def markdown(summary, command, machine_s) -> str:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "grid", "coverage", "capacity", "paper", "subjects", "random"])
+    p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "paper", "subjects", "random"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
-    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, paper, grid, coverage: the task")
+    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, budget, paper, grid, coverage: the task")
     p.add_argument("--rl-steps", type=int, default=None,
                    help="paper: t_RL of every run (default: 100000 reaching, 60000 navigation)")
     p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
@@ -363,6 +414,8 @@ def main() -> int:
     p.add_argument("--setting", action="append", metavar="C:K",
                    help="hf, paper, grid: run accuracy C with K labels instead of the paper's 0.6:1000 and 0.7:300 "
                         "(repeatable; use --out elsewhere to keep docs/RESULTS.md)")
+    p.add_argument("--method", action="append", choices=sorted(set(sum(RL_METHODS.values(), ()))),
+                   help="paper: run only this line (repeatable; default: all of the task's)")
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
     p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
     p.add_argument("--human-pace", type=float, default=1.0)
@@ -422,6 +475,25 @@ def main() -> int:
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
                     f"its queries are below K. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), plot)
         return 0
+    if args.what == "budget":  # how many labels at which accuracy pi_HF needs: the full method over a grid
+        grid = BUDGET_QUICK if args.quick else BUDGET_GRID
+        jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
+                     human_pace_s=args.human_pace, task=args.task)
+                for acc in grid["accuracies"] for k in grid["labels"] for s in seeds]
+        rows = run_all(sorted(jobs, key=lambda j: -j["labels"]), args.workers)  # longest first: both workers busy
+        summary = budget_table(rows)
+        name = "budget" if args.task == "reaching" else f"budget_{args.task}"
+        publish(out, name, args.quick, rows, budget_markdown(summary, command, time.time() - t0),
+                summary if args.json else None, lambda text: (
+                    f"## pi_HF on {args.task}: how many labels at which accuracy (stage 2)\n\n"
+                    f"![SPL vs labels and bits](results/{name}.png)\n\n{text}\nThe full method (active query, "
+                    f"purified buffer, eps_AQ = {eps_aq}, eps_PB = {eps_pb}) at each accuracy C and label budget K; "
+                    f"SPL of greedy pi_HF over {starts} after the last label (mean ± std over seeds). A label "
+                    f"right with probability C tells at most 1 - H2(C) bits about the truth it judges (the "
+                    f"capacity of a binary symmetric channel: 0.119 bits at C = 0.7, 0.029 at 0.6), so K labels "
+                    f"carry at most K (1 - H2(C)) bits to any learner. Per-run figures: "
+                    f"[results/{name}.csv](results/{name}.csv).\n"), budget_plot)
+        return 0
     if args.what == "subjects":
         from bci_eeg.simulated_eeg import SUBJECTS
         quick = dict(sessions=3, labels=10, rl_steps=1024, folds=2) if args.quick else \
@@ -443,10 +515,11 @@ def main() -> int:
         ppo = {k: v for k, v in (("sil_updates", args.sil_updates), ("learning_rate", args.ppo_lr)) if v is not None}
         common = dict(task=args.task, eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps,
                       eval_every=max(rl_steps // 20, 512), ppo=ppo)
-        methods = RL_METHODS[args.task]
+        methods = [m for m in RL_METHODS[args.task] if not args.method or m in args.method]
         jobs = [dict(method=m, accuracy=acc, labels=k, seed=s, **common)
                 for acc, k in settings.items() for m in methods if m not in RL_BASELINES for s in seeds]
-        jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common) for m in RL_BASELINES for s in seeds]
+        jobs += [dict(method=m, accuracy=None, labels=0, seed=s, **common)
+                 for m in methods if m in RL_BASELINES for s in seeds]
         rows = run_all(jobs, args.workers, paper_run)
         summary = paper_table(rows)
         name = "paper" if args.task == "reaching" else f"paper_{args.task}"

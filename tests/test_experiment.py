@@ -20,6 +20,21 @@ def test_quick_hf_experiment_writes_its_artefacts(tmp_path):
     assert (tmp_path / "results" / "hf_quick.png").stat().st_size > 10_000
 
 
+def test_quick_budget_experiment_reports_the_bits_the_labels_carry(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "budget", "--quick", "--json",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout[p.stdout.index("["):])
+    assert [(e["accuracy"], e["labels"]) for e in summary] == [(0.7, 20), (0.7, 40), (1.0, 20), (1.0, 40)]
+    bits = {(e["accuracy"], e["labels"]): e["bits"] for e in summary}
+    assert bits[(1.0, 40)] == 40 and abs(bits[(0.7, 40)] - 40 * 0.1187) < 0.01
+    assert all(e["seeds"] == 2 for e in summary)
+    rows = list(csv.DictReader(open(tmp_path / "results" / "budget_quick.csv")))
+    assert len(rows) == 8 and all(int(r["labels_used"]) == int(r["labels"]) for r in rows)
+    assert (tmp_path / "results" / "budget_quick.png").stat().st_size > 10_000
+    assert not (tmp_path / "RESULTS.md").exists()
+
+
 def test_quick_paper_experiment_writes_its_artefacts(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "paper", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from bci_eeg.oracle import NoisyOracle
+from bci_eeg.oracle import NoisyOracle, bits_per_label
 
 
 @pytest.mark.parametrize("accuracy", [0.6, 0.7, 1.0])
@@ -31,3 +31,13 @@ def test_oracle_refuses_bad_queries(reaching_env):
         oracle.judge(0, 0, 6)
     with pytest.raises(ValueError, match="accuracy"):
         NoisyOracle(reaching_env.table.optimal, 1.5, seed=0)
+
+
+def test_bits_per_label_is_the_binary_symmetric_channel_capacity():
+    assert bits_per_label(1.0) == bits_per_label(0.0) == 1.0  # always right (or always flipped): 1 bit
+    assert bits_per_label(0.5) == pytest.approx(0.0)         # a coin tells nothing
+    h = -(0.7 * np.log2(0.7) + 0.3 * np.log2(0.3))            # H2(0.7) by hand: 0.8813 bits
+    assert bits_per_label(0.7) == pytest.approx(1 - h) == pytest.approx(0.1187, abs=1e-4)
+    assert bits_per_label(0.6) == pytest.approx(0.0290, abs=1e-4)
+    with pytest.raises(ValueError, match="accuracy"):
+        bits_per_label(1.2)

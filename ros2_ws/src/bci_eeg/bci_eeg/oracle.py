@@ -12,6 +12,16 @@ class Judgement:
     truth: int          # the ground truth it started from
 
 
+def bits_per_label(accuracy: float) -> float:
+    """The most a label can tell about the truth it judges, in bits: the capacity 1 - H2(C) of
+    a binary symmetric channel that is right with probability C (flips independent per label).
+    K such labels carry at most K (1 - H2(C)) bits, whatever learns from them."""
+    c = float(accuracy)
+    if not 0.0 <= c <= 1.0:
+        raise ValueError(f"accuracy must be in [0, 1], got {accuracy}")
+    return 1.0 + sum(p * np.log2(p) for p in (c, 1.0 - c) if p > 0)
+
+
 class NoisyOracle:
     """Judges (state, action) like a subject whose decoded feedback is right with
     probability `accuracy`; the flip for query q is drawn from keyed_rng(seed, "oracle", q)."""
