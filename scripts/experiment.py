@@ -491,7 +491,8 @@ def main() -> int:
                     f"SPL of greedy pi_HF over {starts} after the last label (mean ± std over seeds). A label "
                     f"right with probability C tells at most 1 - H2(C) bits about the truth it judges (the "
                     f"capacity of a binary symmetric channel: 0.119 bits at C = 0.7, 0.029 at 0.6), so K labels "
-                    f"carry at most K (1 - H2(C)) bits to any learner. Per-run figures: "
+                    f"carry at most K (1 - H2(C)) bits to any learner. A run whose steps are 50 x K stopped "
+                    f"asking before K labels (pi_HF confident wherever it goes) and ended at that guard. Per-run figures: "
                     f"[results/{name}.csv](results/{name}.csv).\n"), budget_plot)
         return 0
     if args.what == "subjects":
