@@ -53,12 +53,13 @@ BUDGET_GRID = {"accuracies": (0.6, 0.7, 0.8, 0.9, 1.0), "labels": (100, 300, 100
 BUDGET_QUICK = {"accuracies": (0.7, 1.0), "labels": (20, 40)}
 
 
-def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching"):
+def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching", updates_per_label=None):
     from bci_learning.driver import HFRunConfig
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
     gate = GateConfig(eps_aq=eps_aq, active_query=variant != "no_aq", human_pace_s=human_pace_s)
-    hf = HFConfig(label_budget=labels, eps_pb=eps_pb, purified_buffer=variant != "no_pb")
+    hf = HFConfig(label_budget=labels, eps_pb=eps_pb, purified_buffer=variant != "no_pb",
+                  **({} if updates_per_label is None else {"updates_per_label": updates_per_label}))
     return HFRunConfig(task=task, seed=seed, accuracy=accuracy, gate=gate, hf=hf, max_steps=50 * labels)
 
 
@@ -419,6 +420,8 @@ def main() -> int:
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
     p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
     p.add_argument("--human-pace", type=float, default=1.0)
+    p.add_argument("--updates-per-label", type=int, default=None, help="hf, budget: F-hat updates after each label "
+                                                                       "(default: the HFConfig default)")
     p.add_argument("--sil-updates", type=int, default=None, help="paper: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
     p.add_argument("--ppo-lr", type=float, default=None, help="paper: PPO learning rate (default: PPOConfig's)")
@@ -458,7 +461,7 @@ def main() -> int:
         return 0
     if args.what == "hf":
         jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
-                     human_pace_s=args.human_pace, task=args.task)
+                     human_pace_s=args.human_pace, task=args.task, updates_per_label=args.updates_per_label)
                 for acc, k in settings.items() for v in VARIANTS for s in seeds]
         rows = run_all(jobs, args.workers)
         summary = table(rows)
@@ -478,7 +481,7 @@ def main() -> int:
     if args.what == "budget":  # how many labels at which accuracy pi_HF needs: the full method over a grid
         grid = BUDGET_QUICK if args.quick else BUDGET_GRID
         jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
-                     human_pace_s=args.human_pace, task=args.task)
+                     human_pace_s=args.human_pace, task=args.task, updates_per_label=args.updates_per_label)
                 for acc in grid["accuracies"] for k in grid["labels"] for s in seeds]
         rows = run_all(sorted(jobs, key=lambda j: -j["labels"]), args.workers)  # longest first: both workers busy
         summary = budget_table(rows)
