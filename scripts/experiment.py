@@ -175,8 +175,8 @@ def paper_plot(rows, path):
             hf = [r["hf_spl"] for r in group if r["hf_spl"] == r["hf_spl"]]
             if hf:
                 ax.axhline(np.mean(hf), ls="--", lw=1, color=line.get_color())
-        ax.set(title=task + (f", accuracy {acc}" if acc else ""), xlabel="RL steps", ylabel="SPL (greedy pi_RL, all starts)",
-               ylim=(-0.02, 1.02))
+        ax.set(title=task + (f", accuracy {acc}" if acc else ""), xlabel="RL steps",
+               ylabel="SPL (greedy pi_RL, all starts)", ylim=(-0.02, 1.02))
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -404,7 +404,8 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "paper", "subjects", "random"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
-    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS), help="hf, budget, paper, grid, coverage: the task")
+    p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
+                   help="hf, budget, paper, grid, coverage: the task")
     p.add_argument("--rl-steps", type=int, default=None,
                    help="paper: t_RL of every run (default: 100000 reaching, 60000 navigation)")
     p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
