@@ -63,6 +63,17 @@ def test_quick_navigation_paper_experiment_has_the_akinola_baseline(tmp_path):
     assert (tmp_path / "results" / "paper_navigation_quick.png").stat().st_size > 10_000
 
 
+def test_paper_experiment_runs_only_the_lines_asked_for(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "paper", "--quick", "--json",
+                        "--setting", "0.8:20", "--method", "no_aq", "--method", "rl_rich", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout[p.stdout.index("["):])
+    assert {(e["method"], e["accuracy"]) for e in summary} == {("no_aq", 0.8), ("rl_rich", None)}
+    rows = list(csv.DictReader(open(tmp_path / "results" / "paper_quick.csv")))
+    assert len(rows) == 4
+
+
 def test_quick_subjects_experiment_runs_the_eeg_path_end_to_end(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "subjects", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
