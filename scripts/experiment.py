@@ -188,14 +188,11 @@ def paper_table(rows) -> list:
     for method in RL_METHODS[rows[0]["task"]]:
         for acc in sorted({r["accuracy"] for r in rows if r["method"] == method}, key=lambda a: a or 0):
             group = [r for r in rows if r["method"] == method and r["accuracy"] == acc]
-            entry = {"method": method, "accuracy": acc, "labels": round(float(np.mean([r["labels"] for r in group]))),
-                     "seeds": len(group),
-                     "rl_steps": group[0]["rl_steps"], "seeds_spl_0.9": sum(r["rl_spl"] >= 0.9 for r in group),
-                     "guided_goals": float(np.mean([r["guided_goals"] for r in group])),
-                     "wall_s": sum(r["wall_s"] for r in group)}
-            for key in ("rl_spl", "hf_spl"):
-                entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
-            out.append(entry)
+            out.append({"method": method, "accuracy": acc,
+                        "labels": round(float(np.mean([r["labels"] for r in group]))),
+                        "rl_steps": group[0]["rl_steps"], "seeds_spl_0.9": sum(r["rl_spl"] >= 0.9 for r in group),
+                        "guided_goals": float(np.mean([r["guided_goals"] for r in group])),
+                        **group_stats(group, ("rl_spl", "hf_spl"))})
     return out
 
 
@@ -295,6 +292,14 @@ def mean_std(values):
     return (float(v.mean()), float(v.std())) if len(v) else (float("nan"), float("nan"))
 
 
+def group_stats(group: list, keys) -> dict:
+    """What every summary row holds for its runs: seeds, compute time, mean and std of `keys`."""
+    stats = {"seeds": len(group), "wall_s": sum(r["wall_s"] for r in group)}
+    for key in keys:
+        stats[key], stats[key + "_std"] = mean_std(r[key] for r in group)
+    return stats
+
+
 def table(rows) -> list:
     out = []
     for acc in sorted({r["accuracy"] for r in rows}):
@@ -302,13 +307,10 @@ def table(rows) -> list:
             group = [r for r in rows if r["accuracy"] == acc and r["variant"] == variant]
             if not group:
                 continue
-            entry = {"accuracy": acc, "labels": group[0]["labels"], "variant": variant, "seeds": len(group)}
-            for key in ("spl", "goal_rate", "purified_accuracy", "queries", "steps", "queries_per_step",
-                        "human_time_s"):
-                entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
-            entry["success_seeds"] = sum(r["spl"] > 0 for r in group)
-            entry["wall_s"] = sum(r["wall_s"] for r in group)
-            out.append(entry)
+            out.append({"accuracy": acc, "labels": group[0]["labels"], "variant": variant,
+                        "success_seeds": sum(r["spl"] > 0 for r in group),
+                        **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "queries", "steps",
+                                              "queries_per_step", "human_time_s"))})
     return out
 
 
@@ -341,11 +343,9 @@ def budget_table(rows) -> list:
     for acc in sorted({r["accuracy"] for r in rows}):
         for k in sorted({r["labels"] for r in rows if r["accuracy"] == acc}):
             group = [r for r in rows if (r["accuracy"], r["labels"]) == (acc, k)]
-            entry = {"accuracy": acc, "labels": k, "bits": k * bits_per_label(acc), "seeds": len(group),
-                     "success_seeds": sum(r["spl"] > 0 for r in group), "wall_s": sum(r["wall_s"] for r in group)}
-            for key in ("spl", "goal_rate", "purified_accuracy", "steps"):
-                entry[key], entry[key + "_std"] = mean_std(r[key] for r in group)
-            out.append(entry)
+            out.append({"accuracy": acc, "labels": k, "bits": k * bits_per_label(acc),
+                        "success_seeds": sum(r["spl"] > 0 for r in group),
+                        **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "steps"))})
     return out
 
 
