@@ -112,6 +112,7 @@ def segment_strategy():
         rewards=st.lists(st.one_of(ANY_FLOAT, st.floats(-5, 10)), min_size=k, max_size=k).map(
             lambda x: np.array(x, np.float32)),
         dones=st.lists(st.booleans(), min_size=k, max_size=k + 1).map(np.array),
+        timeouts=st.lists(st.booleans(), min_size=k, max_size=k + 1).map(np.array),
         log_probs=st.lists(st.floats(-5, 0), min_size=k, max_size=k).map(lambda x: np.array(x, np.float32)),
         from_rl=st.lists(st.booleans(), min_size=k, max_size=k).map(np.array),
         last_observation=st.lists(st.one_of(ANY_FLOAT, st.floats(0, 1)), min_size=9, max_size=9).map(

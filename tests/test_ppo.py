@@ -17,7 +17,7 @@ def segment(n=4, actor="0", version=0, dones=None, **over):
     seg = ppo.Segment(actor_id=actor, policy_version=version,
                       observations=rng.random((n, 3), np.float32), actions=np.arange(n) % 2,
                       rewards=np.full(n, -0.05, np.float32),
-                      dones=np.zeros(n, bool) if dones is None else np.asarray(dones, bool),
+                      dones=np.zeros(n, bool) if dones is None else np.asarray(dones, bool), timeouts=np.zeros(n, bool),
                       log_probs=np.full(n, np.log(0.5), np.float32), from_rl=np.ones(n, bool),
                       last_observation=rng.random(3, np.float32))
     for k, v in over.items():
@@ -108,6 +108,35 @@ def test_episodes_are_assembled_across_segments_per_actor():
     assert buffer.returns[3:8] == pytest.approx([-0.25, -0.2, -0.15, -0.1, -0.05])
 
 
+def test_timed_out_episodes_stay_out_of_b_rl():
+    """A time-out's return depends on where the step limit cut it: counted, never imitated."""
+    buffer = ppo.SelfImitationBuffer(3, capacity=100, gamma=1.0)
+    buffer.add(segment(4, dones=[False, True, False, False], timeouts=np.array([False, True, False, False])))
+    assert buffer.episodes == 0 and buffer.timeouts == 1 and len(buffer) == 0
+    buffer.add(segment(2, dones=[False, True]))  # the episode begun in the first segment ends in the task
+    assert buffer.episodes == 1 and len(buffer) == 4
+    assert buffer.returns[:4] == pytest.approx([-0.2, -0.15, -0.1, -0.05])
+
+
+def test_a_timeout_that_does_not_end_its_episode_is_refused():
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
+    with pytest.raises(ppo.SegmentError, match="timed out"):
+        learner.add(segment(3, timeouts=np.array([False, True, False])))
+    assert learner.steps == 0
+
+
+def test_guided_actor_marks_the_step_that_timed_out():
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(LOW, HIGH, 2), rl_policy=RLPolicy(LOW, HIGH, 2, hidden=8),
+                        guided_steps=0, segment_steps=3)
+    obs = np.full(3, 0.5, np.float32)
+    actor.on_state(obs, 0.0, False, False, 0, 0)
+    actor.on_state(obs, -0.05, False, False, 0, 1)
+    assert actor.on_state(obs, -0.05, True, True, 0, 2) == (None, None)  # the limit: the episode ends
+    actor.on_state(obs, 0.0, False, False, 1, 0)
+    _, seg = actor.on_state(obs, 10.0, True, False, 1, 1)  # the goal
+    assert list(seg.dones) == [False, True, True] and list(seg.timeouts) == [False, True, False]
+
+
 def test_self_imitation_pulls_pi_rl_towards_a_good_episode():
     """Only imitation runs (no pi_RL steps): pi_RL's probability of the rewarded actions rises."""
     config = ppo.PPOConfig(rollout_steps=4, sil_updates=8, sil_batch=4, learning_rate=1e-2)
@@ -136,7 +165,7 @@ def test_guided_actor_hands_over_from_pi_hf_to_pi_rl():
     obs = np.full(3, 0.5, np.float32)
     segments = []
     for step in range(7):
-        action, seg = actor.on_state(obs, -0.05, False, 0, step)
+        action, seg = actor.on_state(obs, -0.05, False, False, 0, step)
         segments += [seg] if seg is not None else []
     (seg,) = segments
     assert list(seg.from_rl) == [False, False, False, True, True] and len(seg.actions) == 5
@@ -153,9 +182,10 @@ def test_run_rl_is_deterministic():
 def test_rollout_messages_round_trip_and_bad_ones_are_refused():
     from bci_learning.ppo_learner_node import segment_from_message
     from bci_learning.rl_actor_node import rollout_message
-    seg = segment(5, dones=[False, False, True, False, False], sequence=7)
+    seg = segment(5, dones=[False, False, True, False, False], timeouts=np.array([False, False, True, False, False]),
+                  sequence=7)
     back = segment_from_message(rollout_message(seg))
-    for name in ("observations", "actions", "rewards", "dones", "log_probs", "from_rl", "last_observation", "sequence"):
+    for name in ("observations", "actions", "rewards", "dones", "timeouts", "log_probs", "from_rl", "last_observation", "sequence"):
         assert np.array_equal(getattr(back, name), getattr(seg, name)), name
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
     short = rollout_message(seg)

@@ -8,7 +8,7 @@ state. The clock is virtual: a query costs human_pace_s of (simulated) human tim
 from dataclasses import dataclass, field, replace
 
 from bci_eeg.oracle import NoisyOracle
-from bci_sim.table_env import OUTCOME_GOAL
+from bci_sim.table_env import OUTCOME_GOAL, OUTCOME_TIMEOUT
 from bci_sim.tasks import make_env
 
 from . import gating
@@ -169,7 +169,8 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
         for k, (env, actor) in enumerate(zip(envs, actors)):
             obs, info, reward, done = states[k]
             was_guided = actor.guided
-            action, segment = actor.on_state(obs, reward, done, info["episode"], info["step"])
+            action, segment = actor.on_state(obs, reward, done, info["outcome"] == OUTCOME_TIMEOUT, info["episode"],
+                                             info["step"])
             if segment is not None and learner.add(segment):
                 weights = _as_message(learner.weights())
                 for a in actors:

@@ -152,6 +152,7 @@ class Segment:
     actions: np.ndarray              # (n,) int
     rewards: np.ndarray              # (n,)
     dones: np.ndarray                # (n,) bool: the episode ended after this step
+    timeouts: np.ndarray             # (n,) bool: ... at the step limit (a subset of dones)
     log_probs: np.ndarray            # (n,) behaviour log-probability of the action
     from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
     last_observation: np.ndarray     # (obs_dim,) after the last step
@@ -173,9 +174,11 @@ def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
     if seg.observations.shape != (n, obs_dim) or seg.last_observation.shape != (obs_dim,):
         raise SegmentError(f"observations must be {n} x {obs_dim} and the last observation {obs_dim} values, got "
                            f"{seg.observations.shape} and {seg.last_observation.shape}")
-    for name in ("rewards", "dones", "log_probs", "from_rl"):
+    for name in ("rewards", "dones", "timeouts", "log_probs", "from_rl"):
         if len(getattr(seg, name)) != n:
             raise SegmentError(f"{name} has {len(getattr(seg, name))} entries for {n} actions")
+    if (seg.timeouts & ~seg.dones).any():
+        raise SegmentError("a step timed out without ending its episode")
     if ((seg.actions < 0) | (seg.actions >= n_actions)).any():
         raise SegmentError(f"actions must be in 0..{n_actions - 1}")
     for name in ("observations", "rewards", "log_probs", "last_observation"):
@@ -184,14 +187,15 @@ def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
 
 
 class SelfImitationBuffer:
-    """B_RL: (s, a, R) of every finished episode, assembled per actor from its segments."""
+    """B_RL: (s, a, R) of every episode that reached the goal or collided, assembled per actor
+    from its segments; episodes that timed out are counted and dropped (module docstring)."""
 
     def __init__(self, obs_dim: int, capacity: int, gamma: float):
         self.obs = np.zeros((capacity, obs_dim), np.float32)
         self.actions = np.zeros(capacity, np.int64)
         self.returns = np.zeros(capacity, np.float32)
         self.capacity, self.gamma = capacity, gamma
-        self.size, self.cursor, self.episodes = 0, 0, 0
+        self.size, self.cursor, self.episodes, self.timeouts = 0, 0, 0, 0
         self.open = {}  # actor_id -> (obs, actions, rewards) of its unfinished episode
 
     def __len__(self) -> int:
@@ -203,8 +207,11 @@ class SelfImitationBuffer:
             obs.append(seg.observations[t])
             actions.append(int(seg.actions[t]))
             rewards.append(float(seg.rewards[t]))
-            if seg.dones[t]:
+            if seg.timeouts[t]:
+                self.timeouts += 1
+            elif seg.dones[t]:
                 self._store(np.asarray(obs), np.asarray(actions), discounted_returns(np.asarray(rewards), self.gamma))
+            if seg.dones[t]:
                 obs, actions, rewards = [], [], []
         if actions:
             self.open[seg.actor_id] = (obs, actions, rewards)
@@ -287,6 +294,7 @@ class PPOLearner:
         obs, actions, old_logp, advantages, returns = (torch.as_tensor(x) for x in self._advantages())
         self.pending = []
         stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes,
+                 "sil_timeouts": self.sil.timeouts,
                  "rollouts_lost": self.lost}
         if len(actions) >= cfg.minibatches:
             stats.update(self._ppo_epochs(obs, actions.long(), old_logp, advantages, returns))
@@ -343,7 +351,7 @@ class PPOLearner:
                 "sil_obs": torch.from_numpy(sil.obs[:sil.size].copy()),
                 "sil_actions": torch.from_numpy(sil.actions[:sil.size].copy()),
                 "sil_returns": torch.from_numpy(sil.returns[:sil.size].copy()),
-                "sil_cursor": sil.cursor, "sil_episodes": sil.episodes}
+                "sil_cursor": sil.cursor, "sil_episodes": sil.episodes, "sil_timeouts": sil.timeouts}
 
     def restore(self, checkpoint: dict) -> None:
         self.net.load_state_dict(checkpoint["net"])
@@ -354,3 +362,4 @@ class PPOLearner:
         self.sil.actions[:n] = checkpoint["sil_actions"].numpy()
         self.sil.returns[:n] = checkpoint["sil_returns"].numpy()
         self.sil.size, self.sil.cursor, self.sil.episodes = n, int(checkpoint["sil_cursor"]), int(checkpoint["sil_episodes"])
+        self.sil.timeouts = int(checkpoint.get("sil_timeouts", 0))  # absent from checkpoints written before it

@@ -20,6 +20,7 @@ def segment_from_message(msg: Rollout) -> Segment:
                    observations=obs.reshape(n, dim),
                    actions=np.frombuffer(bytes(msg.actions), np.uint8).astype(np.int64),
                    rewards=np.asarray(msg.rewards, np.float32), dones=np.asarray(msg.dones, bool),
+                   timeouts=np.asarray(msg.timeouts, bool),
                    log_probs=np.asarray(msg.log_probs, np.float32),
                    from_rl=np.asarray([b == "rl" for b in msg.behaviour], bool),
                    last_observation=np.asarray(msg.last_observation, np.float32))

@@ -68,7 +68,8 @@ class RLActorNode(BciNode):
             self.waiting = s
             return
         self.waiting = None
-        action, segment = self.core.on_state(np.asarray(s.observation, np.float32), s.reward, s.done, s.episode, s.step)
+        action, segment = self.core.on_state(np.asarray(s.observation, np.float32), s.reward, s.done,
+                                             s.outcome == State.OUTCOME_TIMEOUT, s.episode, s.step)
         if segment is not None:
             self.rollout_pub.publish(rollout_message(segment))
         if action is not None:
@@ -83,7 +84,7 @@ def rollout_message(seg) -> Rollout:
     return Rollout(actor_id=seg.actor_id, policy_version=seg.policy_version, sequence=seg.sequence,
                    obs_dim=seg.observations.shape[1],
                   observations=seg.observations.ravel().tolist(), actions=bytes(seg.actions.astype(np.uint8)),
-                  rewards=seg.rewards.tolist(), dones=seg.dones.tolist(), log_probs=seg.log_probs.tolist(),
+                  rewards=seg.rewards.tolist(), dones=seg.dones.tolist(), timeouts=seg.timeouts.tolist(), log_probs=seg.log_probs.tolist(),
                   behaviour=["rl" if r else "hf" for r in seg.from_rl],
                   last_observation=seg.last_observation.tolist())
 

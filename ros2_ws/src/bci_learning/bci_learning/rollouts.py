@@ -16,7 +16,7 @@ class GuidedActor:
         self.guided_steps, self.segment_steps = guided_steps, segment_steps
         self.steps = 0
         self.pending = None      # (obs, action, log_prob, from_rl) waiting for its outcome
-        self.rows = []           # (obs, action, reward, done, log_prob, from_rl) of this segment
+        self.rows = []           # (obs, action, reward, done, timeout, log_prob, from_rl) of this segment
         self.segments = 0        # segments cut so far: the next one's sequence number
         self.segment_version = rl_policy.version
 
@@ -24,12 +24,13 @@ class GuidedActor:
     def guided(self) -> bool:
         return self.steps < self.guided_steps
 
-    def on_state(self, observation: np.ndarray, reward: float, done: bool, episode: int, step: int):
-        """A state from the sim -> (action to take or None when the episode ended, finished segment or None)."""
+    def on_state(self, observation: np.ndarray, reward: float, done: bool, timeout: bool, episode: int, step: int):
+        """A state from the sim -> (action to take or None when the episode ended, finished segment or None);
+        timeout: the episode ended here at the step limit."""
         segment = None
         if self.pending is not None and step > 0:
             obs, action, logp, from_rl = self.pending
-            self.rows.append((obs, action, reward, done, logp, from_rl))
+            self.rows.append((obs, action, reward, done, done and timeout, logp, from_rl))
             self.pending = None
             if len(self.rows) >= self.segment_steps:
                 segment = self._cut(observation)
@@ -43,10 +44,11 @@ class GuidedActor:
         return action, segment
 
     def _cut(self, last_observation: np.ndarray) -> Segment:
-        obs, actions, rewards, dones, logps, from_rl = zip(*self.rows)
+        obs, actions, rewards, dones, timeouts, logps, from_rl = zip(*self.rows)
         seg = Segment(actor_id=str(self.actor_index), policy_version=self.segment_version,
                       observations=np.stack(obs), actions=np.asarray(actions, np.int64),
                       rewards=np.asarray(rewards, np.float32), dones=np.asarray(dones, bool),
+                      timeouts=np.asarray(timeouts, bool),
                       log_probs=np.asarray(logps, np.float32), from_rl=np.asarray(from_rl, bool),
                       last_observation=np.asarray(last_observation, np.float32), sequence=self.segments)
         self.segments += 1
