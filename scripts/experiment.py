@@ -12,6 +12,9 @@
                                                # against the bits the labels can carry
     python scripts/experiment.py capacity      # F-hat fitted to the ground truth of every state:
                                                # can the network represent pi_HF at all?
+    python scripts/experiment.py offline --labels 1000 --accuracy 1.0 --seeds 4
+                                               # F-hat fitted to labels drawn at random on the shortest
+                                               # paths: how many the network needs, asked anywhere
     python scripts/experiment.py paper         # the reaching figures: Active HF+RL, no AQ, no PB,
                                                # Akinola et al. 2019, RL sparse, RL rich; SPL vs RL steps, 10 seeds
     python scripts/experiment.py paper --task navigation
@@ -251,35 +254,69 @@ def coverage(config) -> dict:
             "greedy_right_elsewhere": float(right[~labelled].mean())}
 
 
-def capacity(seed: int = 0, updates: int = 4000, batch: int = 256) -> dict:
-    """F-hat (same net, same loss eq. 4 at lambda = 1) trained on the oracle's ground truth for
-    every action of every free state: if greedy pi_HF then solves the task, the network can
-    represent it and what limits pi_HF is the feedback (how much, where, how noisy)."""
+def fit_f_hat(env, states, actions, labels, seed: int, updates: int = 4000, batch: int = 256):
+    """F-hat (the same net, eq. 4 at lambda = 1) fitted offline to the triples (s, a, f); its greedy policy."""
     import torch
     from bci_learning import edl
     from bci_learning.hf_learning import HFConfig, make_net
     from bci_learning.policies import HFPolicy
     from bci_learning.weights import numpy_params
+    torch.set_num_threads(1)
+    low, high = env.observation_bounds()
+    net = make_net(low, high, env.action_space.n, HFConfig().hidden, seed)
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
+    rng = np.random.default_rng(seed)
+    obs, actions, labels = (torch.as_tensor(x) for x in (env.table.observation[states], actions, labels))
+    for _ in range(updates):
+        i = torch.as_tensor(rng.integers(len(states), size=batch))
+        loss = edl.edl_loss(net(obs[i]), actions[i], labels[i].long(), 1.0)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    policy = HFPolicy(low, high, env.action_space.n)
+    policy.params = numpy_params(net)
+    return policy
+
+
+def capacity(seed: int = 0) -> dict:
+    """F-hat trained on the oracle's ground truth for every action of every free state: if
+    greedy pi_HF then solves the task, the network can represent it and what limits pi_HF is
+    the feedback (how much, where, how noisy)."""
     from bci_sim.tasks import make_env
     env = make_env("reaching")
     t = env.table
     free = np.flatnonzero(~t.collision & (t.dist < np.iinfo(np.int32).max))
     states, actions = (a.ravel() for a in np.meshgrid(free, np.arange(6), indexing="ij"))
-    net = make_net(*env.observation_bounds(), 6, HFConfig().hidden, seed)
-    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
-    rng = np.random.default_rng(seed)
-    obs, good = torch.as_tensor(t.observation), torch.as_tensor(t.optimal).long()
-    for _ in range(updates):
-        i = rng.integers(len(states), size=batch)
-        loss = edl.edl_loss(net(obs[states[i]]), torch.as_tensor(actions[i]), good[states[i], actions[i]], 1.0)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    policy = HFPolicy(*env.observation_bounds(), 6)
-    policy.params = numpy_params(net)
+    policy = fit_f_hat(env, states, actions, t.optimal[states, actions], seed)
     greedy = policy.greedy(t.observation[free])
-    return {"free_states": len(free), "updates": updates, "greedy_optimal": float(t.optimal[free, greedy].mean()),
+    return {"free_states": len(free), "greedy_optimal": float(t.optimal[free, greedy].mean()),
             "spl": env.evaluate(policy.greedy)["spl"]}
+
+
+def offline_run(job: dict) -> dict:
+    """F-hat fitted offline to `labels` triples drawn uniformly from the states on the start
+    cells' shortest paths, judged by the noisy oracle: how many labels the network needs when
+    where to ask is not the question (no active query, no purified buffer)."""
+    from bci_eeg.oracle import NoisyOracle
+    from bci_sim.grid import states_on_shortest_paths
+    from bci_sim.reaching import ACTION_NAMES
+    from bci_sim.tasks import make_env
+    t0 = time.time()
+    env = make_env("reaching")
+    t = env.table
+    on_paths = states_on_shortest_paths(t.next_state, t.optimal, env.starts)
+    rng = np.random.default_rng(job["seed"])
+    states, actions = rng.choice(on_paths, job["labels"]), rng.integers(env.action_space.n, size=job["labels"])
+    oracle = NoisyOracle(t.optimal, job["accuracy"], job["seed"])
+    labels = np.array([oracle.judge(q, s, a).label for q, (s, a) in enumerate(zip(states, actions))])
+    policy = fit_f_hat(env, states, actions, labels, job["seed"])
+    greedy = policy.greedy(t.observation[on_paths])
+    wrong = ~t.optimal[on_paths, greedy] & ~t.goal[on_paths]
+    cfg = env.config
+    return {**job, "path_states": len(on_paths), "greedy_optimal_on_paths": float(1 - wrong.mean()),
+            "spl": env.evaluate(policy.greedy)["spl"], "wall_s": time.time() - t0,
+            "wrong": [f"{ACTION_NAMES[a]} at cell {cfg.index_cell(s)}, {t.dist[s]} step{'s' * bool(t.dist[s] != 1)} "
+                      "from the goal" for s, a in zip(on_paths[wrong], greedy[wrong])]}
 
 
 def run_all(jobs, workers, fn=one_run):
@@ -402,14 +439,15 @@ def markdown(summary, command, machine_s) -> str:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "paper", "subjects", "random"])
+    p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "offline", "paper", "subjects",
+                                    "random"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
                    help="hf, budget, paper, grid, coverage: the task")
     p.add_argument("--rl-steps", type=int, default=None,
                    help="paper: t_RL of every run (default: 100000 reaching, 60000 navigation)")
-    p.add_argument("--accuracy", type=float, default=0.7, help="coverage: oracle accuracy")
-    p.add_argument("--labels", type=int, default=300, help="coverage: label budget")
+    p.add_argument("--accuracy", type=float, default=0.7, help="coverage, offline: oracle accuracy")
+    p.add_argument("--labels", type=int, default=300, help="coverage, offline: label budget")
     p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
     p.add_argument("--quick", action="store_true", help="2 seeds, 30 labels: checks that it runs")
     p.add_argument("--seeds", type=int, default=10)
@@ -447,6 +485,14 @@ def main() -> int:
     t0 = time.time()
     if args.what == "capacity":
         print(json.dumps(capacity(), indent=2))
+        return 0
+    if args.what == "offline":
+        from bci_eeg.oracle import bits_per_label
+        rows = run_all([{"labels": args.labels, "accuracy": args.accuracy, "seed": s} for s in seeds], args.workers,
+                       offline_run)
+        summary = {"labels": args.labels, "accuracy": args.accuracy, "bits": args.labels * bits_per_label(args.accuracy),
+                   **group_stats(rows, ("greedy_optimal_on_paths", "spl")), "runs": rows}
+        print(json.dumps(summary, indent=2))
         return 0
     if args.what == "random":  # how often exploration alone finds the goal: what RL sparse starts from
         from bci_learning.driver import behaviour_goal_rate

@@ -96,6 +96,21 @@ def test_f_hat_can_represent_the_reaching_policy():
     assert result["greedy_optimal"] > 0.99 and result["spl"] > 0.9
 
 
+def test_offline_f_hat_needs_more_labels_than_a_few_to_get_every_path_state_right():
+    """experiment.py offline: F-hat fitted to random perfect labels on the shortest paths; 30
+    leave states wrong (listed), 3000 solve the task."""
+    result = {}
+    for labels in (30, 3000):
+        p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "offline", "--labels", str(labels),
+                            "--accuracy", "1.0", "--seeds", "1", "--workers", "1"], capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        result[labels] = json.loads(p.stdout[p.stdout.index("{"):])
+    few, many = result[30]["runs"][0], result[3000]["runs"][0]
+    assert few["greedy_optimal_on_paths"] < many["greedy_optimal_on_paths"] == 1.0 and many["spl"] > 0.9
+    assert len(few["wrong"]) == round((1 - few["greedy_optimal_on_paths"]) * few["path_states"]) > 0
+
+
 def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one():
     rates = {}
     for task in ("navigation", "reaching"):

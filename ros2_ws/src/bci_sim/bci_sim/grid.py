@@ -37,3 +37,17 @@ def spl(success: bool, optimal_steps: int, steps: int) -> float:
     if not success:
         return 0.0
     return optimal_steps / max(steps, optimal_steps)
+
+
+def states_on_shortest_paths(next_state: np.ndarray, optimal: np.ndarray, starts) -> np.ndarray:
+    """Every state that some shortest path from one of `starts` passes through (goals included):
+    the states a greedy policy has to get right, and the only ones, to score SPL 1."""
+    on_path = np.zeros(len(next_state), bool)
+    frontier = np.zeros(len(next_state), bool)
+    frontier[np.atleast_1d(starts)] = True
+    while frontier.any():
+        on_path |= frontier
+        reached = np.zeros_like(frontier)
+        reached[next_state[frontier][optimal[frontier]]] = True
+        frontier = reached & ~on_path
+    return np.flatnonzero(on_path)
