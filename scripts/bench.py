@@ -29,10 +29,10 @@ TARGETS = {"env_table_steps_per_s": 50_000, "graph_steps_per_s": 300, "graph_ste
            "ppo_vs_sb3": 1.0, "eeg_decode_latency_p99_ms": 50.0, "eegnet_train_s": 60.0}
 
 
-def env_steps_per_s(backend: str, n: int, seed: int = 0) -> float:
-    from bci_sim.reaching import ReachingEnv
-    env = ReachingEnv(seed=seed, backend=backend)
-    actions = np.random.default_rng(seed).integers(0, 6, n)
+def env_steps_per_s(task: str, backend: str, n: int, seed: int = 0) -> float:
+    from bci_sim.tasks import make_env
+    env = make_env(task, seed=seed, backend=backend)
+    actions = np.random.default_rng(seed).integers(0, env.action_space.n, n)
     env.reset()
     t0 = time.perf_counter()
     for a in actions:
@@ -42,6 +42,16 @@ def env_steps_per_s(backend: str, n: int, seed: int = 0) -> float:
     rate = n / (time.perf_counter() - t0)
     env.close()
     return rate
+
+
+def table_build_s(task: str) -> float:
+    """Seconds for pybullet to decide every cell of the task's grid (what the disk cache saves)."""
+    from bci_sim import navigation, reaching
+    module = {"reaching": reaching, "navigation": navigation}[task]
+    config = {"reaching": reaching.ReachingConfig, "navigation": navigation.NavigationConfig}[task]()
+    t0 = time.perf_counter()
+    module.build_table(config)
+    return time.perf_counter() - t0
 
 
 def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
@@ -363,8 +373,10 @@ def main() -> int:
     p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
     p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
     args = p.parse_args()
-    figures = {"env_table_steps_per_s": env_steps_per_s("table", args.env_steps),
-               "env_pybullet_steps_per_s": env_steps_per_s("pybullet", args.pybullet_steps)}
+    figures = {"env_table_steps_per_s": env_steps_per_s("reaching", "table", args.env_steps),
+               "env_pybullet_steps_per_s": env_steps_per_s("reaching", "pybullet", args.pybullet_steps),
+               "navigation_env_steps_per_s": env_steps_per_s("navigation", "table", args.env_steps),
+               **{f"{task}_table_build_s": table_build_s(task) for task in ("reaching", "navigation")}}
     figures["env_table_speedup"] = figures["env_table_steps_per_s"] / figures["env_pybullet_steps_per_s"]
     figures.update(hf_timings())
     figures.update(graph_figures(args.graph_steps))
@@ -389,6 +401,9 @@ def main() -> int:
          met["env_table_steps_per_s"]),
         ("env core, pybullet every step", f"{figures['env_pybullet_steps_per_s']:,.0f} steps/s", "-", None),
         ("table speed-up (same run)", f"{figures['env_table_speedup']:,.0f} x", "-", None),
+        ("navigation env core, cached table", f"{figures['navigation_env_steps_per_s']:,.0f} steps/s", "-", None),
+        ("table build with pybullet, cold: reaching / navigation",
+         f"{figures['reaching_table_build_s']:.1f} / {figures['navigation_table_build_s']:.1f} s", "-", None),
         ("F-hat update per label (300 labels, 10 updates each)", f"{figures['hf_update_ms_per_label']:.2f} ms",
          "-", None),
         ("pi_HF inference per step", f"{figures['hf_inference_ms_per_step']:.3f} ms", "-", None),
@@ -445,7 +460,10 @@ Machine: {machine()}.
 
 - The env figures step the same seeded random actions through `ReachingEnv` with the
   cached pybullet table and with pybullet asked at every step (IK, collision, six rays),
-  one after the other in the same process.
+  one after the other in the same process, then through `NavigationEnv` (table only: its
+  lattice is decided once, the husky's moves are not simulated step by step). The build
+  times are each task's `build_table` from scratch, what a first run pays before the
+  table is cached under `~/.cache/bci`.
 - F-hat's update time is one label of Algorithm 1 (purify B_HF, add, 10 Adam steps on
   batches from B_HF and B_PB) averaged over the first 300 labels; inference is one
   `HFPolicy.act` (EDL forward, softmax, keyed draw), one thread, as in the nodes.
