@@ -92,17 +92,20 @@ def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
     env = ReachingEnv(seed=0)
     low, high = env.observation_bounds()
     rng = np.random.default_rng(0)
-    obs, actions, rewards, dones, timeouts = [], [], [], [], []
+    obs, actions, rewards, dones, timeouts, ends = [], [], [], [], [], []
     o, _ = env.reset()
     for _ in range(rollout):
         a = int(rng.integers(6))
         obs.append(o)
         o, r, term, trunc, _ = env.step(a)
         actions.append(a), rewards.append(r), dones.append(term or trunc), timeouts.append(trunc)
+        if trunc:
+            ends.append(o)
         if term or trunc:
             o, _ = env.reset()
     seg = Segment("0", 0, np.asarray(obs, np.float32), np.asarray(actions), np.asarray(rewards, np.float32),
-                  np.asarray(dones), np.asarray(timeouts), np.full(rollout, np.log(1 / 6), np.float32), np.ones(rollout, bool),
+                  np.asarray(dones), np.asarray(timeouts), np.asarray(ends, np.float32).reshape(-1, len(low)),
+                  np.full(rollout, np.log(1 / 6), np.float32), np.ones(rollout, bool),
                   np.asarray(o, np.float32))
 
     def ours(sil_updates):

@@ -113,6 +113,8 @@ def segment_strategy():
             lambda x: np.array(x, np.float32)),
         dones=st.lists(st.booleans(), min_size=k, max_size=k + 1).map(np.array),
         timeouts=st.lists(st.booleans(), min_size=k, max_size=k + 1).map(np.array),
+        timeout_observations=st.sampled_from([np.zeros((0, 9), np.float32), np.zeros((1, 9), np.float32),
+                                              np.full((1, 9), np.nan, np.float32), np.zeros((1, 4), np.float32)]),
         log_probs=st.lists(st.floats(-5, 0), min_size=k, max_size=k).map(lambda x: np.array(x, np.float32)),
         from_rl=st.lists(st.booleans(), min_size=k, max_size=k).map(np.array),
         last_observation=st.lists(st.one_of(ANY_FLOAT, st.floats(0, 1)), min_size=9, max_size=9).map(

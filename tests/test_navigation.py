@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
 from bci_sim.grid import UNREACHABLE
-from bci_sim.navigation import FORWARD, LEFT, RIGHT, NavigationConfig, NavigationEnv, wrap
+from bci_sim.navigation import FORWARD, LEFT, RIGHT, NavigationEnv, wrap
 from bci_sim.navigation_world import NavigationWorld
 from bci_sim.table_env import OUTCOME_COLLISION, OUTCOME_GOAL
 from bci_sim.tasks import make_env

@@ -18,6 +18,7 @@ def segment(n=4, actor="0", version=0, dones=None, **over):
                       observations=rng.random((n, 3), np.float32), actions=np.arange(n) % 2,
                       rewards=np.full(n, -0.05, np.float32),
                       dones=np.zeros(n, bool) if dones is None else np.asarray(dones, bool), timeouts=np.zeros(n, bool),
+                      timeout_observations=np.zeros((0, 3), np.float32),
                       log_probs=np.full(n, np.log(0.5), np.float32), from_rl=np.ones(n, bool),
                       last_observation=rng.random(3, np.float32))
     for k, v in over.items():
@@ -34,6 +35,27 @@ def test_gae_by_hand():
     d0 = 1.0 + 0.9 * 0.2 - 0.5
     assert adv == pytest.approx([d0 + gamma * lam * d1, d1, d2], abs=1e-6)
     assert ret == pytest.approx(adv + values, abs=1e-6)
+
+
+def test_gae_bootstraps_a_time_out_from_the_state_it_was_cut_in():
+    rewards, values, dones = np.array([1.0, 0.0, 2.0]), np.array([0.5, 0.2, 0.1]), np.array([False, True, False])
+    gamma, lam = 0.9, 0.5
+    adv, _ = ppo.gae(rewards, values, dones, 1.0, gamma, lam, end_values=np.array([0.0, 3.0, 0.0]))
+    d1 = 0.0 + 0.9 * 3.0 - 0.2                   # V(s_T) = 3 where the limit cut the episode
+    d0 = 1.0 + 0.9 * 0.2 - 0.5
+    assert adv[:2] == pytest.approx([d0 + gamma * lam * d1, d1], abs=1e-6)  # the recursion still stops there
+
+
+def test_learner_bootstraps_time_outs_with_its_own_value_of_the_final_state():
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
+    final = np.array([[0.9, 0.1, 0.4]], np.float32)
+    cut = segment(3, dones=[False, True, False], timeouts=np.array([False, True, False]), timeout_observations=final)
+    ended = segment(3, dones=[False, True, False])  # the same steps, ended at the goal or a collision
+    learner.pending = [cut, ended]
+    _, _, _, adv, _ = learner._advantages()
+    with torch.no_grad():
+        v_final = float(learner.net(torch.as_tensor(final))[1][0])
+    assert adv[1] - adv[4] == pytest.approx(0.99 * v_final, abs=1e-5)
 
 
 def test_discounted_returns():
@@ -111,7 +133,8 @@ def test_episodes_are_assembled_across_segments_per_actor():
 def test_timed_out_episodes_stay_out_of_b_rl():
     """A time-out's return depends on where the step limit cut it: counted, never imitated."""
     buffer = ppo.SelfImitationBuffer(3, capacity=100, gamma=1.0)
-    buffer.add(segment(4, dones=[False, True, False, False], timeouts=np.array([False, True, False, False])))
+    buffer.add(segment(4, dones=[False, True, False, False], timeouts=np.array([False, True, False, False]),
+                       timeout_observations=np.zeros((1, 3), np.float32)))
     assert buffer.episodes == 0 and buffer.timeouts == 1 and len(buffer) == 0
     buffer.add(segment(2, dones=[False, True]))  # the episode begun in the first segment ends in the task
     assert buffer.episodes == 1 and len(buffer) == 4
@@ -121,7 +144,7 @@ def test_timed_out_episodes_stay_out_of_b_rl():
 def test_a_timeout_that_does_not_end_its_episode_is_refused():
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
     with pytest.raises(ppo.SegmentError, match="timed out"):
-        learner.add(segment(3, timeouts=np.array([False, True, False])))
+        learner.add(segment(3, timeouts=np.array([False, True, False]), timeout_observations=np.zeros((1, 3), np.float32)))
     assert learner.steps == 0
 
 
@@ -131,10 +154,11 @@ def test_guided_actor_marks_the_step_that_timed_out():
     obs = np.full(3, 0.5, np.float32)
     actor.on_state(obs, 0.0, False, False, 0, 0)
     actor.on_state(obs, -0.05, False, False, 0, 1)
-    assert actor.on_state(obs, -0.05, True, True, 0, 2) == (None, None)  # the limit: the episode ends
+    assert actor.on_state(obs * 2, -0.05, True, True, 0, 2) == (None, None)  # the limit: the episode ends
     actor.on_state(obs, 0.0, False, False, 1, 0)
     _, seg = actor.on_state(obs, 10.0, True, False, 1, 1)  # the goal
     assert list(seg.dones) == [False, True, True] and list(seg.timeouts) == [False, True, False]
+    assert seg.timeout_observations.tolist() == [[1.0, 1.0, 1.0]]  # where the time-out cut the episode
 
 
 def test_self_imitation_pulls_pi_rl_towards_a_good_episode():
@@ -183,9 +207,9 @@ def test_rollout_messages_round_trip_and_bad_ones_are_refused():
     from bci_learning.ppo_learner_node import segment_from_message
     from bci_learning.rl_actor_node import rollout_message
     seg = segment(5, dones=[False, False, True, False, False], timeouts=np.array([False, False, True, False, False]),
-                  sequence=7)
+                  timeout_observations=np.array([[0.1, 0.2, 0.3]], np.float32), sequence=7)
     back = segment_from_message(rollout_message(seg))
-    for name in ("observations", "actions", "rewards", "dones", "timeouts", "log_probs", "from_rl", "last_observation", "sequence"):
+    for name in ("observations", "actions", "rewards", "dones", "timeouts", "timeout_observations", "log_probs", "from_rl", "last_observation", "sequence"):
         assert np.array_equal(getattr(back, name), getattr(seg, name)), name
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
     short = rollout_message(seg)

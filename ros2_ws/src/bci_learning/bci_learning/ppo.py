@@ -7,9 +7,12 @@ recorded, which also covers actors a few versions behind). Every finished episod
 either policy, goes to the self-imitation buffer B_RL; the filtered imitation loss
 (eqs. 5-7) is how pi_HF's good episodes reach pi_RL.
 
-Episode ends. A step ends the GAE recursion when the episode ended after it, whether at
-the goal, a collision or the step limit (the step count is not in the observation, so a
-value bootstrapped through the time limit would be one the network cannot represent).
+Episode ends. A step after which the episode reached the goal or collided ends the GAE
+recursion with a value of 0. A step at the time limit ends the recursion too, but its
+target bootstraps from V(s_T), the value of the state the episode was cut in (partial-
+episode bootstrapping, Pardo et al. 2018; SB3 does the same): the step count is not in the
+state, so a time-out is not an outcome of the actions. Valued as terminal, turning on the
+spot until the limit scores better than a crash and PPO learns exactly that.
 """
 from dataclasses import asdict, dataclass
 
@@ -93,14 +96,18 @@ def policy_numpy(params: dict, obs: np.ndarray) -> np.ndarray:
 
 # -- the loss terms -------------------------------------------------------------------------
 def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, last_value: float,
-        gamma: float, lam: float) -> tuple:
-    """Generalised advantage estimation (Schulman et al. 2016, eq. 16); returns (A, A + V)."""
+        gamma: float, lam: float, end_values: np.ndarray | None = None) -> tuple:
+    """Generalised advantage estimation (Schulman et al. 2016, eq. 16); returns (A, A + V).
+    end_values[t]: the value after step t when the episode ended there (V(s_T) at a time-out,
+    0 at the goal or a collision; None: 0 everywhere)."""
     advantages = np.zeros(len(rewards), np.float32)
     running = 0.0
     for t in reversed(range(len(rewards))):
-        next_value = last_value if t == len(rewards) - 1 else values[t + 1]
-        live = 1.0 - float(dones[t])
-        delta = rewards[t] + gamma * next_value * live - values[t]
+        if dones[t]:
+            next_value, live = (0.0 if end_values is None else end_values[t]), 0.0
+        else:
+            next_value, live = (last_value if t == len(rewards) - 1 else values[t + 1]), 1.0
+        delta = rewards[t] + gamma * next_value - values[t]
         running = delta + gamma * lam * live * running
         advantages[t] = running
     return advantages, advantages + values
@@ -153,6 +160,7 @@ class Segment:
     rewards: np.ndarray              # (n,)
     dones: np.ndarray                # (n,) bool: the episode ended after this step
     timeouts: np.ndarray             # (n,) bool: ... at the step limit (a subset of dones)
+    timeout_observations: np.ndarray  # (timeouts.sum(), obs_dim): the state each of those ended in
     log_probs: np.ndarray            # (n,) behaviour log-probability of the action
     from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
     last_observation: np.ndarray     # (obs_dim,) after the last step
@@ -179,9 +187,12 @@ def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
             raise SegmentError(f"{name} has {len(getattr(seg, name))} entries for {n} actions")
     if (seg.timeouts & ~seg.dones).any():
         raise SegmentError("a step timed out without ending its episode")
+    if seg.timeout_observations.shape != (int(seg.timeouts.sum()), obs_dim):
+        raise SegmentError(f"{int(seg.timeouts.sum())} time-outs need as many final observations of {obs_dim} "
+                           f"values, got {seg.timeout_observations.shape}")
     if ((seg.actions < 0) | (seg.actions >= n_actions)).any():
         raise SegmentError(f"actions must be in 0..{n_actions - 1}")
-    for name in ("observations", "rewards", "log_probs", "last_observation"):
+    for name in ("observations", "rewards", "log_probs", "last_observation", "timeout_observations"):
         if not np.isfinite(getattr(seg, name)).all():
             raise SegmentError(f"{name} holds NaN or infinity")
 
@@ -282,7 +293,10 @@ class PPOLearner:
             for seg in self.pending:
                 values = self.net(torch.as_tensor(seg.observations))[1].numpy()
                 last = float(self.net(torch.as_tensor(seg.last_observation[None]))[1])
-                a, r = gae(seg.rewards, values, seg.dones, last, self.config.gamma, self.config.gae_lambda)
+                end_values = np.zeros(len(values), np.float32)
+                if len(seg.timeout_observations):
+                    end_values[seg.timeouts] = self.net(torch.as_tensor(seg.timeout_observations))[1].numpy()
+                a, r = gae(seg.rewards, values, seg.dones, last, self.config.gamma, self.config.gae_lambda, end_values)
                 obs.append(seg.observations), actions.append(seg.actions), logp.append(seg.log_probs)
                 adv.append(a), ret.append(r), rl.append(seg.from_rl)
         rl = np.concatenate(rl)

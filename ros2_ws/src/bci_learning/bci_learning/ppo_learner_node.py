@@ -14,13 +14,14 @@ def segment_from_message(msg: Rollout) -> Segment:
     """Rollout -> Segment; shapes are checked by ppo.check_segment, not trusted."""
     n, dim = len(msg.actions), int(msg.obs_dim)
     obs = np.asarray(msg.observations, np.float32)
-    if dim == 0 or obs.size != n * dim:
-        raise SegmentError(f"{obs.size} observation values for {n} steps of {dim}")
+    ends = np.asarray(msg.timeout_observations, np.float32)
+    if dim == 0 or obs.size != n * dim or ends.size % dim:
+        raise SegmentError(f"{obs.size} observation values for {n} steps of {dim}, {ends.size} final ones")
     return Segment(actor_id=msg.actor_id, policy_version=int(msg.policy_version), sequence=int(msg.sequence),
                    observations=obs.reshape(n, dim),
                    actions=np.frombuffer(bytes(msg.actions), np.uint8).astype(np.int64),
                    rewards=np.asarray(msg.rewards, np.float32), dones=np.asarray(msg.dones, bool),
-                   timeouts=np.asarray(msg.timeouts, bool),
+                   timeouts=np.asarray(msg.timeouts, bool), timeout_observations=ends.reshape(-1, dim),
                    log_probs=np.asarray(msg.log_probs, np.float32),
                    from_rl=np.asarray([b == "rl" for b in msg.behaviour], bool),
                    last_observation=np.asarray(msg.last_observation, np.float32))

@@ -83,10 +83,11 @@ class RLActorNode(BciNode):
 def rollout_message(seg) -> Rollout:
     return Rollout(actor_id=seg.actor_id, policy_version=seg.policy_version, sequence=seg.sequence,
                    obs_dim=seg.observations.shape[1],
-                  observations=seg.observations.ravel().tolist(), actions=bytes(seg.actions.astype(np.uint8)),
-                  rewards=seg.rewards.tolist(), dones=seg.dones.tolist(), timeouts=seg.timeouts.tolist(), log_probs=seg.log_probs.tolist(),
-                  behaviour=["rl" if r else "hf" for r in seg.from_rl],
-                  last_observation=seg.last_observation.tolist())
+                   observations=seg.observations.ravel().tolist(), actions=bytes(seg.actions.astype(np.uint8)),
+                   rewards=seg.rewards.tolist(), dones=seg.dones.tolist(), timeouts=seg.timeouts.tolist(),
+                   timeout_observations=seg.timeout_observations.ravel().tolist(), log_probs=seg.log_probs.tolist(),
+                   behaviour=["rl" if r else "hf" for r in seg.from_rl],
+                   last_observation=seg.last_observation.tolist())
 
 
 def main(args=None):

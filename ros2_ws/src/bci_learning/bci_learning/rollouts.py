@@ -17,6 +17,7 @@ class GuidedActor:
         self.steps = 0
         self.pending = None      # (obs, action, log_prob, from_rl) waiting for its outcome
         self.rows = []           # (obs, action, reward, done, timeout, log_prob, from_rl) of this segment
+        self.timeout_observations = []  # where this segment's timed-out episodes were cut (V(s_T) bootstraps)
         self.segments = 0        # segments cut so far: the next one's sequence number
         self.segment_version = rl_policy.version
 
@@ -31,6 +32,8 @@ class GuidedActor:
         if self.pending is not None and step > 0:
             obs, action, logp, from_rl = self.pending
             self.rows.append((obs, action, reward, done, done and timeout, logp, from_rl))
+            if done and timeout:
+                self.timeout_observations.append(np.asarray(observation, np.float32))
             self.pending = None
             if len(self.rows) >= self.segment_steps:
                 segment = self._cut(observation)
@@ -49,9 +52,11 @@ class GuidedActor:
                       observations=np.stack(obs), actions=np.asarray(actions, np.int64),
                       rewards=np.asarray(rewards, np.float32), dones=np.asarray(dones, bool),
                       timeouts=np.asarray(timeouts, bool),
+                      timeout_observations=np.asarray(self.timeout_observations, np.float32).reshape(
+                          len(self.timeout_observations), len(last_observation)),
                       log_probs=np.asarray(logps, np.float32), from_rl=np.asarray(from_rl, bool),
                       last_observation=np.asarray(last_observation, np.float32), sequence=self.segments)
         self.segments += 1
-        self.rows = []
+        self.rows, self.timeout_observations = [], []
         self.segment_version = self.rl_policy.version
         return seg

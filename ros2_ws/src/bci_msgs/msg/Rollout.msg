@@ -9,6 +9,7 @@ uint8[] actions               # n
 float32[] rewards             # n
 bool[] dones                  # n: episode ended after this step
 bool[] timeouts               # n: ... at the step limit (its return is not one of its actions': kept out of B_RL)
+float32[] timeout_observations  # (number of timeouts) x obs_dim, row-major: the state each of those ended in
 float32[] log_probs           # n: behaviour log-probability of the action
 string[] behaviour            # n: policy that chose each action ("hf" or "rl")
 float32[] last_observation    # obs_dim: observation after the last step (for bootstrapping)
