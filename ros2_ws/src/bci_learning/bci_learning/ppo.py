@@ -3,16 +3,17 @@
 Off-policy steps. For the first `guided_fraction` of t_RL the behaviour policy is pi_HF.
 Those steps are not pi_RL's, so the PPO terms (clipped surrogate, value, entropy) use only
 the steps pi_RL chose (its importance ratio is taken against the log-probability the actor
-recorded, which also covers actors a few versions behind). Every finished episode, from
-either policy, goes to the self-imitation buffer B_RL; the filtered imitation loss
-(eqs. 5-7) is how pi_HF's good episodes reach pi_RL.
+recorded, which also covers actors a few versions behind). Every episode that reached the
+goal or collided, from either policy, goes to the self-imitation buffer B_RL; the filtered
+imitation loss (eqs. 5-7) is how pi_HF's good episodes reach pi_RL.
 
-Episode ends. A step after which the episode reached the goal or collided ends the GAE
-recursion with a value of 0. A step at the time limit ends the recursion too, but its
-target bootstraps from V(s_T), the value of the state the episode was cut in (partial-
-episode bootstrapping, Pardo et al. 2018; SB3 does the same): the step count is not in the
-state, so a time-out is not an outcome of the actions. Valued as terminal, turning on the
-spot until the limit scores better than a crash and PPO learns exactly that.
+Time-outs. The step count is not in the state, so an episode cut at the step limit did not
+end because of its actions, and its discounted sum is not their return. In GAE a time-out
+ends the recursion but its target bootstraps from V(s_T), the value of the state it was cut
+in (partial-episode bootstrapping, Pardo et al. 2018; SB3 does the same); a goal or a
+collision ends it with 0. B_RL counts time-outs and drops them. Valued as endings, turning
+on the spot for 120 steps (-3.50) beat a crash (about -5.05): PPO learned it, and the
+filter R > V picked those episodes to imitate (docs/RESULTS.md, "Time-outs in the RL stage").
 """
 from dataclasses import asdict, dataclass
 
@@ -199,7 +200,7 @@ def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
 
 class SelfImitationBuffer:
     """B_RL: (s, a, R) of every episode that reached the goal or collided, assembled per actor
-    from its segments; episodes that timed out are counted and dropped (module docstring)."""
+    from its segments; episodes that timed out are counted and dropped (module docstring, "Time-outs")."""
 
     def __init__(self, obs_dim: int, capacity: int, gamma: float):
         self.obs = np.zeros((capacity, obs_dim), np.float32)
