@@ -47,10 +47,11 @@ def env_steps_per_s(task: str, backend: str, n: int, seed: int = 0) -> float:
 def table_build_s(task: str) -> float:
     """Seconds for pybullet to decide every cell of the task's grid (what the disk cache saves)."""
     from bci_sim import navigation, reaching
-    module = {"reaching": reaching, "navigation": navigation}[task]
-    config = {"reaching": reaching.ReachingConfig, "navigation": navigation.NavigationConfig}[task]()
+    from bci_sim.tasks import task_config
+    build = {"reaching": reaching.build_table, "navigation": navigation.build_table}[task]
+    config = task_config(task)()
     t0 = time.perf_counter()
-    module.build_table(config)
+    build(config)
     return time.perf_counter() - t0
 
 

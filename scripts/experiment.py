@@ -238,6 +238,12 @@ def write_section(path: pathlib.Path, name: str, text: str) -> None:
     path.write_text(new)
 
 
+def free_states(table) -> np.ndarray:
+    """The states an episode can be in that have a path to the goal."""
+    from bci_sim.grid import UNREACHABLE
+    return np.flatnonzero(~table.collision & (table.dist != UNREACHABLE))
+
+
 def coverage(config) -> dict:
     """After one run: is greedy pi_HF's action optimal in the states the labels came from, and
     in the rest of the free grid? Separates fitting the feedback from asking in enough places."""
@@ -245,7 +251,7 @@ def coverage(config) -> dict:
     from bci_sim.tasks import make_env
     r = run_hf(config)
     table = make_env(config.task).table
-    free = np.flatnonzero(~table.collision & (table.dist < np.iinfo(np.int32).max))
+    free = free_states(table)
     right = table.optimal[free, r.policy.greedy(table.observation[free])]
     labelled = np.isin(free, r.learner.buffer.state_ids)
     return {"accuracy": config.accuracy, "labels": r.labels, "steps": r.steps, "spl": r.spl, "goal_rate": r.goal_rate,
@@ -285,7 +291,7 @@ def capacity(seed: int = 0) -> dict:
     from bci_sim.tasks import make_env
     env = make_env("reaching")
     t = env.table
-    free = np.flatnonzero(~t.collision & (t.dist < np.iinfo(np.int32).max))
+    free = free_states(t)
     states, actions = (a.ravel() for a in np.meshgrid(free, np.arange(6), indexing="ij"))
     policy = fit_f_hat(env, states, actions, t.optimal[states, actions], seed)
     greedy = policy.greedy(t.observation[free])
