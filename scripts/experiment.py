@@ -54,6 +54,9 @@ RL_STEPS = {"reaching": 100_000, "navigation": 60_000}  # default t_RL
 # budget: accuracies x label budgets of the full method (quick: a corner of it)
 BUDGET_GRID = {"accuracies": (0.6, 0.7, 0.8, 0.9, 1.0), "labels": (100, 300, 1000, 3000)}
 BUDGET_QUICK = {"accuracies": (0.7, 1.0), "labels": (20, 40)}
+# grid: eps_AQ x eps_PB (quick: two pairs)
+EPS_GRID = {"eps_aq": (0.3, 0.4, 0.5, 0.6, 0.7), "eps_pb": (0.4, 0.5, 0.6, 0.7)}
+EPS_QUICK = {"eps_aq": (0.3, 0.5), "eps_pb": (0.5,)}
 
 
 def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching", updates_per_label=None):
@@ -443,6 +446,35 @@ def markdown(summary, command, machine_s) -> str:
     return md_report(command, machine_s, header, body)
 
 
+def grid_table(rows):
+    """Mean figures of every (C, eps_AQ, eps_PB) and the pair chosen for each C."""
+    summary, best = [], {}
+    for acc in sorted({r["accuracy"] for r in rows}):
+        pairs = sorted({(r["eps_aq"], r["eps_pb"]) for r in rows if r["accuracy"] == acc})
+        for a, b in pairs:
+            group = [r for r in rows if (r["accuracy"], r["eps_aq"], r["eps_pb"]) == (acc, a, b)]
+            summary.append({"accuracy": acc, "labels": group[0]["labels"], "eps_aq": a, "eps_pb": b,
+                            "success_seeds": sum(r["spl"] > 0 for r in group),
+                            **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "purified_size",
+                                                  "queries_per_step"))})
+        mine = [e for e in summary if e["accuracy"] == acc]
+        # an empty B_PB (NaN accuracy) ranks last
+        pick = max(mine, key=lambda e: (e["spl"], e["goal_rate"], np.nan_to_num(e["purified_accuracy"], nan=-1.0),
+                                        -e["eps_aq"]))
+        best[acc] = (pick["eps_aq"], pick["eps_pb"])
+    return summary, best
+
+
+def grid_markdown(summary, best, command, machine_s) -> str:
+    header = ["C", "K", "eps_AQ", "eps_PB", "seeds", "pi_HF SPL", "seeds with SPL > 0", "goal rate (acting)",
+              "B_PB accuracy", "B_PB size", "queries/step", "chosen"]
+    body = [[e["accuracy"], e["labels"], e["eps_aq"], e["eps_pb"], e["seeds"], f"{e['spl']:.3f}", e["success_seeds"],
+             f"{e['goal_rate']:.3f}", f"{e['purified_accuracy']:.3f}", f"{e['purified_size']:.0f}",
+             f"{e['queries_per_step']:.3f}", "yes" if best[e["accuracy"]] == (e["eps_aq"], e["eps_pb"]) else ""]
+            for e in summary]
+    return md_report(command, machine_s, header, body)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "offline", "paper", "subjects",
@@ -456,7 +488,8 @@ def main() -> int:
     p.add_argument("--labels", type=int, default=300, help="coverage, offline: label budget")
     p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
     p.add_argument("--quick", action="store_true", help="2 seeds, 30 labels: checks that it runs")
-    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--seeds", type=int, default=None, help="default: 3 for grid, 10 for the others")
+    p.add_argument("--first-seed", type=int, default=0, help="run seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--setting", action="append", metavar="C:K",
                    help="hf, paper, grid: run accuracy C with K labels instead of the paper's 0.6:1000 and 0.7:300 "
                         "(repeatable; use --out elsewhere to keep docs/RESULTS.md)")
@@ -480,7 +513,8 @@ def main() -> int:
     from bci_sim.tasks import make_env
     eps_aq = GateConfig().eps_aq if args.eps_aq is None else args.eps_aq
     eps_pb = HFConfig().eps_pb if args.eps_pb is None else args.eps_pb
-    seeds = range(2 if args.quick else args.seeds)
+    n_seeds = 2 if args.quick else args.seeds or (3 if args.what == "grid" else 10)
+    seeds = range(args.first_seed, args.first_seed + n_seeds)
     chosen = {float(c): int(k) for c, k in (x.split(":") for x in args.setting)} if args.setting \
         else SETTINGS[args.task]
     starts = f"all {len(make_env(args.task).starts)} start states"
@@ -592,25 +626,23 @@ def main() -> int:
                     f"Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), paper_plot)
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each
-    grid = [(a, b) for a in (0.3, 0.4, 0.5, 0.6, 0.7) for b in (0.4, 0.5, 0.6)]
+    eps = EPS_QUICK if args.quick else EPS_GRID
+    grid = [(a, b) for a in eps["eps_aq"] for b in eps["eps_pb"]]
     jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=a, eps_pb=b, human_pace_s=args.human_pace,
-                 task=args.task) for acc, k in settings.items() for a, b in grid for s in range(2 if args.quick else 3)]
+                 task=args.task) for acc, k in settings.items() for a, b in grid for s in seeds]
     rows = run_all(jobs, args.workers)
-    best = {}
-    for acc in settings:
-        def score(key, a, b):
-            return mean_std(r[key] for r in rows if r["accuracy"] == acc and (r["eps_aq"], r["eps_pb"]) == (a, b))[0]
-        # greedy SPL first; where it is 0 everywhere, how often acting pi_HF reaches the goal (what RL needs)
-        scores = {(a, b): (score("spl", a, b), score("goal_rate", a, b)) for a, b in grid}
-        best[acc] = max(scores, key=lambda ab: (*scores[ab], -ab[0]))
-        print(f"accuracy {acc}: best eps_AQ, eps_PB = {best[acc]} (SPL {scores[best[acc]][0]:.3f}, "
-              f"goal rate {scores[best[acc]][1]:.3f})")
+    summary, best = grid_table(rows)
+    for acc, (a, b) in best.items():
+        print(f"accuracy {acc}: best eps_AQ, eps_PB = {a}, {b}")
     name = "grid" if args.task == "reaching" else f"grid_{args.task}"
-    write_csv(rows, out / "results" / (f"{name}_quick.csv" if args.quick else f"{name}.csv"))
-    if args.json:
-        print(json.dumps({str(k): v for k, v in best.items()}))
+    publish(out, name, args.quick, rows, grid_markdown(summary, best, command, time.time() - t0),
+            {str(k): v for k, v in best.items()} if args.json else None, lambda text: (
+                f"## pi_HF on {args.task}: the eps_AQ x eps_PB grid search (stage 2)\n\n{text}\n"
+                f"The full method at each pair, mean over seeds. Chosen per accuracy: the highest greedy SPL; "
+                f"where SPL ties, the acting goal rate (what RL's guided steps need), then B_PB accuracy, then "
+                f"the lower eps_AQ (fewer queries). The defaults are GateConfig.eps_aq = {eps_aq} and "
+                f"HFConfig.eps_pb = {eps_pb}. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"))
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

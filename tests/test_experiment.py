@@ -121,3 +121,14 @@ def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one()
         assert result["task"] == task and result["episodes"] == 4000
         rates[task] = result["uniform_policy_goal_rate"]
     assert rates["reaching"] == 0.0 < rates["navigation"] < 0.01
+
+
+def test_quick_grid_search_reports_every_pair_and_one_choice_per_accuracy(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "grid", "--quick", "--json",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    best = json.loads(p.stdout[p.stdout.index("{"):])
+    assert set(best) == {"0.6", "0.7"} and all(pair in ([0.3, 0.5], [0.5, 0.5]) for pair in best.values())
+    rows = list(csv.DictReader(open(tmp_path / "results" / "grid_quick.csv")))
+    assert len(rows) == 2 * 2 * 2  # accuracies x pairs x seeds
+    assert not (tmp_path / "RESULTS.md").exists()
