@@ -622,7 +622,7 @@ def main() -> int:
                     f"pi_HF acts for the first 20% of t_RL; RL sparse and RL rich keep the self-imitation buffer too "
                     f"(paper). akinola2019: the baseline of Akinola et al. 2019 (every step judged while its feedback "
                     f"policy has a weight, {BaselineConfig().feedback_steps} steps; no active query, no purified buffer, no "
-                    f"self-imitation; bci_learning/akinola2019.py). "
+                    f"self-imitation; bci_learning/akinola2019.py). eps_AQ = {eps_aq}, eps_PB = {eps_pb}. "
                     f"Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), paper_plot)
         return 0
     # grid: eps_AQ x eps_PB for the full method, 3 seeds each
@@ -640,8 +640,7 @@ def main() -> int:
                 f"## pi_HF on {args.task}: the eps_AQ x eps_PB grid search (stage 2)\n\n{text}\n"
                 f"The full method at each pair, mean over seeds. Chosen per accuracy: the highest greedy SPL; "
                 f"where SPL ties, the acting goal rate (what RL's guided steps need), then B_PB accuracy, then "
-                f"the lower eps_AQ (fewer queries). The defaults are GateConfig.eps_aq = {eps_aq} and "
-                f"HFConfig.eps_pb = {eps_pb}. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"))
+                f"the lower eps_AQ (fewer queries). Per-run figures: [results/{name}.csv](results/{name}.csv).\n"))
     return 0
 
 if __name__ == "__main__":

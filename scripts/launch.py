@@ -65,6 +65,8 @@ class ConfigError(ValueError):
 
 
 def parse_args(argv):
+    from bci_learning.gating import GateConfig
+    from bci_learning.hf_learning import HFConfig
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
@@ -80,13 +82,14 @@ def parse_args(argv):
     p.add_argument("--no-hf", action="store_true", help="no HF phase: the RL sparse / RL rich baselines")
     p.add_argument("--guided-fraction", type=float, default=0.2, help="share of t_RL that pi_HF acts (Algorithm 1)")
     p.add_argument("--eval-every-rl", type=int, default=10, help="evaluate greedy pi_RL every this many PPO updates")
-    p.add_argument("--eps-aq", type=float, default=0.5, help="active query threshold eps_AQ")
+    p.add_argument("--eps-aq", type=float, default=GateConfig.eps_aq, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
     p.add_argument("--no-revisit-query", action="store_true",
                    help="query only by confidence, also in a state the episode has been in before")
-    p.add_argument("--eps-pb", type=float, default=0.5, help="purified buffer threshold eps_PB")
+    p.add_argument("--eps-pb", type=float, default=HFConfig.eps_pb, help="purified buffer threshold eps_PB")
     p.add_argument("--no-pb", action="store_true", help="train on B_HF alone (the 'no PB' ablation)")
-    p.add_argument("--temperature", type=float, default=0.1, help="pi_HF behaviour softmax temperature")
+    p.add_argument("--temperature", type=float, default=HFConfig.temperature,
+                   help="pi_HF behaviour softmax temperature")
     p.add_argument("--eval-every", type=int, default=10, help="evaluate greedy pi_HF every this many labels")
     p.add_argument("--human-pace", type=float, default=1.0, help="seconds a queried action takes")
     p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")

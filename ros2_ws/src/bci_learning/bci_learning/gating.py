@@ -20,7 +20,7 @@ LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
 
 @dataclass(frozen=True)
 class GateConfig:
-    eps_aq: float = 0.5              # confidence threshold of the active query
+    eps_aq: float = 0.3              # confidence threshold of the active query (experiment.py grid)
     active_query: bool = True        # False: query every step (the "no AQ" ablation)
     query_revisits: bool = True      # also query in a state the episode has visited before (unless eps_aq = 0)
     human_pace_s: float = 1.0        # a queried action takes this long on screen

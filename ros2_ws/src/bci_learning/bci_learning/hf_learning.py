@@ -21,7 +21,7 @@ class HFConfig:
     weight_decay: float = 0.0        # L2 on F-hat's weights: limits evidence far from the labels
     batch_size: int = 32             # from B_HF, and as many again from B_PB
     updates_per_label: int = 10
-    eps_pb: float = 0.5              # purified-buffer confidence threshold
+    eps_pb: float = 0.4              # purified-buffer confidence threshold (experiment.py grid)
     purified_buffer: bool = True     # False: the "no PB" ablation
     anneal_labels: int = 100         # lambda of eq. 4 rises 0 -> 1 over this many labels
     temperature: float = 0.1         # behaviour policy softmax(p_good / T)
