@@ -625,7 +625,7 @@ def main() -> int:
                     f"self-imitation; bci_learning/akinola2019.py). eps_AQ = {eps_aq}, eps_PB = {eps_pb}. "
                     f"Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), paper_plot)
         return 0
-    # grid: eps_AQ x eps_PB for the full method, 3 seeds each
+    # grid: eps_AQ x eps_PB for the full method (3 seeds unless --seeds)
     eps = EPS_QUICK if args.quick else EPS_GRID
     grid = [(a, b) for a in eps["eps_aq"] for b in eps["eps_pb"]]
     jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=a, eps_pb=b, human_pace_s=args.human_pace,
@@ -642,6 +642,7 @@ def main() -> int:
                 f"where SPL ties, the acting goal rate (what RL's guided steps need), then B_PB accuracy, then "
                 f"the lower eps_AQ (fewer queries). Per-run figures: [results/{name}.csv](results/{name}.csv).\n"))
     return 0
+
 
 if __name__ == "__main__":
     sys.exit(main())
