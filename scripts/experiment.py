@@ -451,13 +451,14 @@ def grid_table(rows):
     summary, best = [], {}
     for acc in sorted({r["accuracy"] for r in rows}):
         pairs = sorted({(r["eps_aq"], r["eps_pb"]) for r in rows if r["accuracy"] == acc})
+        mine = []
         for a, b in pairs:
             group = [r for r in rows if (r["accuracy"], r["eps_aq"], r["eps_pb"]) == (acc, a, b)]
-            summary.append({"accuracy": acc, "labels": group[0]["labels"], "eps_aq": a, "eps_pb": b,
-                            "success_seeds": sum(r["spl"] > 0 for r in group),
-                            **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "purified_size",
-                                                  "queries_per_step"))})
-        mine = [e for e in summary if e["accuracy"] == acc]
+            mine.append({"accuracy": acc, "labels": group[0]["labels"], "eps_aq": a, "eps_pb": b,
+                         "success_seeds": sum(r["spl"] > 0 for r in group),
+                         **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "purified_size",
+                                               "queries_per_step"))})
+        summary += mine
         # an empty B_PB (NaN accuracy) ranks last
         pick = max(mine, key=lambda e: (e["spl"], e["goal_rate"], np.nan_to_num(e["purified_accuracy"], nan=-1.0),
                                         -e["eps_aq"]))

@@ -67,6 +67,7 @@ class ConfigError(ValueError):
 def parse_args(argv):
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
+    from bci_learning.ppo import PPOConfig
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
@@ -77,10 +78,10 @@ def parse_args(argv):
     p.add_argument("--eeg-file", default=None, help="--feedback eeg: replay this BDF/EDF/FIF recording instead")
     p.add_argument("--labels", type=int, default=300, help="label budget K (0: no limit)")
     p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
-    p.add_argument("--rl-steps", type=int, default=100_000, help="t_RL of the PPO phase after K labels (0: none)")
+    p.add_argument("--rl-steps", type=int, default=PPOConfig.total_steps, help="t_RL of the PPO phase after K labels (0: none)")
     p.add_argument("--actors", type=int, default=1, help="RL actor+sim pairs sending rollouts to the PPO learner")
     p.add_argument("--no-hf", action="store_true", help="no HF phase: the RL sparse / RL rich baselines")
-    p.add_argument("--guided-fraction", type=float, default=0.2, help="share of t_RL that pi_HF acts (Algorithm 1)")
+    p.add_argument("--guided-fraction", type=float, default=PPOConfig.guided_fraction, help="share of t_RL that pi_HF acts (Algorithm 1)")
     p.add_argument("--eval-every-rl", type=int, default=10, help="evaluate greedy pi_RL every this many PPO updates")
     p.add_argument("--eps-aq", type=float, default=GateConfig.eps_aq, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
@@ -91,8 +92,8 @@ def parse_args(argv):
     p.add_argument("--temperature", type=float, default=HFConfig.temperature,
                    help="pi_HF behaviour softmax temperature")
     p.add_argument("--eval-every", type=int, default=10, help="evaluate greedy pi_HF every this many labels")
-    p.add_argument("--human-pace", type=float, default=1.0, help="seconds a queried action takes")
-    p.add_argument("--feedback-timeout", type=float, default=2.0, help="seconds to wait for a label after the motion")
+    p.add_argument("--human-pace", type=float, default=GateConfig.human_pace_s, help="seconds a queried action takes")
+    p.add_argument("--feedback-timeout", type=float, default=GateConfig.feedback_timeout_s, help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
     p.add_argument("--urdf", default="", help="robot URDF (path, or relative to pybullet_data; default: the task's, "
                                             "xarm/xarm6_robot.urdf or husky/husky.urdf)")
