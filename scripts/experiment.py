@@ -7,7 +7,8 @@
     python scripts/experiment.py grid          # the eps_AQ x eps_PB grid search
     python scripts/experiment.py hf --json     # print the table's figures as JSON
     python scripts/experiment.py coverage --accuracy 0.85 --labels 700 --variant no_aq
-                                               # where greedy pi_HF is right: labelled states vs the rest
+                                               # where the labels were asked and where greedy pi_HF is
+                                               # right: labelled states vs the rest, by steps to the goal
     python scripts/experiment.py budget        # pi_HF (full method) over accuracies x label budgets,
                                                # against the bits the labels can carry
     python scripts/experiment.py capacity      # F-hat fitted to the ground truth of every state:
@@ -247,20 +248,53 @@ def free_states(table) -> np.ndarray:
     return np.flatnonzero(~table.collision & (table.dist != UNREACHABLE))
 
 
-def coverage(config) -> dict:
+def coverage_run(job: dict) -> dict:
     """After one run: is greedy pi_HF's action optimal in the states the labels came from, and
-    in the rest of the free grid? Separates fitting the feedback from asking in enough places."""
+    in the rest of the free grid? And by distance to the goal (four bands from the goal to the
+    farthest start): where were the labels asked, where is greedy pi_HF right on the start
+    cells' shortest paths? Separates fitting the feedback from asking in enough places."""
+    import torch
     from bci_learning.driver import run_hf
+    from bci_sim.grid import UNREACHABLE, states_on_shortest_paths
     from bci_sim.tasks import make_env
-    r = run_hf(config)
-    table = make_env(config.task).table
+    torch.set_num_threads(1)
+    t0 = time.time()
+    r = run_hf(configs(**job))
+    env = make_env(job["task"])
+    table = env.table
     free = free_states(table)
     right = table.optimal[free, r.policy.greedy(table.observation[free])]
     labelled = np.isin(free, r.learner.buffer.state_ids)
-    return {"accuracy": config.accuracy, "labels": r.labels, "steps": r.steps, "spl": r.spl, "goal_rate": r.goal_rate,
+    width = int(np.ceil(table.dist[env.starts].max() / 4))
+    on_paths = states_on_shortest_paths(table.next_state, table.optimal, env.starts)
+    on_paths = on_paths[~table.goal[on_paths]]
+    path_right = table.optimal[on_paths, r.policy.greedy(table.observation[on_paths])]
+    label_dist = table.dist[r.learner.buffer.state_ids]
+    bands = {}
+    for lo in range(0, 4 * width, width):
+        hi = lo + width if lo < 3 * width else UNREACHABLE  # the last band takes every state farther away
+        on_band = (table.dist[on_paths] >= lo) & (table.dist[on_paths] < hi)
+        bands[f"{lo}-{hi - 1}" if hi < UNREACHABLE else f"{lo}+"] = {
+            "labels": int(((label_dist >= lo) & (label_dist < hi)).sum()),
+            "greedy_right_on_paths": float(path_right[on_band].mean())}
+    return {**job, "labels_used": r.labels, "steps": r.steps, "spl": r.spl, "goal_rate": r.goal_rate,
             "free_states": len(free), "labelled_states": int(labelled.sum()),
-            "greedy_right_labelled": float(right[labelled].mean()),
-            "greedy_right_elsewhere": float(right[~labelled].mean())}
+            "greedy_right_labelled": float(right[labelled].mean()) if labelled.any() else float("nan"),
+            "greedy_right_elsewhere": float(right[~labelled].mean()), "by_steps_to_goal": bands,
+            "wall_s": time.time() - t0}
+
+
+def coverage_summary(rows: list) -> dict:
+    """Means over the seeds of coverage_run, the bands' label counts as fractions of the labels."""
+    bands = {band: {"label_fraction": mean_std(r["by_steps_to_goal"][band]["labels"] / max(r["labels_used"], 1)
+                                               for r in rows)[0],
+                    "greedy_right_on_paths": mean_std(r["by_steps_to_goal"][band]["greedy_right_on_paths"]
+                                                      for r in rows)[0]}
+             for band in rows[0]["by_steps_to_goal"]}
+    keys = ("spl", "goal_rate", "labels_used", "greedy_right_labelled", "greedy_right_elsewhere")
+    return {"accuracy": rows[0]["accuracy"], "labels": rows[0]["labels"], "variant": rows[0]["variant"],
+            **group_stats(rows, keys), "by_steps_to_goal": bands,
+            "runs": [{k: r[k] for k in ("seed", "spl", "labels_used", "by_steps_to_goal")} for r in rows]}
 
 
 def fit_f_hat(env, states, actions, labels, seed: int, updates: int = 4000, batch: int = 256):
@@ -544,8 +578,10 @@ def main() -> int:
         print(json.dumps({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
         return 0
     if args.what == "coverage":
-        print(json.dumps(coverage(configs(args.accuracy, args.labels, args.variant, 0, eps_aq, eps_pb,
-                                          args.human_pace, args.task)), indent=2))
+        rows = run_all([dict(accuracy=args.accuracy, labels=args.labels, variant=args.variant, seed=s, eps_aq=eps_aq,
+                             eps_pb=eps_pb, human_pace_s=args.human_pace, task=args.task) for s in seeds],
+                       args.workers, coverage_run)
+        print(json.dumps(coverage_summary(rows), indent=2))
         return 0
     if args.what == "hf":
         jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,

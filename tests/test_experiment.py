@@ -132,3 +132,16 @@ def test_quick_grid_search_reports_every_pair_and_one_choice_per_accuracy(tmp_pa
     rows = list(csv.DictReader(open(tmp_path / "results" / "grid_quick.csv")))
     assert len(rows) == 2 * 2 * 2  # accuracies x pairs x seeds
     assert not (tmp_path / "RESULTS.md").exists()
+
+
+def test_coverage_puts_every_label_in_one_band_of_steps_to_the_goal():
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "coverage", "--accuracy", "1.0",
+                        "--labels", "30", "--seeds", "2"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout[p.stdout.index("{"):])
+    assert summary["seeds"] == 2 and list(summary["by_steps_to_goal"]) == ["0-10", "11-21", "22-32", "33+"]
+    for run in summary["runs"]:
+        assert run["labels_used"] == 30
+        assert sum(b["labels"] for b in run["by_steps_to_goal"].values()) == 30
+    assert abs(sum(b["label_fraction"] for b in summary["by_steps_to_goal"].values()) - 1.0) < 1e-9
+    assert all(0.0 <= b["greedy_right_on_paths"] <= 1.0 for b in summary["by_steps_to_goal"].values())
