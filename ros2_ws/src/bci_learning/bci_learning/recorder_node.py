@@ -6,10 +6,12 @@ With `foxglove_port` set it also serves the same bytes live to the Foxglove app 
 Foxglove WebSocket protocol (foxglove-sdk), with the same ros2msg schemas as the log.
 """
 import importlib
+import time
 
 from bci_sim.node_utils import BciNode, run
 from bci_sim.reaching import ReachingConfig
 from bci_sim.scene import package_asset
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .mcap_log import RunLog
@@ -104,13 +106,29 @@ class RecorderNode(BciNode):
                 self.live_channels[topic].log(bytes(data), log_time=now)
         return write
 
+    def written(self) -> int:
+        return sum(t["count"] for t in self.log.topics.values())
+
+    def drain(self, quiet_s: float = 0.2, limit_s: float = 3.0) -> None:
+        """Write what the readers already hold before the log closes: on a loaded machine a run's
+        last messages (the learner's final stats, the DONE phase) can still be queued when the
+        launcher stops the recorder. Until nothing new came for quiet_s, at most limit_s."""
+        start = last = time.monotonic()
+        count = self.written()
+        executor = SingleThreadedExecutor()  # rclpy.spin's, interrupted by the signal, is left behind
+        executor.add_node(self)
+        while time.monotonic() - last < quiet_s and time.monotonic() - start < limit_s:
+            executor.spin_once(timeout_sec=0.02)
+            if self.written() != count:
+                count, last = self.written(), time.monotonic()
+
     def on_shutdown(self) -> None:
         super().on_shutdown()
+        self.drain()
         self.log.close()
         if self.live is not None:
             self.live.stop()
-        self.get_logger().info(f"wrote {sum(t['count'] for t in self.log.topics.values())} messages "
-                               f"on {len(self.log.topics)} topics to {self.log.path}")
+        self.get_logger().info(f"wrote {self.written()} messages on {len(self.log.topics)} topics to {self.log.path}")
 
 
 def main(args=None):

@@ -5,10 +5,12 @@ Only node modules import this (it imports rclpy); the cores never do.
 import math
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -66,6 +68,20 @@ class BciNode(Node):
 
     def on_shutdown(self) -> None:
         self.counters.publish()
+        self.wait_for_readers()
+
+    def wait_for_readers(self, timeout_s: float = 3.0) -> None:
+        """Before the node goes, its reliable publishers' last messages reach their readers (the
+        launcher stops the recorder last): a writer that goes first takes what was not yet
+        acknowledged with it, such as a learner's final stats, and an acknowledgement can take a
+        second or two (tests/test_recorder.py). A reader that died never answers: at most
+        timeout_s in all."""
+        deadline = time.monotonic() + timeout_s
+        unacked = [p.topic_name for p in self.publishers
+                   if not p.wait_for_all_acked(Duration(nanoseconds=max(0, int((deadline - time.monotonic()) * 1e9))))]
+        if unacked:
+            self.get_logger().warning(f"stopping with messages not every reader acknowledged in {timeout_s:g} s "
+                                      f"on {', '.join(unacked)}")
 
 
 def finite(values) -> bool:
