@@ -11,7 +11,6 @@ import time
 from bci_sim.node_utils import BciNode, run
 from bci_sim.reaching import ReachingConfig
 from bci_sim.scene import package_asset
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .mcap_log import RunLog
@@ -115,10 +114,8 @@ class RecorderNode(BciNode):
         launcher stops the recorder. Until nothing new came for quiet_s, at most limit_s."""
         start = last = time.monotonic()
         count = self.written()
-        executor = SingleThreadedExecutor()  # rclpy.spin's, interrupted by the signal, is left behind
-        executor.add_node(self)
         while time.monotonic() - last < quiet_s and time.monotonic() - start < limit_s:
-            executor.spin_once(timeout_sec=0.02)
+            self.executor.spin_once(timeout_sec=0.02)  # run()'s executor, still valid
             if self.written() != count:
                 count, last = self.written(), time.monotonic()
 
