@@ -5,6 +5,7 @@ Only node modules import this (it imports rclpy); the cores never do.
 import math
 import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -94,14 +95,14 @@ def run(node_class, args=None) -> None:
     leave its wait set holding the node's subscriptions, and the recorder could then not take
     what its readers hold."""
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     node = node_class()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while not stop and rclpy.ok():
+        while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)  # a signal is seen within 0.1 s
     except ExternalShutdownException:
         pass
