@@ -262,18 +262,19 @@ def coverage_run(job: dict) -> dict:
     r = run_hf(configs(**job))
     env = make_env(job["task"])
     table = env.table
+    greedy_right = table.optimal[np.arange(len(table.dist)), r.policy.greedy(table.observation)]
     free = free_states(table)
-    right = table.optimal[free, r.policy.greedy(table.observation[free])]
+    right = greedy_right[free]
     labelled = np.isin(free, r.learner.buffer.state_ids)
     width = int(np.ceil(table.dist[env.starts].max() / 4))
     on_paths = states_on_shortest_paths(table.next_state, table.optimal, env.starts)
     on_paths = on_paths[~table.goal[on_paths]]
-    path_right = table.optimal[on_paths, r.policy.greedy(table.observation[on_paths])]
+    path_right, path_dist = greedy_right[on_paths], table.dist[on_paths]
     label_dist = table.dist[r.learner.buffer.state_ids]
     bands = {}
     for lo in range(0, 4 * width, width):
         hi = lo + width if lo < 3 * width else UNREACHABLE  # the last band takes every state farther away
-        on_band = (table.dist[on_paths] >= lo) & (table.dist[on_paths] < hi)
+        on_band = (path_dist >= lo) & (path_dist < hi)
         bands[f"{lo}-{hi - 1}" if hi < UNREACHABLE else f"{lo}+"] = {
             "labels": int(((label_dist >= lo) & (label_dist < hi)).sum()),
             "greedy_right_on_paths": float(path_right[on_band].mean())}
