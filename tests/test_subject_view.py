@@ -28,8 +28,14 @@ def display():
     server.wait(10)
 
 
-def window(display) -> np.ndarray:
-    return np.asarray(ImageGrab.grab(bbox=(0, 0, *ReachingWorld.WINDOW), xdisplay=display))
+def window(display) -> np.ndarray | None:
+    """The window's pixels, or None when the X server refused the connection: the sim polls
+    the same server every few ms while it looks for a motion's onset, and a refused grab
+    here (PIL's "X connection failed") is a frame missed, not a failure of the view."""
+    try:
+        return np.asarray(ImageGrab.grab(bbox=(0, 0, *ReachingWorld.WINDOW), xdisplay=display))
+    except OSError:
+        return None
 
 
 def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp_path, display):
@@ -37,12 +43,17 @@ def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp
     proc = launch(tmp_path, "gui", "--gui", "--labels", "6", "--no-aq", "--human-pace", str(pace),
                   "--feedback-timeout", "1.0", "--rl-steps", "0", "--seed", "3", env={**os.environ, "DISPLAY": display})
     read_start(proc)
-    shots = []
+    shots, refused = [], 0
     while proc.poll() is None:  # the window as the X server holds it, until the run closes it
-        shots.append(window(display))
+        shot = window(display)
+        if shot is None:
+            refused += 1
+        else:
+            shots.append(shot)
         time.sleep(0.1)
     out = proc.communicate(timeout=120)[0]
     assert proc.returncode == 0, out
+    assert refused <= len(shots) // 10, f"{refused} grabs refused, {len(shots)} taken"
 
     def scene(shot):  # the wall (dark grey) and the arm's coloured links
         shot = shot.astype(int)
