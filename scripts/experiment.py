@@ -534,8 +534,8 @@ def main() -> int:
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
     p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
     p.add_argument("--human-pace", type=float, default=1.0)
-    p.add_argument("--updates-per-label", type=int, default=None, help="hf, budget: F-hat updates after each label "
-                                                                       "(default: the HFConfig default)")
+    p.add_argument("--updates-per-label", type=int, default=None,
+                   help="hf, budget, grid, coverage: F-hat updates after each label (default: the HFConfig default)")
     p.add_argument("--sil-updates", type=int, default=None, help="paper: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
     p.add_argument("--ppo-lr", type=float, default=None, help="paper: PPO learning rate (default: PPOConfig's)")
@@ -559,6 +559,13 @@ def main() -> int:
     (out / "results").mkdir(parents=True, exist_ok=True)
     command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
     t0 = time.time()
+
+    def stage2_job(accuracy, labels, variant, seed, **overrides) -> dict:
+        """One stage-2 run (configs' arguments) with this command's options."""
+        return dict(dict(accuracy=accuracy, labels=labels, variant=variant, seed=seed, eps_aq=eps_aq, eps_pb=eps_pb,
+                         human_pace_s=args.human_pace, task=args.task, updates_per_label=args.updates_per_label),
+                    **overrides)
+
     if args.what == "capacity":
         print(json.dumps(capacity(), indent=2))
         return 0
@@ -579,15 +586,12 @@ def main() -> int:
         print(json.dumps({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
         return 0
     if args.what == "coverage":
-        rows = run_all([dict(accuracy=args.accuracy, labels=args.labels, variant=args.variant, seed=s, eps_aq=eps_aq,
-                             eps_pb=eps_pb, human_pace_s=args.human_pace, task=args.task) for s in seeds],
-                       args.workers, coverage_run)
+        rows = run_all([stage2_job(args.accuracy, args.labels, args.variant, s) for s in seeds], args.workers,
+                       coverage_run)
         print(json.dumps(coverage_summary(rows), indent=2))
         return 0
     if args.what == "hf":
-        jobs = [dict(accuracy=acc, labels=k, variant=v, seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
-                     human_pace_s=args.human_pace, task=args.task, updates_per_label=args.updates_per_label)
-                for acc, k in settings.items() for v in VARIANTS for s in seeds]
+        jobs = [stage2_job(acc, k, v, s) for acc, k in settings.items() for v in VARIANTS for s in seeds]
         rows = run_all(jobs, args.workers)
         summary = table(rows)
         name = "hf" if args.task == "reaching" else f"hf_{args.task}"
@@ -605,9 +609,7 @@ def main() -> int:
         return 0
     if args.what == "budget":  # how many labels at which accuracy pi_HF needs: the full method over a grid
         grid = BUDGET_QUICK if args.quick else BUDGET_GRID
-        jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=eps_aq, eps_pb=eps_pb,
-                     human_pace_s=args.human_pace, task=args.task, updates_per_label=args.updates_per_label)
-                for acc in grid["accuracies"] for k in grid["labels"] for s in seeds]
+        jobs = [stage2_job(acc, k, "full", s) for acc in grid["accuracies"] for k in grid["labels"] for s in seeds]
         rows = run_all(sorted(jobs, key=lambda j: -j["labels"]), args.workers)  # longest first: both workers busy
         summary = budget_table(rows)
         name = "budget" if args.task == "reaching" else f"budget_{args.task}"
@@ -666,8 +668,8 @@ def main() -> int:
     # grid: eps_AQ x eps_PB for the full method (3 seeds unless --seeds)
     eps = EPS_QUICK if args.quick else EPS_GRID
     grid = [(a, b) for a in eps["eps_aq"] for b in eps["eps_pb"]]
-    jobs = [dict(accuracy=acc, labels=k, variant="full", seed=s, eps_aq=a, eps_pb=b, human_pace_s=args.human_pace,
-                 task=args.task) for acc, k in settings.items() for a, b in grid for s in seeds]
+    jobs = [stage2_job(acc, k, "full", s, eps_aq=a, eps_pb=b) for acc, k in settings.items() for a, b in grid
+            for s in seeds]
     rows = run_all(jobs, args.workers)
     summary, best = grid_table(rows)
     for acc, (a, b) in best.items():
