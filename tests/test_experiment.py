@@ -1,9 +1,19 @@
 import csv
 import json
+import os
 import subprocess
 import sys
 
 from graph_run import ROOT
+
+
+def test_json_output_stays_parseable_when_pybullet_builds_the_table(tmp_path):
+    """A cold table cache makes pybullet connect and print ("argv[0]="): that must not reach stdout."""
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "random", "--seeds", "1"],
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "BCI_CACHE_DIR": str(tmp_path)})
+    assert p.returncode == 0, p.stderr
+    assert list(tmp_path.glob("reaching-*.npz")), "the table was not built in the empty cache"
+    assert json.loads(p.stdout)["episodes"] == 2000
 
 
 def test_quick_hf_experiment_writes_its_artefacts(tmp_path):

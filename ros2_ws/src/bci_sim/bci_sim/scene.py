@@ -1,7 +1,9 @@
 """What every task's pybullet scene shares: a private client (DIRECT, or the subject's GUI
 window), boxes, the camera image and the window's pixels read back from the X server."""
 import abc
+import contextlib
 import os
+import sys
 import time
 
 import numpy as np
@@ -31,6 +33,20 @@ def package_asset(uri: str, urdf: str) -> bytes | None:
         return f.read()
 
 
+@contextlib.contextmanager
+def stdout_to_stderr():
+    """What C code (pybullet) writes to file descriptor 1 goes to 2 instead, for the duration:
+    a command's stdout may carry JSON."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class PybulletScene(abc.ABC):
     """Subclasses load their robot and bodies, and say where the camera looks (camera())
     and how a pose is shown (set_joints())."""
@@ -39,8 +55,9 @@ class PybulletScene(abc.ABC):
 
     def __init__(self, gui: bool = False):
         options = f"--width={self.WINDOW[0]} --height={self.WINDOW[1]}" if gui else ""
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
-                                                 options=options)
+        with stdout_to_stderr():  # pybullet prints "argv[0]=" on connect
+            self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
+                                                     options=options)
         self.gui = gui
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
 

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from .grid import optimal_actions, shortest_path_lengths, spl
-from .scene import resolve_urdf
+from .scene import resolve_urdf, stdout_to_stderr
 from .seeding import keyed_rng
 
 OUTCOME_RUNNING, OUTCOME_GOAL, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
@@ -101,7 +101,8 @@ def cached_table(table_class, name: str, build):
     path = cache_dir() / f"{name}.npz"
     if path.exists():
         return table_class.load(path)
-    table = build()
+    with stdout_to_stderr():  # loading URDFs, pybullet prints its warnings
+        table = build()
     table.save(path)
     return table
 
