@@ -111,13 +111,19 @@ def test_a_stalled_feedback_source_times_out_and_its_late_answers_are_refused(tm
 
 
 def hf_learner_fed(run_dir, feedback) -> HFLearner:
-    """F-hat as the run's configuration makes it, fed these labels in order from scratch."""
+    """F-hat as the run's configuration makes it, fed these labels in order from scratch, on one
+    thread as in the node (on an AMD EPYC two threads round differently)."""
     config = yaml.safe_load((run_dir / "config.yaml").read_text())["hf_learner"]
     env = make_env(config["task"])
     learner = HFLearner(HFConfig(**{k: config[k] for k in HFConfig.__dataclass_fields__}),
                         *env.observation_bounds(), env.action_space.n, config["seed"], truth=env.table.optimal)
-    for f in feedback:
-        learner.add_label(list(f.observation), f.action, f.label, f.state_id)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for f in feedback:
+            learner.add_label(list(f.observation), f.action, f.label, f.state_id)
+    finally:
+        torch.set_num_threads(threads)
     return learner
 
 
