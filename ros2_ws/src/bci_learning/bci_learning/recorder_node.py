@@ -116,8 +116,9 @@ class RecorderNode(BciNode):
         count = self.written()
         while time.monotonic() - last < quiet_s and time.monotonic() - start < limit_s:
             self.executor.spin_once(timeout_sec=0.02)  # run()'s executor, still valid
-            if self.written() != count:
-                count, last = self.written(), time.monotonic()
+            now_count = self.written()
+            if now_count != count:
+                count, last = now_count, time.monotonic()
 
     def on_shutdown(self) -> None:
         super().on_shutdown()
