@@ -13,6 +13,8 @@
                                                # against the bits the labels can carry
     python scripts/experiment.py capacity      # F-hat fitted to the ground truth of every state:
                                                # can the network represent pi_HF at all?
+    python scripts/experiment.py ceiling       # the most confidence eq. 4 lets F-hat reach where its
+                                               # labels are mixed, against eps_AQ and eps_PB
     python scripts/experiment.py offline --labels 1000 --accuracy 1.0 --seeds 4
                                                # F-hat fitted to labels drawn at random on the shortest
                                                # paths: how many the network needs, asked anywhere
@@ -513,8 +515,8 @@ def grid_markdown(summary, best, command, machine_s) -> str:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "offline", "paper", "subjects",
-                                    "random"])
+    p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "ceiling", "offline", "paper",
+                                    "subjects", "random"])
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
                    help="hf, budget, paper, grid, coverage: the task")
@@ -568,6 +570,14 @@ def main() -> int:
 
     if args.what == "capacity":
         print(json.dumps(capacity(), indent=2))
+        return 0
+    if args.what == "ceiling":  # no runs: the optimum of eq. 4's expectation per (s, a)
+        from bci_learning.edl import noisy_label_optimum
+        rows = [dict(zip(("accuracy", "lam", "p_good", "confidence"), (acc, lam, *noisy_label_optimum(acc, lam))))
+                for acc in (0.9, 0.8, 0.7, 0.6) for lam in (1.0, 0.3, 0.1)]
+        for r in rows:
+            r.update(stops_asking=r["confidence"] >= eps_aq, enters_purified_buffer=r["confidence"] > eps_pb)
+        print(json.dumps({"eps_aq": eps_aq, "eps_pb": eps_pb, "rows": rows}, indent=2))
         return 0
     if args.what == "offline":
         from bci_eeg.oracle import bits_per_label

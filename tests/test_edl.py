@@ -33,6 +33,32 @@ def test_confidence_and_p_good():
     assert edl.p_good(ev).tolist() == pytest.approx([0.5, 2 / 3, 0.7])
 
 
+def test_mixed_labels_cap_the_confidence_the_kl_term_allows():
+    from scipy.special import digamma
+
+    def expected_loss(a_g, a_b, accuracy, lam):  # eq. 4 in closed form; KL(Beta(a, 1) || Beta(1, 1)) = ln a - (a-1)/a
+        kl = lambda a: math.log(a) - (a - 1) / a  # noqa: E731
+        s = a_g + a_b
+        return (accuracy * (digamma(s) - digamma(a_g) + lam * kl(a_b))
+                + (1 - accuracy) * (digamma(s) - digamma(a_b) + lam * kl(a_g)))
+
+    for accuracy, lam in ((0.7, 1.0), (0.6, 1.0), (0.7, 0.1)):
+        p, c = edl.noisy_label_optimum(accuracy, lam)
+        total = 2 * c / (1 - c) + 2                  # alpha_g + alpha_b, from c = E / (E + 2)
+        a_g, a_b = p * total, (1 - p) * total
+        best = expected_loss(a_g, a_b, accuracy, lam)
+        for d_g, d_b in ((1.01, 1), (0.99, 1), (1, 1.01), (1, 0.99)):
+            assert expected_loss(a_g * d_g, a_b * d_b, accuracy, lam) > best
+    assert edl.noisy_label_optimum(0.7)[1] == pytest.approx(0.343, abs=1e-3)
+    assert edl.noisy_label_optimum(0.6)[1] == pytest.approx(0.273, abs=1e-3)
+    assert edl.noisy_label_optimum(0.3) == pytest.approx((1 - edl.noisy_label_optimum(0.7)[0],
+                                                          edl.noisy_label_optimum(0.7)[1]), abs=1e-6)
+    assert edl.noisy_label_optimum(0.9)[1] > edl.noisy_label_optimum(0.7)[1]
+    assert edl.noisy_label_optimum(0.7, 0.1)[1] > edl.noisy_label_optimum(0.7, 1.0)[1]
+    with pytest.raises(ValueError):
+        edl.noisy_label_optimum(1.0)
+
+
 def test_annealing_rises_from_zero_to_one():
     assert [edl.annealing(n, 100) for n in (0, 50, 100, 500)] == [0.0, 0.5, 1.0, 1.0]
 

@@ -106,6 +106,18 @@ def test_f_hat_can_represent_the_reaching_policy():
     assert result["greedy_optimal"] > 0.99 and result["spl"] > 0.9
 
 
+def test_ceiling_says_where_mixed_labels_keep_f_hat_below_the_thresholds():
+    """experiment.py ceiling: at lambda = 1 and accuracy 0.7 F-hat stays below the paper's
+    eps_AQ = 0.5 wherever its labels are mixed, so active query cannot stop asking there."""
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "ceiling", "--eps-aq", "0.5",
+                        "--eps-pb", "0.6"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    result = json.loads(p.stdout)
+    rows = {(r["accuracy"], r["lam"]): r for r in result["rows"]}
+    assert result["eps_aq"] == 0.5 and not rows[0.7, 1.0]["stops_asking"] and rows[0.9, 1.0]["stops_asking"]
+    assert rows[0.7, 0.1]["enters_purified_buffer"] and not rows[0.7, 1.0]["enters_purified_buffer"]
+
+
 def test_offline_f_hat_needs_more_labels_than_a_few_to_get_every_path_state_right():
     """experiment.py offline: F-hat fitted to random perfect labels on the shortest paths; 30
     leave states wrong (listed), 3000 solve the task."""

@@ -80,6 +80,34 @@ def edl_loss(evidence: torch.Tensor, actions: torch.Tensor, labels: torch.Tensor
     return (expected_cross_entropy(a, target) + lam * kl_to_uniform(a, target)).mean()
 
 
+def noisy_label_optimum(accuracy: float, lam: float = 1.0) -> tuple:
+    """(p_good, c) of the evidence that minimises the expectation of eq. 4 for one (s, a) whose
+    labels say "good" with probability `accuracy`: where F-hat has many mixed labels, it can be
+    no surer than this. The KL term holds c down: at lam = 1, c < 0.35 for accuracy 0.7 or 0.3."""
+    if not (0.0 < accuracy < 1.0 and lam > 0.0):
+        raise ValueError(f"need 0 < accuracy < 1 and lam > 0 (else the evidence grows without bound), "
+                         f"got {accuracy}, {lam}")
+    log_evidence = torch.zeros(1, 1, 2, dtype=torch.float64, requires_grad=True)
+    action, good, bad = torch.zeros(1, dtype=torch.long), torch.ones(1, dtype=torch.long), torch.zeros(1, dtype=torch.long)
+
+    def expected_loss():
+        evidence = log_evidence.exp()
+        return accuracy * edl_loss(evidence, action, good, lam) + (1 - accuracy) * edl_loss(evidence, action, bad, lam)
+
+    optimizer = torch.optim.LBFGS([log_evidence], max_iter=500, tolerance_grad=1e-12, tolerance_change=1e-15,
+                                  line_search_fn="strong_wolfe")
+
+    def closure():
+        optimizer.zero_grad()
+        loss = expected_loss()
+        loss.backward()
+        return loss
+
+    optimizer.step(closure)
+    evidence = log_evidence.detach().exp()[0, 0]
+    return float(p_good(evidence)), float(confidence(evidence))
+
+
 def annealing(labels_seen: int, anneal_labels: int) -> float:
     """lambda rises linearly from 0 to 1 over the first `anneal_labels` labels."""
     return min(1.0, labels_seen / anneal_labels) if anneal_labels > 0 else 1.0
