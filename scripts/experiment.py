@@ -254,8 +254,11 @@ def coverage_run(job: dict) -> dict:
     """After one run: is greedy pi_HF's action optimal in the states the labels came from, and
     in the rest of the free grid? And by distance to the goal (four bands from the goal to the
     farthest start): where were the labels asked, where is greedy pi_HF right on the start
-    cells' shortest paths? Separates fitting the feedback from asking in enough places."""
+    cells' shortest paths, and where does F-hat judge every optimal action bad with a confidence
+    at or above eps_AQ (so that active query would not ask about it, and no label corrects it)?
+    Separates fitting the feedback from asking in enough places."""
     import torch
+    from bci_learning import edl
     from bci_learning.driver import run_hf
     from bci_sim.grid import UNREACHABLE, states_on_shortest_paths
     from bci_sim.tasks import make_env
@@ -272,6 +275,9 @@ def coverage_run(job: dict) -> dict:
     on_paths = states_on_shortest_paths(table.next_state, table.optimal, env.starts)
     on_paths = on_paths[~table.goal[on_paths]]
     path_right, path_dist = greedy_right[on_paths], table.dist[on_paths]
+    evidence = r.policy.evidence(table.observation[on_paths])
+    sure_bad = (edl.p_good(evidence) < 0.5) & (edl.confidence(evidence) >= job["eps_aq"])
+    path_sure_wrong = np.all(sure_bad | ~table.optimal[on_paths], axis=1)
     label_dist = table.dist[r.learner.buffer.state_ids]
     bands = {}
     for lo in range(0, 4 * width, width):
@@ -279,7 +285,8 @@ def coverage_run(job: dict) -> dict:
         on_band = (path_dist >= lo) & (path_dist < hi)
         bands[f"{lo}-{hi - 1}" if hi < UNREACHABLE else f"{lo}+"] = {
             "labels": int(((label_dist >= lo) & (label_dist < hi)).sum()),
-            "greedy_right_on_paths": float(path_right[on_band].mean())}
+            "greedy_right_on_paths": float(path_right[on_band].mean()),
+            "sure_wrong_on_paths": float(path_sure_wrong[on_band].mean())}
     return {**job, "labels_used": r.labels, "steps": r.steps, "spl": r.spl, "goal_rate": r.goal_rate,
             "free_states": len(free), "labelled_states": int(labelled.sum()),
             "greedy_right_labelled": float(right[labelled].mean()) if labelled.any() else float("nan"),
@@ -291,8 +298,8 @@ def coverage_summary(rows: list) -> dict:
     """Means over the seeds of coverage_run, the bands' label counts as fractions of the labels."""
     bands = {band: {"label_fraction": mean_std(r["by_steps_to_goal"][band]["labels"] / max(r["labels_used"], 1)
                                                for r in rows)[0],
-                    "greedy_right_on_paths": mean_std(r["by_steps_to_goal"][band]["greedy_right_on_paths"]
-                                                      for r in rows)[0]}
+                    **{key: mean_std(r["by_steps_to_goal"][band][key] for r in rows)[0]
+                       for key in ("greedy_right_on_paths", "sure_wrong_on_paths")}}
              for band in rows[0]["by_steps_to_goal"]}
     keys = ("spl", "goal_rate", "labels_used", "greedy_right_labelled", "greedy_right_elsewhere")
     return {"accuracy": rows[0]["accuracy"], "labels": rows[0]["labels"], "variant": rows[0]["variant"],

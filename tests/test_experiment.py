@@ -166,4 +166,5 @@ def test_coverage_puts_every_label_in_one_band_of_steps_to_the_goal():
         assert run["labels_used"] == 30
         assert sum(b["labels"] for b in run["by_steps_to_goal"].values()) == 30
     assert abs(sum(b["label_fraction"] for b in summary["by_steps_to_goal"].values()) - 1.0) < 1e-9
-    assert all(0.0 <= b["greedy_right_on_paths"] <= 1.0 for b in summary["by_steps_to_goal"].values())
+    assert all(0.0 <= b[key] <= 1.0 for b in summary["by_steps_to_goal"].values()
+               for key in ("greedy_right_on_paths", "sure_wrong_on_paths"))
