@@ -690,7 +690,7 @@ def main() -> int:
     rows = run_all(jobs, args.workers)
     summary, best = grid_table(rows)
     for acc, (a, b) in best.items():
-        print(f"accuracy {acc}: best eps_AQ, eps_PB = {a}, {b}")
+        print(f"accuracy {acc}: best eps_AQ, eps_PB = {a}, {b}", file=sys.stderr)  # stdout: the table or --json
     name = "grid" if args.task == "reaching" else f"grid_{args.task}"
     publish(out, name, args.quick, rows, grid_markdown(summary, best, command, time.time() - t0),
             {str(k): v for k, v in best.items()} if args.json else None, lambda text: (

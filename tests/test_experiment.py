@@ -20,7 +20,7 @@ def test_quick_hf_experiment_writes_its_artefacts(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "hf", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    summary = json.loads(p.stdout[p.stdout.index("["):])
+    summary = json.loads(p.stdout)
     assert {(e["accuracy"], e["variant"]) for e in summary} == {
         (a, v) for a in (0.6, 0.7) for v in ("full", "no_aq", "no_pb")}
     assert all(e["queries"] == 30 for e in summary)           # the label budget, used up exactly
@@ -34,7 +34,7 @@ def test_quick_budget_experiment_reports_the_bits_the_labels_carry(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "budget", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    summary = json.loads(p.stdout[p.stdout.index("["):])
+    summary = json.loads(p.stdout)
     assert [(e["accuracy"], e["labels"]) for e in summary] == [(0.7, 20), (0.7, 40), (1.0, 20), (1.0, 40)]
     bits = {(e["accuracy"], e["labels"]): e["bits"] for e in summary}
     assert bits[(1.0, 40)] == 40 and abs(bits[(0.7, 40)] - 40 * 0.1187) < 0.01
@@ -49,7 +49,7 @@ def test_quick_paper_experiment_writes_its_artefacts(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "paper", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    summary = json.loads(p.stdout[p.stdout.index("["):])
+    summary = json.loads(p.stdout)
     assert {e["method"] for e in summary} == {"active_hf_rl", "no_aq", "no_pb", "akinola2019", "rl_sparse", "rl_rich"}
     assert all(e["seeds"] == 2 and e["rl_steps"] == 2048 for e in summary)
     rows = list(csv.DictReader(open(tmp_path / "results" / "paper_quick.csv")))
@@ -62,7 +62,7 @@ def test_quick_navigation_paper_experiment_has_the_akinola_baseline(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "paper", "--task", "navigation",
                         "--quick", "--json", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    summary = json.loads(p.stdout[p.stdout.index("["):])
+    summary = json.loads(p.stdout)
     assert {(e["method"], e["accuracy"]) for e in summary} == {
         ("active_hf_rl", 0.6), ("active_hf_rl", 0.7), ("akinola2019", 0.6), ("akinola2019", 0.7),
         ("rl_sparse", None), ("rl_rich", None)}
@@ -78,7 +78,7 @@ def test_paper_experiment_runs_only_the_lines_asked_for(tmp_path):
                         "--setting", "0.8:20", "--method", "no_aq", "--method", "rl_rich", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    summary = json.loads(p.stdout[p.stdout.index("["):])
+    summary = json.loads(p.stdout)
     assert {(e["method"], e["accuracy"]) for e in summary} == {("no_aq", 0.8), ("rl_rich", None)}
     rows = list(csv.DictReader(open(tmp_path / "results" / "paper_quick.csv")))
     assert len(rows) == 4
@@ -88,7 +88,7 @@ def test_quick_subjects_experiment_runs_the_eeg_path_end_to_end(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "subjects", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    rows = json.loads(p.stdout[p.stdout.index("["):])
+    rows = json.loads(p.stdout)
     assert [r["subject"] for r in rows] == ["S1", "S6"]
     for r in rows:
         assert r["decoder"] in ("eegnet", "xdawn") and 0 <= r["online_label_accuracy"] <= 1
@@ -102,7 +102,7 @@ def test_f_hat_can_represent_the_reaching_policy():
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "capacity"], capture_output=True,
                        text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    result = json.loads(p.stdout[p.stdout.index("{"):])
+    result = json.loads(p.stdout)
     assert result["greedy_optimal"] > 0.99 and result["spl"] > 0.9
 
 
@@ -127,7 +127,7 @@ def test_offline_f_hat_needs_more_labels_than_a_few_to_get_every_path_state_righ
                             "--accuracy", "1.0", "--seeds", "1", "--workers", "1"], capture_output=True, text=True,
                            timeout=300)
         assert p.returncode == 0, p.stderr
-        result[labels] = json.loads(p.stdout[p.stdout.index("{"):])
+        result[labels] = json.loads(p.stdout)
     few, many = result[30]["runs"][0], result[3000]["runs"][0]
     assert few["greedy_optimal_on_paths"] < many["greedy_optimal_on_paths"] == 1.0 and many["spl"] > 0.9
     assert len(few["wrong"]) == round((1 - few["greedy_optimal_on_paths"]) * few["path_states"]) > 0
@@ -139,7 +139,7 @@ def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one()
         p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "random", "--task", task,
                             "--quick"], capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr
-        result = json.loads(p.stdout[p.stdout.index("{"):])
+        result = json.loads(p.stdout)
         assert result["task"] == task and result["episodes"] == 4000
         rates[task] = result["uniform_policy_goal_rate"]
     assert rates["reaching"] == 0.0 < rates["navigation"] < 0.01
@@ -149,7 +149,7 @@ def test_quick_grid_search_reports_every_pair_and_one_choice_per_accuracy(tmp_pa
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "grid", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    best = json.loads(p.stdout[p.stdout.index("{"):])
+    best = json.loads(p.stdout)
     assert set(best) == {"0.6", "0.7"} and all(pair in ([0.3, 0.5], [0.5, 0.5]) for pair in best.values())
     rows = list(csv.DictReader(open(tmp_path / "results" / "grid_quick.csv")))
     assert len(rows) == 2 * 2 * 2  # accuracies x pairs x seeds
@@ -160,7 +160,7 @@ def test_coverage_puts_every_label_in_one_band_of_steps_to_the_goal():
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "coverage", "--accuracy", "1.0",
                         "--labels", "30", "--seeds", "2"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    summary = json.loads(p.stdout[p.stdout.index("{"):])
+    summary = json.loads(p.stdout)
     assert summary["seeds"] == 2 and list(summary["by_steps_to_goal"]) == ["0-10", "11-21", "22-32", "33+"]
     for run in summary["runs"]:
         assert run["labels_used"] == 30
