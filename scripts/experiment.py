@@ -260,6 +260,7 @@ def coverage_run(job: dict) -> dict:
     import torch
     from bci_learning import edl
     from bci_learning.driver import run_hf
+    from bci_learning.gating import unsure
     from bci_sim.grid import UNREACHABLE, states_on_shortest_paths
     from bci_sim.tasks import make_env
     torch.set_num_threads(1)
@@ -276,7 +277,7 @@ def coverage_run(job: dict) -> dict:
     on_paths = on_paths[~table.goal[on_paths]]
     path_right, path_dist = greedy_right[on_paths], table.dist[on_paths]
     evidence = r.policy.evidence(table.observation[on_paths])
-    sure_bad = (edl.p_good(evidence) < 0.5) & (edl.confidence(evidence) >= job["eps_aq"])
+    sure_bad = (edl.p_good(evidence) < 0.5) & ~unsure(edl.confidence(evidence), job["eps_aq"])
     path_sure_wrong = np.all(sure_bad | ~table.optimal[on_paths], axis=1)
     label_dist = table.dist[r.learner.buffer.state_ids]
     bands = {}
@@ -580,10 +581,13 @@ def main() -> int:
         return 0
     if args.what == "ceiling":  # no runs: the optimum of eq. 4's expectation per (s, a)
         from bci_learning.edl import noisy_label_optimum
+        from bci_learning.gating import unsure
+        from bci_learning.hf_learning import purified
         rows = [dict(zip(("accuracy", "lam", "p_good", "confidence"), (acc, lam, *noisy_label_optimum(acc, lam))))
                 for acc in (0.9, 0.8, 0.7, 0.6) for lam in (1.0, 0.3, 0.1)]
         for r in rows:
-            r.update(stops_asking=r["confidence"] >= eps_aq, enters_purified_buffer=r["confidence"] > eps_pb)
+            r.update(stops_asking=not unsure(r["confidence"], eps_aq),
+                     enters_purified_buffer=purified(True, r["confidence"], eps_pb))
         print(json.dumps({"eps_aq": eps_aq, "eps_pb": eps_pb, "rows": rows}, indent=2))
         return 0
     if args.what == "offline":

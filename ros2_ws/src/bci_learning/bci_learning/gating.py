@@ -18,6 +18,11 @@ import math
 LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
 
 
+def unsure(confidence, eps_aq: float):
+    """Algorithm 1: c_t < eps_AQ asks the human (works on arrays too, for the experiments)."""
+    return confidence < eps_aq
+
+
 @dataclass(frozen=True)
 class GateConfig:
     eps_aq: float = 0.3              # confidence threshold of the active query (experiment.py grid)
@@ -226,8 +231,8 @@ class Arbiter:
         self.pending = None
         self.released_step = (p.episode, p.step)
         self.steps += 1
-        unsure = p.confidence < cfg.eps_aq or (cfg.query_revisits and self.revisit and cfg.eps_aq > 0)
-        if cfg.active_query and not unsure:  # eps_aq = 0: never ask
+        asks = unsure(p.confidence, cfg.eps_aq) or (cfg.query_revisits and self.revisit and cfg.eps_aq > 0)
+        if cfg.active_query and not asks:  # eps_aq = 0: never ask
             self.log.append(("go", p.episode, p.step, p.action, p.policy_version))
             return [Release(p, False, 0.0)] + self._check_budget()
         _, _, state_id, observation, _ = self.state

@@ -64,6 +64,11 @@ def check_feedback(query_id: int, label: int, observation, action: int, labelled
         raise RejectedFeedback("repeated_query", f"query {query_id} was labelled already")
 
 
+def purified(agrees, confidence, eps_pb: float):
+    """Algorithm 1: a label stays in B_PB when F-hat agrees with it and c > eps_PB (arrays too)."""
+    return agrees & (confidence > eps_pb)
+
+
 def make_net(obs_low, obs_high, n_actions: int, hidden: int, seed: int) -> edl.FeedbackNet:
     """F-hat with initial weights drawn from `seed` alone (the global torch RNG is left as it was)."""
     with torch.random.fork_rng():
@@ -121,7 +126,7 @@ class HFLearner:
                                                               torch.from_numpy(self.buffer.actions)]
         predicted = (edl.p_good(ev) > 0.5).numpy().astype(np.int64)
         conf = edl.confidence(ev).numpy()
-        return np.flatnonzero((predicted == self.buffer.labels) & (conf > self.config.eps_pb))
+        return np.flatnonzero(purified(predicted == self.buffer.labels, conf, self.config.eps_pb))
 
     def add_label(self, obs, action: int, label: int, state_id: int) -> float:
         """One iteration of Algorithm 1's inner loop after a label; returns the last loss."""
