@@ -76,6 +76,10 @@ def parse_args(argv):
     p.add_argument("--eeg-model", default=None, help="--feedback eeg: decoder from scripts/train_eeg.py "
                                                       "(default: models/<subject>.pt)")
     p.add_argument("--eeg-file", default=None, help="--feedback eeg: replay this BDF/EDF/FIF recording instead")
+    p.add_argument("--eeg-lsl", default=None, metavar="NAME",
+                   help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
+    p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "
+                                                  "(microvolts, millivolts, volts)")
     p.add_argument("--labels", type=int, default=300, help="label budget K (0: no limit)")
     p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
     p.add_argument("--rl-steps", type=int, default=PPOConfig.total_steps, help="t_RL of the PPO phase after K labels (0: none)")
@@ -139,7 +143,9 @@ def resolve_config(args) -> dict:
     eeg = {}
     if args.feedback == "eeg":
         from bci_eeg.simulated_eeg import SUBJECTS
-        if args.eeg_file is None and args.subject not in SUBJECTS:
+        if args.eeg_file is not None and args.eeg_lsl is not None:
+            raise ConfigError("--eeg-file and --eeg-lsl: one EEG source at a time")
+        if args.eeg_file is None and args.eeg_lsl is None and args.subject not in SUBJECTS:
             raise ConfigError(f"--subject {args.subject!r}: simulated subjects are {', '.join(sorted(SUBJECTS))}")
         model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()
         if not model.is_file():
@@ -148,9 +154,10 @@ def resolve_config(args) -> dict:
                               f"  python scripts/train_eeg.py data/{args.subject} --out {model}")
         if args.eeg_file is not None and not pathlib.Path(args.eeg_file).is_file():
             raise ConfigError(f"--eeg-file {args.eeg_file}: no such file")
-        eeg = {"eeg_source": {"task": args.task, "subject": args.subject,
-                              "mode": "replay" if args.eeg_file else "simulated",
-                              "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else ""},
+        mode = "replay" if args.eeg_file else "lsl" if args.eeg_lsl is not None else "simulated"
+        eeg = {"eeg_source": {"task": args.task, "subject": args.subject, "mode": mode,
+                              "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
+                              "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit},
                "eeg_decoder": {"model": str(model)}}
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")

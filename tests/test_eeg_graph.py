@@ -67,6 +67,12 @@ def test_missing_decoder_is_refused_with_the_commands_that_make_one(tmp_path):
     assert p.returncode == 2 and "collect_offline.py --subject S3" in p.stderr and "train_eeg.py" in p.stderr
 
 
+def test_two_eeg_sources_at_once_are_refused(tmp_path, decoder):
+    p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-file", decoder,
+               "--eeg-lsl", "amp", timeout=60)
+    assert p.returncode == 2 and "--eeg-file and --eeg-lsl: one EEG source at a time" in p.stderr
+
+
 def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
     from bci_eeg.decoder import calibrate
     from bci_eeg.recordings import simulate_session
@@ -116,3 +122,100 @@ def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     np.testing.assert_allclose(data, recording.get_data()[:, :data.shape[1]], atol=1e-9)
     assert [m.description for m in markers] == [a["description"] for a in recording.annotations]
     assert [m.sample for m in markers] == [round(a["onset"] * 2048) for a in recording.annotations]
+
+
+def test_a_live_lsl_amplifier_feeds_the_decoder(tmp_path, decoder):
+    """scripts/lsl_stream.py plays a recording onto Lab Streaming Layer as an amplifier would;
+    `--eeg-lsl` reads it live: every sample in order and in volts, every query answered."""
+    import os
+    from bci_eeg.recordings import read_recording, simulate_session, write_bdf
+    from bci_eeg.simulated_eeg import SUBJECTS
+    path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=20), tmp_path / "rec.bdf")
+    raw = read_recording(path)
+    recording = raw.get_data()
+    name = f"amp-{os.getpid()}"
+    amp = subprocess.Popen([sys.executable, str(SCRIPTS / "lsl_stream.py"), str(path), "--name", name, "--loop"],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert "streaming" in amp.stdout.readline()
+        p = script("launch.py", "--out", tmp_path, "--run-id", "lsl", "--quiet", "--feedback", "eeg", "--eeg-lsl", name,
+                   "--eeg-model", decoder, "--labels", "6", "--no-aq", "--rl-steps", "0", "--seed", "3")
+    finally:
+        amp.terminate()
+        amp.wait()
+    assert p.returncode == 0, p.stdout + p.stderr
+    topics = read_topics(tmp_path / "lsl")
+    labels = [m for _, m in topics["feedback"] if m.label >= 0]
+    assert len(labels) == 6 and {m.source for m in labels} == {"eeg"}
+    chunks = [m for _, m in topics["eeg/raw"]]
+    assert {m.header.frame_id for m in chunks} == {name} and chunks[0].sfreq == 2048.0
+    assert chunks[0].ch_names == raw.ch_names
+    starts = [m.first_sample for m in chunks]
+    assert starts == list(np.cumsum([starts[0]] + [m.n_samples for m in chunks[:-1]]))  # no gap, nothing repeated
+    data = np.concatenate([np.asarray(m.data, np.float32).reshape(64, m.n_samples) for m in chunks], axis=1)
+    offset = int(np.flatnonzero(np.abs(recording - data[:, :1]).max(0) < 1e-9)[0])  # where the stream joined the file
+    columns = (offset + np.arange(data.shape[1])) % recording.shape[1]
+    np.testing.assert_allclose(data, recording[:, columns], atol=1e-9)
+
+
+def test_an_lsl_stream_that_is_not_there_stops_the_run_naming_it(tmp_path, decoder):
+    p = script("launch.py", "--out", tmp_path, "--run-id", "nolsl", "--quiet", "--feedback", "eeg", "--eeg-lsl",
+               "nobody-here", "--eeg-model", decoder, "--labels", "3", "--rl-steps", "0", timeout=120)
+    assert p.returncode == 1
+    assert "node 'eeg_source' exited" in p.stderr and "no LSL stream with name 'nobody-here'" in p.stderr
+
+
+def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path):
+    """The LSL amplifier stops for 3 s and comes back: eeg_source stays up, says so both times,
+    and numbers the samples after the silence past it (a gap the decoder counts)."""
+    import os
+    import rclpy
+    from ament_index_python.packages import get_package_prefix
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_msgs.msg import EegChunk
+    from bci_sim.node_utils import SENSOR_QOS
+    path = write_bdf(simulate_session(SUBJECTS["S2"], 0, duration_s=8), tmp_path / "rec.bdf")
+    name = f"amp-{os.getpid()}-silent"
+
+    def amplifier():
+        proc = subprocess.Popen([sys.executable, str(SCRIPTS / "lsl_stream.py"), str(path), "--name", name, "--loop"],
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        assert "streaming" in proc.stdout.readline()
+        return proc
+
+    env = {**os.environ, "ROS_DOMAIN_ID": str(100 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    rclpy.init()
+    node = rclpy.create_node("silence_check", namespace="/bci")
+    chunks = []
+    node.create_subscription(EegChunk, "eeg/raw", chunks.append, SENSOR_QOS)
+
+    def spin(seconds):
+        end = time.time() + seconds
+        while time.time() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+
+    exe = pathlib.Path(get_package_prefix("bci_eeg"), "lib", "bci_eeg", "eeg_source")
+    amp = amplifier()
+    source = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/bci", "-p", "mode:=lsl", "-p", f"lsl_name:={name}"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        spin(4.0)
+        amp.terminate()
+        amp.wait()
+        spin(3.0)
+        amp = amplifier()
+        spin(4.0)
+        assert source.poll() is None  # still up
+    finally:
+        amp.terminate()
+        amp.wait()
+        source.terminate()
+        log = source.communicate(timeout=20)[0]
+        node.destroy_node()
+        rclpy.shutdown()
+    assert f"LSL stream {name!r}: 64 EEG channels at 2048 Hz" in log
+    assert f"LSL stream {name!r}: no samples for 2 s" in log and f"LSL stream {name!r} back after" in log, log
+    jumps = [b.first_sample - (a.first_sample + a.n_samples) for a, b in zip(chunks, chunks[1:])]
+    assert len([j for j in jumps if j != 0]) == 1 and max(jumps) > 2 * 2048  # one gap: the silence, in samples

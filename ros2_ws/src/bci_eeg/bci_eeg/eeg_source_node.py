@@ -1,15 +1,20 @@
 """eeg_source: streams EEG on `eeg/raw` in real time, in chunks stamped with the time of their
 first sample. mode "simulated": a simulated subject (simulated_eeg) who sees every queried
 action and produces an ErrP when the ground truth says it was bad; mode "replay": a
-recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`."""
+recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`;
+mode "lsl": a live amplifier's Lab Streaming Layer stream (bci_eeg.lsl), as it comes."""
 import numpy as np
 from bci_msgs.msg import EegChunk, EegMarker, Query
 from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 from rclpy.time import Time
 
+from .lsl import LslAmplifier
 from .recordings import read_recording
 from .simulated_eeg import SUBJECTS, SimulatedAmplifier
+
+
+STALL_S = 2.0  # an LSL stream silent this long is reported
 
 
 class RecordingStream:
@@ -32,10 +37,12 @@ class RecordingStream:
 class EegSourceNode(BciNode):
     def __init__(self):
         super().__init__("eeg_source", ["bad_query"])
-        for name, default in (("mode", "simulated"), ("subject", "S2"), ("file", ""), ("chunk", 32), ("speed", 1.0),
-                              ("task", "reaching"), ("session", 1000)):
+        defaults = (("mode", "simulated"), ("subject", "S2"), ("file", ""), ("chunk", 32), ("speed", 1.0),
+                    ("task", "reaching"), ("session", 1000),
+                    ("lsl_name", ""), ("lsl_type", "EEG"), ("lsl_unit", ""), ("lsl_timeout", 10.0))
+        for name, default in defaults:
             self.declare_parameter(name, default)
-        p = {n: self.get_parameter(n).value for n in ("mode", "subject", "file", "chunk", "speed", "task", "session")}
+        p = {name: self.get_parameter(name).value for name, _ in defaults}
         if p["mode"] == "simulated":
             if p["subject"] not in SUBJECTS:
                 raise ValueError(f"subject {p['subject']!r}: known simulated subjects are {', '.join(sorted(SUBJECTS))}")
@@ -44,10 +51,17 @@ class EegSourceNode(BciNode):
             self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
         elif p["mode"] == "replay":
             self.stream = RecordingStream(p["file"])
+        elif p["mode"] == "lsl":
+            self.stream = LslAmplifier(p["lsl_name"], p["lsl_type"], p["lsl_timeout"], p["lsl_unit"])
+            # LSL's clock is this machine's monotonic clock; ROS stamps are wall time
+            self.lsl_to_ros_s = self.get_clock().now().nanoseconds * 1e-9 - LslAmplifier.clock()
+            self.stalled = False
+            self.get_logger().info(f"LSL stream {self.stream.name!r}: {len(self.stream.ch_names)} EEG channels at "
+                                   f"{self.stream.sfreq:g} Hz")
         else:
-            raise ValueError(f"mode {p['mode']!r}: 'simulated' or 'replay'")
+            raise ValueError(f"mode {p['mode']!r}: 'simulated', 'replay' or 'lsl'")
         self.chunk, self.speed = int(p["chunk"]), float(p["speed"])
-        self.replay = p["mode"] == "replay"
+        self.mode = p["mode"]
         self.sfreq, self.ch_names = self.stream.sfreq, list(self.stream.ch_names)
         self.pub = self.create_publisher(EegChunk, "eeg/raw", SENSOR_QOS)
         self.marker_pub = self.create_publisher(EegMarker, "eeg/markers", STREAM_QOS)
@@ -68,7 +82,10 @@ class EegSourceNode(BciNode):
         self.stream.mark(sample, not self.good[q.state_id, q.action])
 
     def tick(self) -> None:
-        if self.replay and not self.sent and not self.pub.get_subscription_count():
+        if self.mode == "lsl":
+            self.tick_lsl()
+            return
+        if self.mode == "replay" and not self.sent and not self.pub.get_subscription_count():
             self.t0 = self.get_clock().now()  # a replay starts when someone listens; a live amplifier does not wait
             return
         due = int((self.get_clock().now() - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed)
@@ -76,17 +93,36 @@ class EegSourceNode(BciNode):
             data = self.stream.read(self.chunk)
             if data.shape[1] == 0:
                 return  # the recording ended
-            msg = EegChunk(first_sample=self.sent, sfreq=float(self.sfreq), ch_names=self.ch_names,
-                           n_samples=data.shape[1], data=data.astype(np.float32).ravel().tolist())
-            msg.header.stamp = self.sample_time(self.sent).to_msg()
-            msg.header.frame_id = "biosemi64"
-            self.pub.publish(msg)
+            self.publish(self.sent, data, self.sample_time(self.sent))
             self.sent += data.shape[1]
             while self.markers and self.markers[0][0] < self.sent:
                 sample, description, duration = self.markers.pop(0)
                 marker = EegMarker(sample=sample, description=description, duration_s=duration)
                 marker.header.stamp = self.sample_time(sample).to_msg()
                 self.marker_pub.publish(marker)
+
+
+    def tick_lsl(self) -> None:
+        silent_s = self.stream.silence_s()
+        blocks = self.stream.pull()
+        if not blocks and silent_s > STALL_S and not self.stalled:
+            self.stalled = True
+            self.get_logger().warning(f"LSL stream {self.stream.name!r}: no samples for {STALL_S:g} s (amplifier "
+                                      "off or unplugged?); queries time out until it comes back")
+        elif blocks and self.stalled:
+            self.stalled = False
+            self.get_logger().warning(f"LSL stream {self.stream.name!r} back after {silent_s:.1f} s")
+        for first, data, lsl_time in blocks:
+            for a in range(0, data.shape[1], self.chunk):  # the amplifier's blocks, in messages of `chunk`
+                stamp = Time(nanoseconds=int(round((lsl_time + self.lsl_to_ros_s + a / self.sfreq) * 1e9)))
+                self.publish(first + a, data[:, a:a + self.chunk], stamp)
+
+    def publish(self, first_sample: int, data: np.ndarray, stamp: Time) -> None:
+        msg = EegChunk(first_sample=first_sample, sfreq=float(self.sfreq), ch_names=self.ch_names,
+                       n_samples=data.shape[1], data=data.astype(np.float32).ravel().tolist())
+        msg.header.stamp = stamp.to_msg()
+        msg.header.frame_id = self.stream.name if self.mode == "lsl" else "biosemi64"
+        self.pub.publish(msg)
 
 
 def rclpy_duration(seconds: float):

@@ -1,0 +1,76 @@
+"""The Lab Streaming Layer inlet (bci_eeg.lsl) against real LSL outlets on this machine."""
+import time
+import uuid
+
+import numpy as np
+import pylsl
+import pytest
+from bci_eeg.lsl import LslAmplifier, LslStreamError, channel_layout, stream_info
+
+
+def described(channels, sfreq=256.0, name="test"):
+    """A StreamInfo whose metadata lists (label, type, unit) per channel, as an amplifier's app writes it."""
+    info = pylsl.StreamInfo(name, "EEG", len(channels), sfreq, pylsl.cf_float32, name)
+    node = info.desc().append_child("channels")
+    for label, kind, unit in channels:
+        channel = node.append_child("channel")
+        for key, value in (("label", label), ("type", kind), ("unit", unit)):
+            if value:
+                channel.append_child_value(key, value)
+    return info
+
+
+def test_channel_layout_keeps_the_eeg_channels_in_volts():
+    layout = channel_layout(described([("Fz", "EEG", "microvolts"), ("TRIG", "TRIGGER", ""),
+                                       ("Cz", "EEG", "mV"), ("Pz", "EEG", "V")]))
+    assert layout.names == ["Fz", "Cz", "Pz"] and layout.rows.tolist() == [0, 2, 3]
+    np.testing.assert_allclose(layout.to_volts, [1e-6, 1e-3, 1.0])
+    untyped = channel_layout(described([("Fz", "", ""), ("Cz", "", "")]), unit="uV")
+    assert untyped.names == ["Fz", "Cz"] and untyped.to_volts.tolist() == [1e-6, 1e-6]
+
+
+@pytest.mark.parametrize("channels, unit, why", [
+    ([("Fz", "EEG", "uV"), ("", "EEG", "uV")], "", "names 1 of its 2 channels"),
+    ([("Fz", "EEG", "uV"), ("Fz", "EEG", "uV")], "", "labels repeat: ['Fz']"),
+    ([("Fz", "EEG", "")], "", "no unit in the metadata"),
+    ([("Fz", "EEG", "counts")], "", "unit 'counts' is not a voltage"),
+    ([("Fz", "EEG", "uV")], "furlongs", "unit 'furlongs' is not a voltage"),
+    ([("X", "ACC", "g")], "", "no channel of type EEG"),
+])
+def test_channel_layout_refuses_what_the_decoder_cannot_use(channels, unit, why):
+    with pytest.raises(LslStreamError, match="'test'") as err:
+        channel_layout(described(channels), unit)
+    assert why in str(err.value)
+
+
+def test_a_stream_that_is_not_there_is_named_with_those_that_are():
+    with pytest.raises(LslStreamError, match="no LSL stream with name 'nobody-.*' within 0.5 s"):
+        LslAmplifier(f"nobody-{uuid.uuid4().hex[:8]}", timeout_s=0.5)
+
+
+def test_live_samples_arrive_in_volts_with_their_sample_index_and_a_gap_shows():
+    """Pushed with their own timestamps: 64 samples, 64 more right after, then 64 after half a
+    second without any. The amplifier numbers them 0..127, then from 128 + 0.5 s worth on."""
+    sfreq, name = 256.0, f"amp-{uuid.uuid4().hex[:8]}"
+    outlet = pylsl.StreamOutlet(stream_info(name, ["Fz", "Cz", "Pz"], sfreq))
+    amp = LslAmplifier(name, timeout_s=10.0)
+    assert amp.ch_names == ["Fz", "Cz", "Pz"] and amp.sfreq == sfreq
+    rng = np.random.default_rng(0)
+    data = rng.normal(0, 20, (192, 3)).astype(np.float32)  # microvolts
+    t0 = pylsl.local_clock()
+    stamps = t0 + np.concatenate([np.arange(128), 128 + 0.5 * sfreq + np.arange(64)]) / sfreq
+    for block in range(3):
+        rows = slice(64 * block, 64 * (block + 1))
+        outlet.push_chunk(data[rows], stamps[rows].tolist())
+        time.sleep(0.05)
+    got, deadline = [], time.time() + 10
+    while sum(b[1].shape[1] for b in got) < 192 and time.time() < deadline:
+        got += amp.pull()
+        time.sleep(0.02)
+    firsts = [first for first, _, _ in got]
+    volts = np.concatenate([v for _, v, _ in got], axis=1)
+    np.testing.assert_allclose(volts, data.T * 1e-6, rtol=1e-6)
+    ends = [first + v.shape[1] for first, v, _ in got]
+    assert firsts[0] == 0 and all(f == e for f, e in zip(firsts[1:], ends[:-1]) if f < 128)
+    assert [f for f in firsts if f >= 128][0] == 128 + int(0.5 * sfreq)  # the lost half second, in samples
+    assert abs(got[0][2] - t0) < 1e-3  # LSL time of sample 0
