@@ -36,6 +36,8 @@ HF_NODES = (  # (name, package, executable) in NAMESPACE
 FEEDBACK_NODES = {  # what answers the arbiter's queries on feedback_raw: swapped with --feedback
     "oracle": (("oracle", "bci_eeg", "oracle"),),
     "eeg": (("eeg_source", "bci_eeg", "eeg_source"), ("eeg_decoder", "bci_eeg", "eeg_decoder")),
+    # --calibrate: the EEG is recorded beside the ground truth, nothing is decoded
+    "calibration": (("eeg_source", "bci_eeg", "eeg_source"), ("oracle", "bci_eeg", "oracle")),
 }
 # an RL actor's own topics stay in its namespace; these are shared by the whole graph
 SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights")
@@ -80,6 +82,10 @@ def parse_args(argv):
                    help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
     p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "
                                                   "(microvolts, millivolts, volts)")
+    p.add_argument("--calibrate", action="store_true",
+                   help="record an EEG calibration session instead of learning: the arm acts at random, every "
+                        "action shown at --human-pace and recorded with the EEG (the simulated --subject's or "
+                        "--eeg-lsl's); scripts/export_calibration.py turns the run into a BDF for train_eeg.py")
     p.add_argument("--labels", type=int, default=300, help="label budget K (0: no limit)")
     p.add_argument("--steps", type=int, default=0, help="step budget (0: no limit)")
     p.add_argument("--rl-steps", type=int, default=PPOConfig.total_steps, help="t_RL of the PPO phase after K labels (0: none)")
@@ -141,24 +147,32 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--task {args.task!r}: known tasks are {', '.join(TASKS)}")
     urdf = args.urdf or task_config(args.task).urdf
     eeg = {}
-    if args.feedback == "eeg":
+    if args.feedback == "eeg" or args.calibrate:
         from bci_eeg.simulated_eeg import SUBJECTS
         if args.eeg_file is not None and args.eeg_lsl is not None:
             raise ConfigError("--eeg-file and --eeg-lsl: one EEG source at a time")
+        if args.calibrate and args.eeg_file is not None:
+            raise ConfigError("--calibrate records a subject watching the arm: a simulated --subject or --eeg-lsl, "
+                              "not --eeg-file")
         if args.eeg_file is None and args.eeg_lsl is None and args.subject not in SUBJECTS:
             raise ConfigError(f"--subject {args.subject!r}: simulated subjects are {', '.join(sorted(SUBJECTS))}")
-        model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()
-        if not model.is_file():
-            raise ConfigError(f"--feedback eeg: no decoder at {model}; calibrate one first:\n"
-                              f"  python scripts/collect_offline.py --subject {args.subject} --out data/{args.subject}\n"
-                              f"  python scripts/train_eeg.py data/{args.subject} --out {model}")
         if args.eeg_file is not None and not pathlib.Path(args.eeg_file).is_file():
             raise ConfigError(f"--eeg-file {args.eeg_file}: no such file")
         mode = "replay" if args.eeg_file else "lsl" if args.eeg_lsl is not None else "simulated"
         eeg = {"eeg_source": {"task": args.task, "subject": args.subject, "mode": mode,
                               "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
-                              "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit},
-               "eeg_decoder": {"model": str(model)}}
+                              "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit}}
+    if args.feedback == "eeg" and not args.calibrate:
+        model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()
+        if not model.is_file():
+            raise ConfigError(f"--feedback eeg: no decoder at {model}; calibrate one first:\n"
+                              f"  python scripts/collect_offline.py --subject {args.subject} --out data/{args.subject}\n"
+                              f"  python scripts/train_eeg.py data/{args.subject} --out {model}")
+        eeg["eeg_decoder"] = {"model": str(model)}
+    if args.calibrate:  # the paper's calibration: a random policy, every action judged by the ground truth
+        if args.no_hf:
+            raise ConfigError("--calibrate and --no-hf: a calibration session is all HF phase")
+        args.feedback, args.accuracy, args.no_aq, args.rl_steps = "calibration", 1.0, True, 0
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
     if not args.no_hf and args.labels <= 0 and args.steps <= 0 and args.timeout <= 0:
@@ -175,7 +189,8 @@ def resolve_config(args) -> dict:
         print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
                       human_pace_s=args.human_pace,
-                      feedback_timeout_s=args.feedback_timeout, step_budget=args.steps, wait_for_learner=True,
+                      feedback_timeout_s=args.feedback_timeout, step_budget=args.steps,
+                      wait_for_learner=not args.calibrate,  # a random policy has no label to wait for
                       wait_for_onset=True, n_actions=task_config(args.task)().n_actions)
     hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,
                   label_budget=args.labels)
@@ -207,12 +222,13 @@ def resolve_config(args) -> dict:
         actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
-                "subject": args.subject if args.feedback == "eeg" else None,
+                "subject": args.subject if args.feedback != "oracle" else None,
                 "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
                 "only": args.only},
         "sim": {**common, "reward": args.reward, "urdf": urdf, "gui": args.gui, "camera_rate": args.camera_rate},
-        "actor": {**common, "policy": "hf", "hidden": hf.hidden, "temperature": hf.temperature},
+        "actor": {**common, "policy": "uniform" if args.calibrate else "hf", "hidden": hf.hidden,
+                  "temperature": hf.temperature},
         "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},
         "oracle": {**common, "accuracy": args.accuracy},
         **eeg,

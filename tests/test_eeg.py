@@ -11,7 +11,7 @@ from bci_eeg.decoder import DecoderMismatch, ErrPDecoder, XdawnClassifier, calib
 from bci_eeg.eegnet import EEGNetConfig
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
 from bci_eeg.preprocessing import Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
-from bci_eeg.recordings import RecordingError, read_recording, simulate_session, write_bdf
+from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
 from bci_eeg.simulated_eeg import SFREQ, SUBJECTS, SimulatedAmplifier
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -81,6 +81,25 @@ def test_bdf_round_trip_keeps_signal_and_annotations(tmp_path, sessions):
     np.testing.assert_allclose([a["onset"] for a in back.annotations], [a["onset"] for a in raw.annotations], atol=1e-3)
     assert np.abs(back.get_data() - raw.get_data()).max() < 0.05e-6  # 24-bit resolution
     assert back.get_montage() is not None
+
+
+def test_a_logged_session_becomes_a_recording_with_its_onsets():
+    """Chunks as eeg/raw carries them (out of order, one missing) and four onsets: the samples
+    land at their index, the missing ones are zeros, the onsets near the gap or the ends are left out."""
+    sfreq, names = 256.0, ["Fz", "Cz"]
+    signal = np.random.default_rng(0).normal(0, 10e-6, (2, 256 * 12))
+    chunks = [(1000 + a, 50.0 + a / sfreq, signal[:, a:a + 128]) for a in range(0, signal.shape[1], 128)]
+    missing = chunks.pop(15)   # samples 1920..2047 of the recording never arrived
+    chunks = chunks[::-1]
+    onsets = 50.0 + np.array([3.0, 7.5, 9.3, 11.5])  # fine, on the gap, fine, too near the end
+    raw, left_out = recording_from_log(chunks, names, sfreq, onsets, [True, False, False, True])
+    assert left_out == 2 and raw.n_times == 12 * 256 and raw.ch_names == names
+    assert [a["description"] for a in raw.annotations] == ["error", "correct"]
+    np.testing.assert_allclose([a["onset"] for a in raw.annotations], [3.0, 9.3], atol=0.5 / sfreq)
+    data = raw.get_data()
+    gap = slice(missing[0] - 1000, missing[0] - 1000 + 128)
+    assert (data[:, gap] == 0).all()
+    np.testing.assert_array_equal(np.delete(data, np.r_[gap], axis=1), np.delete(signal, np.r_[gap], axis=1))
 
 
 def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):

@@ -219,3 +219,40 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
     assert f"LSL stream {name!r}: no samples for 2 s" in log and f"LSL stream {name!r} back after" in log, log
     jumps = [b.first_sample - (a.first_sample + a.n_samples) for a, b in zip(chunks, chunks[1:])]
     assert len([j for j in jumps if j != 0]) == 1 and max(jumps) > 2 * 2048  # one gap: the silence, in samples
+
+
+def test_a_calibration_session_through_the_graph_trains_a_decoder(tmp_path):
+    """launch.py --calibrate: the arm acts at random, every action is a query shown at the
+    human pace, the simulated subject's EEG is logged beside it; export_calibration.py writes
+    the BDF that train_eeg.py trains on, an annotation at every onset, by the ground truth."""
+    from bci_eeg.recordings import read_recording
+    p = script("launch.py", "--out", tmp_path, "--run-id", "cal", "--quiet", "--calibrate", "--subject", "S1",
+               "--labels", "30", "--human-pace", "1.0", "--seed", "5")
+    assert p.returncode == 0, p.stdout + p.stderr
+    topics = read_topics(tmp_path / "cal")
+    queries = [q for _, q in topics["query"]]
+    assert len(queries) >= 30 and {f.source for _, f in topics["feedback"]} == {"oracle"}
+    assert {m.policy_id for _, m in topics["proposal"]} == {"uniform"}
+    p = script("export_calibration.py", tmp_path / "cal", "--out", tmp_path / "data")
+    assert p.returncode == 0, p.stderr
+    raw = read_recording(tmp_path / "data" / "cal.bdf")
+    chunks = [m for _, m in topics["eeg/raw"]]
+    stamp0 = chunks[0].header.stamp.sec + chunks[0].header.stamp.nanosec * 1e-9
+    onsets = {round((q.onset.sec + q.onset.nanosec * 1e-9 - stamp0) * 2048): q for q in queries}
+    truth = make_env("reaching").table.optimal
+    marks = [(round(a["onset"] * 2048), a["description"]) for a in raw.annotations]
+    assert len(marks) >= 25 and all(at in onsets for at, _ in marks)  # at the queries' onsets, to the sample
+    assert [d for _, d in marks] == ["correct" if truth[onsets[at].state_id, onsets[at].action] else "error"
+                                     for at, _ in marks]
+    logged = np.concatenate([np.asarray(m.data, np.float32).reshape(64, m.n_samples) for m in chunks], axis=1)
+    assert np.abs(raw.get_data() - logged[:, :raw.n_times]).max() < 0.05e-6  # 24-bit BDF resolution
+    p = script("train_eeg.py", tmp_path / "data", "--classifier", "xdawn", "--folds", "2", "--out", tmp_path / "m.pt")
+    assert p.returncode == 0 and (tmp_path / "m.pt").is_file(), p.stdout + p.stderr
+
+
+def test_a_run_without_eeg_is_not_exported(tmp_path):
+    p = script("launch.py", "--out", tmp_path, "--run-id", "plain", "--quiet", "--labels", "3", "--rl-steps", "0",
+               "--human-pace", "0.05")
+    assert p.returncode == 0, p.stderr
+    p = script("export_calibration.py", tmp_path / "plain", "--out", tmp_path / "data")
+    assert p.returncode == 2 and "no EEG in the log" in p.stderr

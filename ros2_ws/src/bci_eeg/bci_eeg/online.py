@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .decoder import ErrPDecoder
-from .preprocessing import StreamFilter, epoch_from_window
+from .preprocessing import SETTLE_S, StreamFilter, epoch_from_window
 
-SETTLE_S = 1.0          # samples after a gap or NaN are not trusted until the filter settles
 FLAT_V = 0.05e-6        # a channel whose epoch varies less than this is disconnected
 SATURATED_V = 500e-6    # ... or more than this, saturated / railing
 

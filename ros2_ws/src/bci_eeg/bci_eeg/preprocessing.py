@@ -16,6 +16,7 @@ import numpy as np
 from scipy.signal import sosfilt
 
 EVENT_ID = {"correct": 1, "error": 2}   # annotation texts of action onsets and their class codes
+SETTLE_S = 1.0  # the band-pass's settling time: samples this soon after a start, gap or NaN are not trusted
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import numpy as np
 from bci_sim.seeding import keyed_rng
 from bci_sim.tasks import make_env
 
-from .preprocessing import EVENT_ID
+from .preprocessing import EVENT_ID, SETTLE_S, Preprocessing
 from .simulated_eeg import MONTAGE, SimulatedAmplifier, Subject
 
 
@@ -99,7 +99,41 @@ def read_recording(path) -> mne.io.BaseRaw:
         raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
     if not any(a["description"] in EVENT_ID for a in raw.annotations):
         raise RecordingError(f"{path}: no action onsets annotated as {sorted(EVENT_ID)}")
+    return with_montage(raw)
+
+
+def with_montage(raw: mne.io.BaseRaw) -> mne.io.BaseRaw:
+    """The biosemi64 positions where every channel is one of its names."""
     montage = mne.channels.make_standard_montage(MONTAGE)
     if set(raw.ch_names) <= set(montage.ch_names):
         raw.set_montage(montage)
     return raw
+
+
+def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
+    """A logged session -> (Raw in volts with a "correct"/"error" annotation at each action
+    onset, onsets left out).
+
+    chunks: (first_sample, stamp_s, channels x samples) as eeg/raw carried them; onsets: the
+    queries' on-screen onsets on the same clock; bad: the ground truth of each action. Times
+    map to samples from the first chunk's stamp, as eeg_decoder maps them online. Samples that
+    never arrived are zeros, and an onset whose epoch, or the filter's settling time around
+    it, touches them is left out, as is one outside the recording (cut to whole seconds)."""
+    chunks = sorted(chunks, key=lambda c: c[0])
+    first, stamp = chunks[0][0], chunks[0][1]
+    end = max(f + d.shape[1] for f, _, d in chunks) - first
+    n = int(end // sfreq * sfreq)  # whole seconds, as write_bdf's one-second data records need
+    data, arrived = np.zeros((len(ch_names), end)), np.zeros(end, bool)
+    for f, _, d in chunks:
+        data[:, f - first:f - first + d.shape[1]] = d
+        arrived[f - first:f - first + d.shape[1]] = True
+    data, arrived = data[:, :n], arrived[:n]
+    pre = Preprocessing()
+    before = pre.samples_before(sfreq) + int(SETTLE_S * sfreq)
+    after = pre.samples_after(sfreq) + int(SETTLE_S * sfreq)
+    at = np.round((np.asarray(onsets, float) - stamp) * sfreq).astype(int)
+    keep = np.array([before <= a < n - after and arrived[a - before:a + after].all() for a in at], bool)
+    raw = mne.io.RawArray(data, mne.create_info(list(ch_names), sfreq, "eeg"), verbose=False)
+    raw.set_annotations(mne.Annotations(at[keep] / sfreq, 0.0, ["error" if b else "correct"
+                                                               for b in np.asarray(bad, bool)[keep]]))
+    return with_montage(raw), int((~keep).sum())

@@ -91,7 +91,8 @@ def read_topics(run, namespace: str = "/bci") -> dict:
     return load_run(run, namespace).topics
 
 
-def _config(run: Run) -> dict:
+def run_config(run: Run) -> dict:
+    """The configuration the run was launched with (from its MCAP, else its config.yaml)."""
     text = run.metadata.get("bci_run", {}).get("config_yaml")
     if text is None and (run.path.parent / "config.yaml").exists():
         text = (run.path.parent / "config.yaml").read_text()
@@ -125,7 +126,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
     rl_stats = [m for _, m in topics.get("rl/stats", [])]
     rl_episodes = [m for name, msgs in topics.items() if name.endswith("/episode") for _, m in msgs]
     last = episodes[-10:]
-    config = _config(run)
+    config = run_config(run)
     counters = _counters(run)
     silent = sorted(n for n, c in counters.items() if (t1 - c["last_report_ns"]) * 1e-9 > 2.5)
     return {

@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Turn calibration runs into recordings for train_eeg.py: one BDF per run.
+
+    python scripts/launch.py --calibrate --eeg-lsl BioSemi --gui --labels 30 --human-pace 2 --run-id cal00
+    python scripts/export_calibration.py runs/cal00 runs/cal01 --out data/me
+    python scripts/train_eeg.py data/me --out models/me.pt
+
+Each run's MCAP holds the EEG as it arrived (eeg/raw) and every action shown to the subject
+(query: its on-screen onset, state and action). The BDF gets the EEG in microvolts and, at
+each onset, "correct" or "error" by the task's ground truth (shortest paths), as the
+simulated sessions of collect_offline.py do. Any run with EEG will do (an online
+--feedback eeg run too); actions whose onset was not seen on screen or in the arm's
+published pose, or whose epoch touches samples that never arrived, are left out.
+"""
+import argparse
+import pathlib
+import sys
+
+from workspace import reenter
+
+reenter(__file__)
+
+
+def stamp_s(t) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def export(run: pathlib.Path, out: pathlib.Path) -> str:
+    import numpy as np
+    from bci_eeg.recordings import recording_from_log, write_bdf
+    from bci_learning.run_summary import load_run, run_config
+    from bci_sim.tasks import make_env
+    log = load_run(run)
+    chunks = [m for _, m in log.topics.get("eeg/raw", [])]
+    if not chunks:
+        raise ValueError(f"{run}: no EEG in the log (a run with --calibrate or --feedback eeg has it)")
+    ch_names, sfreq = list(chunks[0].ch_names), float(chunks[0].sfreq)
+    blocks = [(m.first_sample, stamp_s(m.header.stamp), np.asarray(m.data, np.float64).reshape(len(ch_names), -1))
+              for m in chunks]
+    queries = [q for _, q in log.topics.get("query", []) if q.onset_source in ("screen", "joint_states", "pose")]
+    unseen = len(log.topics.get("query", [])) - len(queries)
+    good = make_env(run_config(log)["sim"]["task"]).table.optimal
+    bad = [not good[q.state_id, q.action] for q in queries]
+    raw, left_out = recording_from_log(blocks, ch_names, sfreq, [stamp_s(q.onset) for q in queries], bad)
+    path = write_bdf(raw, out / f"{run.name}.bdf")
+    errors = sum(a["description"] == "error" for a in raw.annotations)
+    return (f"{path}: {raw.n_times / sfreq:.1f} s, {len(raw.annotations)} actions ({errors} bad); left out: "
+            f"{left_out} (epoch not all there), {unseen} (onset not seen)")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", metavar="RUN", help="run directories")
+    p.add_argument("--out", required=True, help="folder for the BDF files")
+    args = p.parse_args(argv)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for run in map(pathlib.Path, args.runs):
+        try:
+            print(export(run.resolve(), out), flush=True)
+        except (ValueError, FileNotFoundError) as err:
+            print(f"export_calibration.py: {err}", file=sys.stderr)
+            return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
