@@ -230,13 +230,43 @@ def eeg_figures(stream_s: float, labels: int) -> dict:
         model = decoder.save(pathlib.Path(out, "S2.pt"))
         topics = launch(out, "--feedback", "eeg", "--subject", "S2", "--eeg-model", str(model), "--labels", str(labels),
                         "--no-aq", "--rl-steps", "0")
-    onsets = {m.query_id: seconds(m.onset) for _, m in topics["query"]}
-    latency = [t * 1e-9 - (onsets[m.query_id] + decoder.pre.epoch_s) for t, m in topics["feedback_raw"]]
-    figures["eeg_decode_latency_p50_ms"] = float(np.percentile(latency, 50) * 1e3)
-    figures["eeg_decode_latency_p99_ms"] = float(np.percentile(latency, 99) * 1e3)
-    figures["eeg_decoded"] = len(latency)
+        latency = decode_latency_ms(topics, decoder.pre.epoch_s)
+        figures.update(eeg_decode_latency_p50_ms=latency[0], eeg_decode_latency_p99_ms=latency[1],
+                       eeg_decoded=latency[2])
+        figures.update(lsl_figures(out, model, decoder.pre.epoch_s, labels))
     figures.update(eeg_stream(stream_s))
     return figures
+
+
+def decode_latency_ms(topics, epoch_s: float) -> tuple:
+    """(p50, p99, n): from the end of each query's epoch window to its feedback_raw (log time)."""
+    onsets = {m.query_id: seconds(m.onset) for _, m in topics["query"]}
+    latency = [t * 1e-9 - (onsets[m.query_id] + epoch_s) for t, m in topics["feedback_raw"]]
+    return float(np.percentile(latency, 50) * 1e3), float(np.percentile(latency, 99) * 1e3), len(latency)
+
+
+def lsl_figures(out: str, model: pathlib.Path, epoch_s: float, labels: int) -> dict:
+    """The same decoding with the amplifier on Lab Streaming Layer: scripts/lsl_stream.py plays
+    a session, eeg_source reads it as --eeg-lsl; and each chunk's delay from the capture of its
+    last sample (its LSL timestamp, on this clock) to eeg/raw's log time."""
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.simulated_eeg import SUBJECTS
+    path = write_bdf(simulate_session(SUBJECTS["S2"], 99), pathlib.Path(out, "amp.bdf"))
+    name = f"bench-{os.getpid()}"
+    amp = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "lsl_stream.py"), str(path), "--name", name,
+                            "--loop"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        amp.stdout.readline()
+        topics = launch(str(pathlib.Path(out, "lsl")), "--feedback", "eeg", "--eeg-lsl", name, "--eeg-model",
+                        str(model), "--labels", str(labels), "--no-aq", "--rl-steps", "0")
+    finally:
+        amp.terminate()
+        amp.wait()
+    p50, p99, n = decode_latency_ms(topics, epoch_s)
+    delay = [t * 1e-9 - (stamp(m) + (m.n_samples - 1) / m.sfreq) for t, m in topics["eeg/raw"]]
+    return {"lsl_decode_latency_p50_ms": p50, "lsl_decode_latency_p99_ms": p99, "lsl_decoded": n,
+            "lsl_chunk_delay_p50_ms": float(np.percentile(delay, 50) * 1e3),
+            "lsl_chunk_delay_p99_ms": float(np.percentile(delay, 99) * 1e3)}
 
 
 def eeg_stream(seconds: float) -> dict:
@@ -430,6 +460,10 @@ def main() -> int:
          "-", None),
         ("EEG decode latency p99", f"{figures['eeg_decode_latency_p99_ms']:.1f} ms", "<= 50 ms",
          met["eeg_decode_latency_p99_ms"]),
+        (f"EEG decode latency with the amplifier on LSL, p50 / p99 ({figures['lsl_decoded']} queries)",
+         f"{figures['lsl_decode_latency_p50_ms']:.1f} / {figures['lsl_decode_latency_p99_ms']:.1f} ms", "-", None),
+        ("LSL amplifier -> eeg/raw, last sample of a chunk, p50 / p99",
+         f"{figures['lsl_chunk_delay_p50_ms']:.1f} / {figures['lsl_chunk_delay_p99_ms']:.1f} ms", "-", None),
         (f"64 x 2048 Hz through DDS for {figures['eeg_stream_s']:.0f} s",
          f"{figures['eeg_stream_chunks']:,} chunks, {figures['eeg_stream_lost']} lost, "
          f"{figures['eeg_stream_out_of_order']} out of order", "0 lost", met["eeg_stream_lost"]),
@@ -488,6 +522,9 @@ Machine: {machine()}.
 - EEG: EEGNet trained on 20 simulated one-minute sessions of subject S2 (early stopping,
   one process, 2 threads); decode latency from the end of each epoch window (query onset
   + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
+  with LSL: the same run with `--eeg-lsl`, a simulated session played onto LSL in 32-sample
+  pushes by `scripts/lsl_stream.py` (another process, this machine), and the delay of each
+  `eeg/raw` chunk from its last sample's LSL timestamp to its log time;
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
 - Onsets: `launch.py --gui --no-aq --human-pace 0.5` on a virtual X screen (Xvfb, Mesa's
