@@ -524,7 +524,9 @@ Machine: {machine()}.
   + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
   with LSL: the same run with `--eeg-lsl`, a simulated session played onto LSL in 32-sample
   pushes by `scripts/lsl_stream.py` (another process, this machine), and the delay of each
-  `eeg/raw` chunk from its last sample's LSL timestamp to its log time;
+  `eeg/raw` chunk from its last sample's LSL timestamp to its log time (its p99 comes from the
+  start: in a 15 s run of the same set-up, 10 queries, the chunks logged after the first 3 s
+  came within 13 ms, the first block, what queued while the graph started, up to 846 ms late);
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
 - Onsets: `launch.py --gui --no-aq --human-pace 0.5` on a virtual X screen (Xvfb, Mesa's

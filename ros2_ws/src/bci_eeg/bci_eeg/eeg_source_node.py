@@ -101,7 +101,6 @@ class EegSourceNode(BciNode):
                 marker.header.stamp = self.sample_time(sample).to_msg()
                 self.marker_pub.publish(marker)
 
-
     def tick_lsl(self) -> None:
         silent_s = self.stream.silence_s()
         blocks = self.stream.pull()

@@ -57,13 +57,14 @@ def channel_layout(info: pylsl.StreamInfo, unit: str = "") -> ChannelLayout:
     scale = []
     for i in rows:
         label, _, own = channels[i]
-        key = (unit or own).lower()
-        if key not in UNITS_TO_VOLTS:
-            raise LslStreamError(f"LSL stream {name!r}, channel {label}: unit {unit or own!r} is not a voltage "
-                                 f"({', '.join(sorted(UNITS_TO_VOLTS))}); give the unit (--eeg-unit)"
-                                 if key else f"LSL stream {name!r}, channel {label}: no unit in the metadata; "
-                                             "give the unit (--eeg-unit microvolts)")
-        scale.append(UNITS_TO_VOLTS[key])
+        given = unit or own
+        if not given:
+            raise LslStreamError(f"LSL stream {name!r}, channel {label}: no unit in the metadata; give the unit "
+                                 "(--eeg-unit microvolts)")
+        if given.lower() not in UNITS_TO_VOLTS:
+            raise LslStreamError(f"LSL stream {name!r}, channel {label}: unit {given!r} is not a voltage "
+                                 f"({', '.join(sorted(UNITS_TO_VOLTS))}); give the unit (--eeg-unit)")
+        scale.append(UNITS_TO_VOLTS[given.lower()])
     return ChannelLayout(names, np.asarray(rows), np.asarray(scale))
 
 
