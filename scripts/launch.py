@@ -222,7 +222,8 @@ def resolve_config(args) -> dict:
         actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
-                "subject": args.subject if args.feedback != "oracle" else None,
+                "subject": None if args.feedback == "oracle" else f"lsl:{args.eeg_lsl}" if args.eeg_lsl is not None
+                else f"file:{args.eeg_file}" if args.eeg_file else args.subject,  # who gave the EEG
                 "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
                 "only": args.only},
