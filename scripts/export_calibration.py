@@ -39,9 +39,14 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
               for m in chunks]
     queries = [q for _, q in log.topics.get("query", []) if q.onset_source in ("screen", "joint_states", "pose")]
     unseen = len(log.topics.get("query", [])) - len(queries)
-    good = make_env(run_config(log)["sim"]["task"]).table.optimal
+    task = run_config(log).get("sim", {}).get("task")
+    if task is None:
+        raise ValueError(f"{run}: no run configuration in the log, so no task to judge the actions by")
+    good = make_env(task).table.optimal
     bad = [not good[q.state_id, q.action] for q in queries]
     raw, left_out = recording_from_log(blocks, ch_names, sfreq, [stamp_s(q.onset) for q in queries], bad)
+    if not len(raw.annotations):
+        raise ValueError(f"{run}: none of its {len(queries) + unseen} actions has a whole epoch in the EEG")
     path = write_bdf(raw, out / f"{run.name}.bdf")
     errors = sum(a["description"] == "error" for a in raw.annotations)
     return (f"{path}: {raw.n_times / sfreq:.1f} s, {len(raw.annotations)} actions ({errors} bad); left out: "
