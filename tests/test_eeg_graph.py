@@ -126,27 +126,44 @@ def test_replay_streams_a_recording_and_its_annotations(tmp_path):
 
 def test_a_live_lsl_amplifier_feeds_the_decoder(tmp_path, decoder):
     """scripts/lsl_stream.py plays a recording onto Lab Streaming Layer as an amplifier would;
-    `--eeg-lsl` reads it live: every sample in order and in volts, every query answered."""
+    `--eeg-lsl` reads it live: every sample in order and in volts, every query answered, and
+    every query's onset sent back to LSL as a marker."""
     import os
     from bci_eeg.recordings import read_recording, simulate_session, write_bdf
     from bci_eeg.simulated_eeg import SUBJECTS
     path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=20), tmp_path / "rec.bdf")
     raw = read_recording(path)
     recording = raw.get_data()
+    import pylsl
     name = f"amp-{os.getpid()}"
     amp = subprocess.Popen([sys.executable, str(SCRIPTS / "lsl_stream.py"), str(path), "--name", name, "--loop"],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         assert "streaming" in amp.stdout.readline()
-        p = script("launch.py", "--out", tmp_path, "--run-id", "lsl", "--quiet", "--feedback", "eeg", "--eeg-lsl", name,
-                   "--eeg-model", decoder, "--labels", "6", "--no-aq", "--rl-steps", "0", "--seed", "3")
+        run = launch(tmp_path, "lsl", "--feedback", "eeg", "--eeg-lsl", name, "--eeg-model", str(decoder),
+                     "--labels", "6", "--no-aq", "--rl-steps", "0", "--seed", "3")
+        found = pylsl.resolve_byprop("name", f"{name}-markers", timeout=30)  # LabRecorder would record it
+        assert found, "no marker stream"
+        markers = pylsl.StreamInlet(found[0])
+        markers.open_stream(timeout=10)
+        received = []
+        while run.poll() is None:
+            sample, at = markers.pull_sample(timeout=0.2)
+            if sample is not None:
+                received.append((sample[0], at))
+        lsl_to_ros = time.time() - pylsl.local_clock()
     finally:
         amp.terminate()
         amp.wait()
-    assert p.returncode == 0, p.stdout + p.stderr
+    assert run.returncode == 0, run.stdout.read()
     topics = read_topics(tmp_path / "lsl")
     labels = [m for _, m in topics["feedback"] if m.label >= 0]
     assert len(labels) == 6 and {m.source for m in labels} == {"eeg"}
+    truth = make_env("reaching").table.optimal
+    expected = [(f"{'correct' if truth[q.state_id, q.action] else 'error'} query={q.query_id} state={q.state_id} "
+                 f"action={q.action}", q.onset.sec + q.onset.nanosec * 1e-9 - lsl_to_ros) for _, q in topics["query"]]
+    assert [text for text, _ in received] == [text for text, _ in expected]
+    assert max(abs(a - b) for (_, a), (_, b) in zip(received, expected)) < 0.005  # onsets on the LSL clock
     chunks = [m for _, m in topics["eeg/raw"]]
     assert {m.header.frame_id for m in chunks} == {name} and chunks[0].sfreq == 2048.0
     assert chunks[0].ch_names == raw.ch_names

@@ -2,14 +2,15 @@
 first sample. mode "simulated": a simulated subject (simulated_eeg) who sees every queried
 action and produces an ErrP when the ground truth says it was bad; mode "replay": a
 recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`;
-mode "lsl": a live amplifier's Lab Streaming Layer stream (bci_eeg.lsl), as it comes."""
+mode "lsl": a live amplifier's Lab Streaming Layer stream (bci_eeg.lsl), as it comes, with
+every query's onset sent back to LSL as a marker stream "<stream>-markers" for LabRecorder."""
 import numpy as np
 from bci_msgs.msg import EegChunk, EegMarker, Query
 from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 from rclpy.time import Time
 
-from .lsl import LslAmplifier
+from .lsl import LslAmplifier, MarkerOutlet
 from .recordings import read_recording
 from .simulated_eeg import SUBJECTS, SimulatedAmplifier
 
@@ -47,8 +48,6 @@ class EegSourceNode(BciNode):
             if p["subject"] not in SUBJECTS:
                 raise ValueError(f"subject {p['subject']!r}: known simulated subjects are {', '.join(sorted(SUBJECTS))}")
             self.stream = SimulatedAmplifier(SUBJECTS[p["subject"]], p["session"])  # online: not a calibration session
-            self.good = make_env(p["task"]).table.optimal
-            self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
         elif p["mode"] == "replay":
             self.stream = RecordingStream(p["file"])
         elif p["mode"] == "lsl":
@@ -56,10 +55,14 @@ class EegSourceNode(BciNode):
             # LSL's clock is this machine's monotonic clock; ROS stamps are wall time
             self.lsl_to_ros_s = self.get_clock().now().nanoseconds * 1e-9 - LslAmplifier.clock()
             self.stalled = False
+            self.lsl_markers = MarkerOutlet(f"{self.stream.name}-markers")
             self.get_logger().info(f"LSL stream {self.stream.name!r}: {len(self.stream.ch_names)} EEG channels at "
-                                   f"{self.stream.sfreq:g} Hz")
+                                   f"{self.stream.sfreq:g} Hz; query onsets on {self.stream.name}-markers")
         else:
             raise ValueError(f"mode {p['mode']!r}: 'simulated', 'replay' or 'lsl'")
+        if p["mode"] in ("simulated", "lsl"):  # a subject watches the queried actions
+            self.good = make_env(p["task"]).table.optimal
+            self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
         self.chunk, self.speed = int(p["chunk"]), float(p["speed"])
         self.mode = p["mode"]
         self.sfreq, self.ch_names = self.stream.sfreq, list(self.stream.ch_names)
@@ -78,8 +81,13 @@ class EegSourceNode(BciNode):
             self.counters.reject("bad_query", f"query {q.query_id}: state {q.state_id} / action {q.action}")
             return
         onset = Time.from_msg(q.onset)
+        good = bool(self.good[q.state_id, q.action])
+        if self.mode == "lsl":
+            self.lsl_markers.push(good, q.query_id, q.state_id, q.action,
+                                  onset.nanoseconds * 1e-9 - self.lsl_to_ros_s)
+            return
         sample = int(round((onset - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed))
-        self.stream.mark(sample, not self.good[q.state_id, q.action])
+        self.stream.mark(sample, not good)
 
     def tick(self) -> None:
         if self.mode == "lsl":

@@ -80,6 +80,21 @@ def stream_info(name: str, ch_names, sfreq: float, unit: str = "microvolts", sou
     return info
 
 
+class MarkerOutlet:
+    """The actions shown to the subject as an LSL marker stream, so that LabRecorder stores them
+    in the same XDF file as the amplifier: "correct"/"error" by the ground truth, then the
+    query's id, state and action, stamped with the on-screen onset on the LSL clock."""
+
+    def __init__(self, name: str):
+        self.outlet = pylsl.StreamOutlet(pylsl.StreamInfo(name, "Markers", 1, pylsl.IRREGULAR_RATE,
+                                                          pylsl.cf_string, name))
+
+    def push(self, good: bool, query_id: int, state_id: int, action: int, lsl_time: float) -> str:
+        text = f"{'correct' if good else 'error'} query={query_id} state={state_id} action={action}"
+        self.outlet.push_sample([text], lsl_time)
+        return text
+
+
 def resolve(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0) -> pylsl.StreamInfo:
     """The stream called `name` (or, without one, the first of type `stream_type`) on the network."""
     prop, value = ("name", name) if name else ("type", stream_type)
