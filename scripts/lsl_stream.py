@@ -8,6 +8,7 @@ The outlet carries the channel labels, type EEG and unit microvolts as XDF metad
 a way to check the LSL path of a lab set-up before the amplifier is plugged in.
 """
 import argparse
+import math
 import sys
 import time
 
@@ -38,11 +39,12 @@ def main(argv=None) -> int:
     print(f"streaming {args.name!r}: {data.shape[1]} channels at {sfreq:g} Hz, {len(data) / sfreq:.1f} s"
           f"{' in a loop' if args.loop else ''}", flush=True)
     start, sent = pylsl.local_clock(), 0
+    total = math.inf if args.loop else len(data)  # samples to send
     try:
-        while args.loop or sent < len(data):
-            due = int((pylsl.local_clock() - start) * sfreq)
-            while due - sent >= args.chunk or (not args.loop and sent < len(data) <= due):
-                end = sent + args.chunk if args.loop else min(sent + args.chunk, len(data))
+        while sent < total:
+            due = min(int((pylsl.local_clock() - start) * sfreq), total)
+            while due - sent >= args.chunk or sent < due == total:  # whole chunks, then the file's tail
+                end = min(sent + args.chunk, total)
                 outlet.push_chunk(data[np.arange(sent, end) % len(data)])
                 sent = end
             time.sleep(args.chunk / sfreq / 2)

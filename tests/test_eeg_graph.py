@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
 from bci_sim.tasks import make_env
-from graph_run import bag_up_to, kill_mid_run, launch, read_start
+from graph_run import bag_up_to, kill_mid_run, launch, read_start, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -254,7 +254,7 @@ def test_a_calibration_session_through_the_graph_trains_a_decoder(tmp_path):
     assert p.returncode == 0, p.stderr
     raw = read_recording(tmp_path / "data" / "cal.bdf")
     chunks = [m for _, m in topics["eeg/raw"]]
-    stamp0 = chunks[0].header.stamp.sec + chunks[0].header.stamp.nanosec * 1e-9
+    stamp0 = stamp(chunks[0])
     onsets = {round((q.onset.sec + q.onset.nanosec * 1e-9 - stamp0) * 2048): q for q in queries}
     truth = make_env("reaching").table.optimal
     marks = [(round(a["onset"] * 2048), a["description"]) for a in raw.annotations]

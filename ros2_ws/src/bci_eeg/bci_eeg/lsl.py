@@ -89,10 +89,9 @@ class MarkerOutlet:
         self.outlet = pylsl.StreamOutlet(pylsl.StreamInfo(name, "Markers", 1, pylsl.IRREGULAR_RATE,
                                                           pylsl.cf_string, name))
 
-    def push(self, good: bool, query_id: int, state_id: int, action: int, lsl_time: float) -> str:
+    def push(self, good: bool, query_id: int, state_id: int, action: int, lsl_time: float) -> None:
         text = f"{'correct' if good else 'error'} query={query_id} state={state_id} action={action}"
         self.outlet.push_sample([text], lsl_time)
-        return text
 
 
 def resolve(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0) -> pylsl.StreamInfo:
