@@ -525,8 +525,9 @@ Machine: {machine()}.
   with LSL: the same run with `--eeg-lsl`, a simulated session played onto LSL in 32-sample
   pushes by `scripts/lsl_stream.py` (another process, this machine), and the delay of each
   `eeg/raw` chunk from its last sample's LSL timestamp to its log time (its p99 comes from the
-  start: in a 15 s run of the same set-up, 10 queries, the chunks logged after the first 3 s
-  came within 13 ms, the first block, what queued while the graph started, up to 846 ms late);
+  start: in a 15 s scratch run of `lsl_figures` alone, 10 queries and an xDAWN decoder, the
+  chunks logged after the first 3 s came within 13 ms, the first block, what queued while the
+  graph started, up to 846 ms late);
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
 - Onsets: `launch.py --gui --no-aq --human-pace 0.5` on a virtual X screen (Xvfb, Mesa's
