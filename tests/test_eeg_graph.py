@@ -218,7 +218,10 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
     source = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/bci", "-p", "mode:=lsl", "-p", f"lsl_name:={name}"],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        spin(4.0)
+        end = time.time() + 30  # eeg_source is up once its chunks come (a loaded machine starts it slowly)
+        while not chunks and time.time() < end and source.poll() is None:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        spin(2.0)
         amp.terminate()
         amp.wait()
         spin(3.0)
