@@ -227,7 +227,7 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
         spin(3.0)
         amp = amplifier()
         spin(4.0)
-        assert source.poll() is None  # still up
+        exit_code = source.poll()
     finally:
         amp.terminate()
         amp.wait()
@@ -235,6 +235,7 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
         log = source.communicate(timeout=20)[0]
         node.destroy_node()
         rclpy.shutdown()
+    assert exit_code is None, log  # still up
     assert f"LSL stream {name!r}: 64 EEG channels at 2048 Hz" in log
     assert f"LSL stream {name!r}: no samples for 2 s" in log and f"LSL stream {name!r} back after" in log, log
     jumps = [b.first_sample - (a.first_sample + a.n_samples) for a, b in zip(chunks, chunks[1:])]

@@ -5,7 +5,7 @@ import uuid
 import numpy as np
 import pylsl
 import pytest
-from bci_eeg.lsl import LslAmplifier, LslStreamError, channel_layout, stream_info
+from bci_eeg.lsl import LslAmplifier, LslStreamError, channel_layout, connect, resolve, stream_info
 
 
 def described(channels, sfreq=256.0, name="test"):
@@ -45,7 +45,17 @@ def test_channel_layout_refuses_what_the_decoder_cannot_use(channels, unit, why)
 
 def test_a_stream_that_is_not_there_is_named_with_those_that_are():
     with pytest.raises(LslStreamError, match="no LSL stream with name 'nobody-.*' within 0.5 s"):
-        LslAmplifier(f"nobody-{uuid.uuid4().hex[:8]}", timeout_s=0.5)
+        connect(f"nobody-{uuid.uuid4().hex[:8]}", timeout_s=0.5)
+
+
+def test_a_stream_that_goes_away_between_resolving_and_opening_is_named():
+    """An amplifier switched off while eeg_source starts: a clear refusal, not pylsl's bare time-out."""
+    name = f"amp-{uuid.uuid4().hex[:8]}"
+    outlet = pylsl.StreamOutlet(stream_info(name, ["Fz", "Cz"], 256.0))
+    found = resolve(name, timeout_s=10.0)
+    del outlet
+    with pytest.raises(LslStreamError, match=f"LSL stream '{name}' was found but did not answer within 1 s"):
+        LslAmplifier(found, timeout_s=1.0)
 
 
 def test_live_samples_arrive_in_volts_with_their_sample_index_and_a_gap_shows():
@@ -53,7 +63,7 @@ def test_live_samples_arrive_in_volts_with_their_sample_index_and_a_gap_shows():
     second without any. The amplifier numbers them 0..127, then from 128 + 0.5 s worth on."""
     sfreq, name = 256.0, f"amp-{uuid.uuid4().hex[:8]}"
     outlet = pylsl.StreamOutlet(stream_info(name, ["Fz", "Cz", "Pz"], sfreq))
-    amp = LslAmplifier(name, timeout_s=10.0)
+    amp = connect(name, timeout_s=10.0)
     assert amp.ch_names == ["Fz", "Cz", "Pz"] and amp.sfreq == sfreq
     rng = np.random.default_rng(0)
     data = rng.normal(0, 20, (192, 3)).astype(np.float32)  # microvolts

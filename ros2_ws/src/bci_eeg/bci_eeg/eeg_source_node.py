@@ -10,7 +10,7 @@ from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 from rclpy.time import Time
 
-from .lsl import LslAmplifier, MarkerOutlet
+from .lsl import LslAmplifier, MarkerOutlet, connect
 from .recordings import read_recording
 from .simulated_eeg import SUBJECTS, SimulatedAmplifier
 
@@ -51,7 +51,7 @@ class EegSourceNode(BciNode):
         elif p["mode"] == "replay":
             self.stream = RecordingStream(p["file"])
         elif p["mode"] == "lsl":
-            self.stream = LslAmplifier(p["lsl_name"], p["lsl_type"], p["lsl_timeout"], p["lsl_unit"])
+            self.stream = connect(p["lsl_name"], p["lsl_type"], p["lsl_timeout"], p["lsl_unit"])
             # LSL's clock is this machine's monotonic clock; ROS stamps are wall time
             self.lsl_to_ros_s = self.get_clock().now().nanoseconds * 1e-9 - LslAmplifier.clock()
             self.stalled = False

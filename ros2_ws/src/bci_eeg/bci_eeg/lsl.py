@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pylsl
+from pylsl.util import TimeoutError as LslTimeout
 
 UNITS_TO_VOLTS = {"v": 1.0, "volt": 1.0, "volts": 1.0, "mv": 1e-3, "millivolt": 1e-3, "millivolts": 1e-3,
                   "uv": 1e-6, "µv": 1e-6, "μv": 1e-6, "microvolt": 1e-6, "microvolts": 1e-6,
@@ -105,11 +106,15 @@ def resolve(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0) -
     return found[0]
 
 
+def connect(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0, unit: str = "") -> "LslAmplifier":
+    """Resolve the amplifier's stream (see resolve) and open it."""
+    return LslAmplifier(resolve(name, stream_type, timeout_s), timeout_s, unit)
+
+
 class LslAmplifier:
     """An LSL EEG stream, read without blocking: pull() -> [(first_sample, volts, lsl_time)]."""
 
-    def __init__(self, name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0, unit: str = ""):
-        found = resolve(name, stream_type, timeout_s)
+    def __init__(self, found: pylsl.StreamInfo, timeout_s: float = 10.0, unit: str = ""):
         if found.nominal_srate() <= 0:
             raise LslStreamError(f"LSL stream {found.name()!r} has no nominal sampling rate (an irregular "
                                  "stream, a marker stream?): EEG epochs need a fixed rate")
@@ -118,11 +123,15 @@ class LslAmplifier:
         # clocksync: timestamps on this machine's LSL clock even if the amplifier's computer is another
         self.inlet = pylsl.StreamInlet(found, max_buflen=30, processing_flags=pylsl.proc_clocksync |
                                        pylsl.proc_monotonize)
-        info = self.inlet.info(timeout=timeout_s)  # the full description, which resolving does not carry
-        self.name, self.sfreq = info.name(), float(info.nominal_srate())
-        self.layout = channel_layout(info, unit)
-        self.ch_names = list(self.layout.names)
-        self.inlet.open_stream(timeout=timeout_s)
+        try:
+            info = self.inlet.info(timeout=timeout_s)  # the full description, which resolving does not carry
+            self.name, self.sfreq = info.name(), float(info.nominal_srate())
+            self.layout = channel_layout(info, unit)
+            self.ch_names = list(self.layout.names)
+            self.inlet.open_stream(timeout=timeout_s)
+        except LslTimeout:
+            raise LslStreamError(f"LSL stream {found.name()!r} was found but did not answer within {timeout_s:g} s "
+                                 "(its outlet went away after it was resolved?)") from None
         self.t0 = None           # LSL time of sample 0
         self.next_sample = 0
         self.last_arrival = pylsl.local_clock()
