@@ -21,21 +21,18 @@ from workspace import reenter
 reenter(__file__)
 
 
-def stamp_s(t) -> float:
-    return t.sec + t.nanosec * 1e-9
-
-
 def export(run: pathlib.Path, out: pathlib.Path) -> str:
     import numpy as np
     from bci_eeg.recordings import recording_from_log, write_bdf
     from bci_learning.run_summary import load_run, run_config
+    from bci_sim.node_utils import seconds
     from bci_sim.tasks import make_env
     log = load_run(run)
     chunks = [m for _, m in log.topics.get("eeg/raw", [])]
     if not chunks:
         raise ValueError(f"{run}: no EEG in the log (a run with --calibrate or --feedback eeg has it)")
     ch_names, sfreq = list(chunks[0].ch_names), float(chunks[0].sfreq)
-    blocks = [(m.first_sample, stamp_s(m.header.stamp), np.asarray(m.data, np.float64).reshape(len(ch_names), -1))
+    blocks = [(m.first_sample, seconds(m.header.stamp), np.asarray(m.data, np.float64).reshape(len(ch_names), -1))
               for m in chunks]
     queries = [q for _, q in log.topics.get("query", []) if q.onset_source in ("screen", "joint_states", "pose")]
     unseen = len(log.topics.get("query", [])) - len(queries)
@@ -44,7 +41,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
         raise ValueError(f"{run}: no run configuration in the log, so no task to judge the actions by")
     good = make_env(task).table.optimal
     bad = [not good[q.state_id, q.action] for q in queries]
-    raw, left_out = recording_from_log(blocks, ch_names, sfreq, [stamp_s(q.onset) for q in queries], bad)
+    raw, left_out = recording_from_log(blocks, ch_names, sfreq, [seconds(q.onset) for q in queries], bad)
     if not len(raw.annotations):
         raise ValueError(f"{run}: none of its {len(queries) + unseen} actions has a whole epoch in the EEG")
     path = write_bdf(raw, out / f"{run.name}.bdf")

@@ -45,7 +45,8 @@ def main(argv=None) -> int:
             due = min(int((pylsl.local_clock() - start) * sfreq), total)
             while due - sent >= args.chunk or sent < due == total:  # whole chunks, then the file's tail
                 end = min(sent + args.chunk, total)
-                outlet.push_chunk(data[np.arange(sent, end) % len(data)])
+                # stamped when taken, as an amplifier with its own clock does: a late push is not late data
+                outlet.push_chunk(data[np.arange(sent, end) % len(data)], timestamp=start + (end - 1) / sfreq)
                 sent = end
             time.sleep(args.chunk / sfreq / 2)
     except KeyboardInterrupt:

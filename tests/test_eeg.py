@@ -12,6 +12,7 @@ from bci_eeg.eegnet import EEGNetConfig
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
 from bci_eeg.preprocessing import Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
 from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
+from bci_eeg.sample_clock import SampleClock
 from bci_eeg.simulated_eeg import SFREQ, SUBJECTS, SimulatedAmplifier
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -100,6 +101,58 @@ def test_a_logged_session_becomes_a_recording_with_its_onsets():
     gap = slice(missing[0] - 1000, missing[0] - 1000 + 128)
     assert (data[:, gap] == 0).all()
     np.testing.assert_array_equal(np.delete(data, np.r_[gap], axis=1), np.delete(signal, np.r_[gap], axis=1))
+
+
+@pytest.mark.parametrize("ppm", [100, -100])
+def test_times_map_to_samples_by_the_chunks_stamps_so_an_amplifier_off_its_nominal_rate_does_not_drift(ppm):
+    """An hour of 64-sample chunks from an amplifier 100 ppm fast (or slow), stamped when they
+    were sampled: an onset maps to the sample taken then within 1.5 samples (0.7 ms) at the end
+    of the hour, where counting from the first chunk at the nominal rate is off by 737 (0.36 s)."""
+    nominal, real = 2048.0, 2048.0 * (1 + ppm * 1e-6)
+    clock = SampleClock(nominal)
+    firsts = np.arange(115_000) * 64  # just under an hour
+    order = np.arange(len(firsts)).reshape(-1, 2)[:, ::-1].ravel()  # every other pair swapped on the way
+    for i in order:
+        clock.add(int(firsts[i]), 10.0 + firsts[i] / real)
+    onsets = 10.0 + np.array([0.3, 1800.01, 3590.5])
+    truth = (onsets - 10.0) * real
+    assert np.abs([clock.sample_at(t) for t in onsets] - truth).max() <= 1.5
+    assert round(abs(3600 * nominal - 3600 * real)) == 737
+    assert abs(clock.sample_at(9.0) + 2048) <= 1.5  # before the first chunk: counted back from the first ones
+
+
+def test_chunks_pushed_late_do_not_move_the_onsets():
+    """Stamped when the driver pushed them (as LSL does unless the driver gives times): most
+    chunks 0-20 ms after their last sample, every 50th 150-400 ms after, and those due meanwhile
+    pushed at once behind it. Each onset still maps to its sample within 1.5; by the latest
+    chunk's stamp alone (a window of 0 s) it lands up to 20 ms early."""
+    sfreq, chunk = 2048.0, 32
+    rng = np.random.default_rng(0)
+    firsts = np.arange(0, 2048 * 120, chunk)
+    due = (firsts + chunk - 1) / sfreq
+    delay = rng.uniform(0.0, 0.02, len(firsts))
+    delay[::50] = rng.uniform(0.15, 0.4, len(delay[::50]))
+    pushed = np.maximum.accumulate(due + delay)
+    onsets = np.sort(rng.uniform(1.0, 119.0, 200))
+
+    def errors(clock):
+        out, arrived = [], 0
+        for t in onsets:  # each onset mapped when it happens, with the chunks pushed by then
+            while arrived < len(firsts) and pushed[arrived] <= t:
+                clock.add(int(firsts[arrived]), pushed[arrived] - (chunk - 1) / sfreq)
+                arrived += 1
+            out.append(clock.sample_at(t) - t * sfreq)
+        return np.abs(out)
+    assert errors(SampleClock(sfreq)).max() <= 1.5
+    assert errors(SampleClock(sfreq, window_s=0.0)).max() > 0.015 * sfreq
+
+
+def test_the_sample_clock_of_a_live_stream_keeps_only_recent_chunks():
+    clock = SampleClock(100.0, window_s=5.0, keep_s=10.0)
+    for second in range(60):
+        clock.add(100 * second, float(second))
+    assert len(clock.stamps) <= 21 and clock.stamps[-1] == 59.0
+    assert clock.sample_at(59.5) == 5950
 
 
 def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):

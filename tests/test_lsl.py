@@ -5,7 +5,7 @@ import uuid
 import numpy as np
 import pylsl
 import pytest
-from bci_eeg.lsl import LslAmplifier, LslStreamError, channel_layout, connect, resolve, stream_info
+from bci_eeg.lsl import LslAmplifier, LslStreamError, SampleCounter, channel_layout, connect, resolve, stream_info
 
 
 def described(channels, sfreq=256.0, name="test"):
@@ -84,3 +84,27 @@ def test_live_samples_arrive_in_volts_with_their_sample_index_and_a_gap_shows():
     assert firsts[0] == 0 and all(f == e for f, e in zip(firsts[1:], ends[:-1]) if f < 128)
     assert [f for f in firsts if f >= 128][0] == 128 + int(0.5 * sfreq)  # the lost half second, in samples
     assert abs(got[0][2] - t0) < 1e-3  # LSL time of sample 0
+
+
+def test_late_pushes_and_a_slow_amplifier_are_not_gaps_but_lost_samples_are():
+    """Ten minutes of 32-sample chunks from an amplifier 100 ppm slow, stamped when pushed:
+    1-20 ms after their last sample, one 200 ms late (and those due meanwhile pushed behind
+    it), and one second lost at minute 5. Pulled four chunks at a time, the samples are
+    numbered without a break but for that second, where about 2048 are skipped."""
+    sfreq, chunk, real = 2048.0, 32, 2048.0 * (1 - 100e-6)
+    taken = np.arange(2048 * 600) / real
+    ends = taken[chunk - 1::chunk]
+    pushed = np.maximum.accumulate(ends + np.random.default_rng(0).uniform(0.001, 0.02, len(ends)) +
+                                   0.2 * (np.arange(len(ends)) == 1000))
+    stamps = (pushed[:, None] - (chunk - 1 - np.arange(chunk)) / sfreq).ravel()
+    kept = np.ones(len(stamps), bool)
+    kept[2048 * 300:2048 * 301] = False
+    counter, firsts = SampleCounter(sfreq), []
+    block = 4 * chunk
+    for a in range(0, len(stamps), block):
+        part = stamps[a:a + block][kept[a:a + block]]
+        firsts += [first + np.arange(b - s) for s, b, first in counter.place(part)] if len(part) else []
+    steps = np.diff(np.concatenate(firsts))
+    jumps = np.flatnonzero(steps != 1)
+    assert jumps.tolist() == [2048 * 300 - 1]
+    assert abs(steps[jumps[0]] - 1 - 2048) <= 0.02 * sfreq  # as long as the stamps say, within the pushes' jitter

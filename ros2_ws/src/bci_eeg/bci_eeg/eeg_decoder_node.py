@@ -4,11 +4,12 @@ latency). All decoding is online.OnlineDecoder; this node converts."""
 import numpy as np
 import torch
 from bci_msgs.msg import EegChunk, Feedback, Query
-from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
+from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run, seconds
 from rclpy.time import Time
 
 from .decoder import DecoderMismatch, ErrPDecoder
 from .online import Decoded, OnlineDecoder
+from .sample_clock import SampleClock
 
 
 class EegDecoderNode(BciNode):
@@ -24,7 +25,7 @@ class EegDecoderNode(BciNode):
         self.threshold = self.get_parameter("threshold").value
         self.online = OnlineDecoder(self.decoder)
         self.stream_checked = False
-        self.clock_ref = None    # (first_sample, stamp) of the first chunk: sample <-> time
+        self.clock = SampleClock(self.decoder.sfreq, keep_s=self.online.size / self.decoder.sfreq)
         self.queries = {}        # query id -> Query, until answered
         self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
         self.create_subscription(EegChunk, "eeg/raw", self.on_chunk, SENSOR_QOS)
@@ -39,27 +40,25 @@ class EegDecoderNode(BciNode):
                 self.get_logger().fatal(f"the EEG stream does not fit the model: {err}")
                 raise SystemExit(3)
             self.stream_checked = True
-            self.clock_ref = (msg.first_sample, Time.from_msg(msg.header.stamp))
-            for q in self.queries.values():
-                self.apply(self.online.on_query(q.query_id, self.onset_sample(q)))
         data = np.asarray(msg.data, np.float32)
         if data.size != len(self.decoder.ch_names) * msg.n_samples:
             self.counters.reject("bad_chunk", f"{data.size} values for {msg.n_samples} samples of "
                                               f"{len(self.decoder.ch_names)} channels")
             return
+        first_chunk = not self.clock.stamps
+        self.clock.add(msg.first_sample, seconds(msg.header.stamp))
+        if first_chunk:  # queries that came before the stream are placed now
+            for q in self.queries.values():
+                self.apply(self.online.on_query(q.query_id, self.clock.sample_at(seconds(q.onset))))
         self.apply(self.online.on_chunk(msg.first_sample, data.reshape(len(self.decoder.ch_names), msg.n_samples)))
-
-    def onset_sample(self, q: Query) -> int:
-        first, stamp = self.clock_ref
-        return first + int(round((Time.from_msg(q.onset) - stamp).nanoseconds * 1e-9 * self.decoder.sfreq))
 
     def on_query(self, q: Query) -> None:
         if q.query_id in self.queries:
             self.counters.reject("bad_query", f"query {q.query_id} twice")
             return
         self.queries[q.query_id] = q
-        if self.clock_ref is not None:
-            self.apply(self.online.on_query(q.query_id, self.onset_sample(q)))
+        if self.clock.stamps:
+            self.apply(self.online.on_query(q.query_id, self.clock.sample_at(seconds(q.onset))))
 
     def apply(self, results) -> None:
         for r in results:

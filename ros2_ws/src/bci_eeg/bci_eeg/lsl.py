@@ -16,7 +16,9 @@ from pylsl.util import TimeoutError as LslTimeout
 UNITS_TO_VOLTS = {"v": 1.0, "volt": 1.0, "volts": 1.0, "mv": 1e-3, "millivolt": 1e-3, "millivolts": 1e-3,
                   "uv": 1e-6, "µv": 1e-6, "μv": 1e-6, "microvolt": 1e-6, "microvolts": 1e-6,
                   "nv": 1e-9, "nanovolt": 1e-9, "nanovolts": 1e-9}
-GAP_TOLERANCE_S = 0.05  # timestamps this far ahead of the sample count are jitter, farther a gap
+# Consecutive samples' timestamps further apart than this (beyond one sample) mean samples were
+# lost; closer, a late push: LSL stamps a chunk when the driver pushes it, unless it gives times.
+GAP_TOLERANCE_S = 0.25
 
 
 class LslStreamError(ValueError):
@@ -40,13 +42,17 @@ def _channels(info: pylsl.StreamInfo) -> list:
 
 
 def channel_layout(info: pylsl.StreamInfo, unit: str = "") -> ChannelLayout:
-    """The EEG channels of a stream, by its metadata. Where channels carry types, those not
-    of type EEG (triggers, EOG, accelerometers) are left out; `unit` overrides the metadata's."""
-    name = info.name()
-    channels = _channels(info)
-    if len(channels) != info.channel_count() or not all(label for label, _, _ in channels):
+    """The EEG channels of a live stream, by its metadata (see layout_of)."""
+    return layout_of(info.name(), info.channel_count(), _channels(info), unit)
+
+
+def layout_of(name: str, channel_count: int, channels: list, unit: str = "") -> ChannelLayout:
+    """The EEG channels of stream `name`, from the (label, type, unit) its description gives
+    each channel. Where channels carry types, those not of type EEG (triggers, EOG,
+    accelerometers) are left out; `unit` overrides the metadata's."""
+    if len(channels) != channel_count or not all(label for label, _, _ in channels):
         raise LslStreamError(f"LSL stream {name!r} names {sum(bool(c[0]) for c in channels)} of its "
-                             f"{info.channel_count()} channels: the decoder needs every channel's label in the "
+                             f"{channel_count} channels: the decoder needs every channel's label in the "
                              "stream's desc/channels/channel/label (XDF metadata)")
     typed = any(kind for _, kind, _ in channels)
     rows = [i for i, (_, kind, _) in enumerate(channels) if not typed or kind.upper() == "EEG"]
@@ -132,8 +138,7 @@ class LslAmplifier:
         except LslTimeout:
             raise LslStreamError(f"LSL stream {found.name()!r} was found but did not answer within {timeout_s:g} s "
                                  "(its outlet went away after it was resolved?)") from None
-        self.t0 = None           # LSL time of sample 0
-        self.next_sample = 0
+        self.counter = SampleCounter(self.sfreq)
         self.last_arrival = pylsl.local_clock()
 
     @staticmethod
@@ -151,18 +156,28 @@ class LslAmplifier:
             return []
         self.last_arrival = pylsl.local_clock()
         volts = (np.asarray(data, np.float64)[:, self.layout.rows] * self.layout.to_volts).T
-        if self.t0 is None:
-            self.t0 = float(stamps[0])
-        return [self._place(volts[:, a:b], float(stamps[a])) for a, b in self._runs(np.asarray(stamps))]
+        return [(first, volts[:, a:b], float(stamps[a])) for a, b, first in self.counter.place(np.asarray(stamps))]
 
-    def _runs(self, stamps: np.ndarray) -> list:
-        """Split a pulled block where its timestamps jump: samples lost in between."""
-        cuts = np.flatnonzero(np.diff(stamps) > 1.0 / self.sfreq + GAP_TOLERANCE_S) + 1
-        bounds = [0, *cuts.tolist(), len(stamps)]
-        return list(zip(bounds[:-1], bounds[1:]))
 
-    def _place(self, volts: np.ndarray, stamp: float) -> tuple:
-        by_clock = int(round((stamp - self.t0) * self.sfreq))
-        first = by_clock if by_clock > self.next_sample + GAP_TOLERANCE_S * self.sfreq else self.next_sample
-        self.next_sample = first + volts.shape[1]
-        return first, volts, stamp
+class SampleCounter:
+    """Sample indices for timestamped samples, block after block: continuous, but for a jump in
+    the timestamps of more than GAP_TOLERANCE_S, which skips the samples that never came."""
+
+    def __init__(self, sfreq: float):
+        self.sfreq = sfreq
+        self.last_stamp = None  # of the last sample placed
+        self.next_sample = 0
+
+    def place(self, stamps: np.ndarray) -> list:
+        """-> (start, stop, first_sample) of each run of samples[start:stop] without a jump."""
+        before = stamps[0] - 1.0 / self.sfreq if self.last_stamp is None else self.last_stamp
+        steps = np.diff(stamps, prepend=before)
+        cuts = set(np.flatnonzero(steps > 1.0 / self.sfreq + GAP_TOLERANCE_S).tolist())
+        bounds = sorted({0, *cuts, len(stamps)})
+        out = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            first = self.next_sample + (int(round(steps[a] * self.sfreq)) - 1 if a in cuts else 0)
+            self.next_sample = first + b - a
+            out.append((a, b, first))
+        self.last_stamp = float(stamps[-1])
+        return out

@@ -3,7 +3,7 @@
 It stands where the EEG decoder stands; downstream nodes cannot tell them apart.
 """
 from bci_msgs.msg import Feedback, Query
-from bci_sim.node_utils import STREAM_QOS, BciNode, run
+from bci_sim.node_utils import STREAM_QOS, BciNode, run, seconds
 from bci_sim.tasks import make_env
 
 from .oracle import NoisyOracle
@@ -34,8 +34,7 @@ class OracleNode(BciNode):
                        action=q.action)
         now = self.get_clock().now()
         msg.header.stamp = now.to_msg()
-        onset = q.onset.sec + q.onset.nanosec * 1e-9
-        msg.latency_s = max(0.0, now.nanoseconds * 1e-9 - onset)
+        msg.latency_s = max(0.0, now.nanoseconds * 1e-9 - seconds(q.onset))
         self.pub.publish(msg)
 
 

@@ -5,7 +5,7 @@ All decisions are made by gating.Arbiter; this node only converts messages.
 import math
 
 from bci_msgs.msg import Action, Feedback, LearnerStats, MotionOnset, Phase, Proposal, Query, State
-from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run, seconds
 from rclpy.time import Time
 
 from . import gating
@@ -60,8 +60,7 @@ class ArbiterNode(BciNode):
         self.apply(self.gate.on_feedback, f.query_id, f.label, f.probability, f.source, self.now())
 
     def on_onset(self, o: MotionOnset) -> None:
-        onset = o.header.stamp.sec + o.header.stamp.nanosec * 1e-9
-        self.apply(self.gate.on_onset, o.episode, o.step, onset, o.source, self.now())
+        self.apply(self.gate.on_onset, o.episode, o.step, seconds(o.header.stamp), o.source, self.now())
 
     def on_learner(self, s: LearnerStats) -> None:
         self.apply(self.gate.on_learner, s.labels, s.version, s.done, self.now())

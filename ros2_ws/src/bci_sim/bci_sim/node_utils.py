@@ -85,6 +85,11 @@ class BciNode(Node):
                                       f"on {', '.join(unacked)}")
 
 
+def seconds(t) -> float:
+    """A builtin_interfaces/Time, live or read back from a log, in seconds."""
+    return t.sec + t.nanosec * 1e-9
+
+
 def finite(values) -> bool:
     return all(math.isfinite(float(v)) for v in values)
 

@@ -1,0 +1,33 @@
+"""Stream time -> sample index, from the stamps the chunks carry (core: no rclpy)."""
+import bisect
+
+
+class SampleClock:
+    """A time on the stream's clock -> the sample taken then.
+
+    A chunk's stamp is when its first sample was taken, late by however long the driver took
+    to push it (LSL stamps a chunk when it is pushed, unless the driver gives the time). So the
+    clock takes, among the chunks of the window_s before the time, the one that implies the
+    earliest time for sample 0 (the one pushed soonest), and counts at the nominal rate from
+    it. A window and not the whole session: an amplifier's real rate differs from its nominal
+    one (50 ppm is 0.18 s an hour), and the stamps follow the real one."""
+
+    def __init__(self, sfreq: float, window_s: float = 5.0, keep_s: float = float("inf")):
+        self.sfreq, self.window_s = sfreq, window_s
+        self.keep_s = max(keep_s, window_s)  # chunks stamped this long before the newest are let go
+        self.stamps, self.zeros = [], []     # per chunk, by stamp: its stamp, the time it implies for sample 0
+
+    def add(self, first_sample: int, stamp_s: float) -> None:
+        at = bisect.bisect(self.stamps, stamp_s)  # chunks may come out of order
+        self.stamps.insert(at, stamp_s)
+        self.zeros.insert(at, stamp_s - first_sample / self.sfreq)
+        old = bisect.bisect_left(self.stamps, self.stamps[-1] - self.keep_s)
+        if old > len(self.stamps) // 2:  # let go in bulk, not one by one
+            del self.stamps[:old], self.zeros[:old]
+
+    def sample_at(self, t_s: float) -> int:
+        last = bisect.bisect(self.stamps, t_s)
+        if last == 0:  # before the first chunk: by the first window's
+            last = bisect.bisect(self.stamps, self.stamps[0] + self.window_s)
+        since = bisect.bisect_left(self.stamps, self.stamps[last - 1] - self.window_s)
+        return int(round((t_s - min(self.zeros[since:last])) * self.sfreq))
