@@ -77,7 +77,7 @@ def parse_args(argv):
     p.add_argument("--subject", default="S2", help="--feedback eeg: the simulated subject who watches (S1..S6)")
     p.add_argument("--eeg-model", default=None, help="--feedback eeg: decoder from scripts/train_eeg.py "
                                                       "(default: models/<subject>.pt)")
-    p.add_argument("--eeg-file", default=None, help="--feedback eeg: replay this BDF/EDF/FIF recording instead")
+    p.add_argument("--eeg-file", default=None, help="--feedback eeg: replay this BDF/EDF/FIF/XDF recording instead")
     p.add_argument("--eeg-lsl", default=None, metavar="NAME",
                    help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
     p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "

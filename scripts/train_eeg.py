@@ -3,7 +3,8 @@
 
     python scripts/train_eeg.py data/S2 --out models/S2.pt
 
-Reads every BDF/EDF/FIF file given (or in the folders given) with MNE, filters 1-30 Hz,
+Reads every BDF/EDF/FIF file given (or in the folders given) with MNE, and every XDF file
+LabRecorder wrote beside eeg_source's query markers (an --eeg-lsl run), filters 1-30 Hz,
 epochs 0..0.8 s after each annotated action onset with baseline -0.2..0 s, decimates to
 128 Hz, reports 5-fold cross-validated accuracy, balanced accuracy and ROC AUC of EEGNet and
 of the xDAWN + tangent space + logistic regression baseline on the same splits, then trains
@@ -20,10 +21,13 @@ from workspace import reenter
 reenter(__file__)
 
 
+SUFFIXES = (".bdf", ".edf", ".fif", ".xdf")
+
+
 def recordings(paths) -> list:
     files = []
     for p in map(pathlib.Path, paths):
-        files += sorted(f for f in p.iterdir() if f.suffix.lower() in (".bdf", ".edf", ".fif")) if p.is_dir() else [p]
+        files += sorted(f for f in p.iterdir() if f.suffix.lower() in SUFFIXES) if p.is_dir() else [p]
     return files
 
 
@@ -38,14 +42,15 @@ def main(argv=None) -> int:
     p.add_argument("--folds", type=int, default=5, help="cross-validation folds (0: none)")
     p.add_argument("--epochs", type=int, default=EEGNetConfig.epochs, help="EEGNet training epochs at most")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eeg-unit", default="", help="the EEG unit of XDF streams whose metadata gives none (microvolts)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     files = recordings(args.inputs)
     if not files:
-        print("train_eeg.py: error: no BDF/EDF/FIF recordings in " + ", ".join(args.inputs), file=sys.stderr)
+        print("train_eeg.py: error: no BDF/EDF/FIF/XDF recordings in " + ", ".join(args.inputs), file=sys.stderr)
         return 2
     try:
-        raws = [read_recording(f) for f in files]
+        raws = [read_recording(f, args.eeg_unit) for f in files]
     except RecordingError as err:
         print(f"train_eeg.py: error: {err}; no model written", file=sys.stderr)
         return 2

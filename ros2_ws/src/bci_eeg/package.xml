@@ -15,7 +15,7 @@
   <exec_depend>python3-mne</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
-  <!-- pylsl (live amplifiers over Lab Streaming Layer) comes from pip: no rosdep key -->
+  <!-- pylsl (live amplifiers over Lab Streaming Layer) and pyxdf (LabRecorder files) come from pip: no rosdep keys -->
 
   <test_depend>python3-pytest</test_depend>
 

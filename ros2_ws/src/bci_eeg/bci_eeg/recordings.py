@@ -4,16 +4,21 @@ Paper: the subject watches the robot run a random policy in 20 one-minute sessio
 EEG and the ground-truth judgement of every action are recorded (~600 labelled epochs).
 `simulate_session` does that with a simulated subject; recordings are BDF files (24-bit,
 as BioSemi writes them) whose annotations mark every action onset as "correct" or "error".
+A lab that records with LabRecorder trains on its XDF files as they are (read_xdf).
 """
 import pathlib
+import warnings
 
 import edfio
 import mne
 import numpy as np
+import pyxdf
 from bci_sim.seeding import keyed_rng
 from bci_sim.tasks import make_env
 
+from .lsl import LslStreamError, SampleCounter, layout_of
 from .preprocessing import EVENT_ID, SETTLE_S, Preprocessing
+from .sample_clock import SampleClock
 from .simulated_eeg import MONTAGE, SimulatedAmplifier, Subject
 
 
@@ -82,24 +87,98 @@ def check_complete(path: pathlib.Path) -> None:
                              f"records = {expected} bytes)")
 
 
-def read_recording(path) -> mne.io.BaseRaw:
-    """A BDF/EDF/FIF recording with its montage; a clear error for anything unusable."""
+def read_recording(path, unit: str = "") -> mne.io.BaseRaw:
+    """A BDF/EDF/FIF/XDF recording with its montage; a clear error for anything unusable.
+    unit: the EEG unit of an XDF stream whose metadata gives none."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
-    readers = {".bdf": mne.io.read_raw_bdf, ".edf": mne.io.read_raw_edf, ".fif": mne.io.read_raw_fif}
-    reader = readers.get(path.suffix.lower())
-    if reader is None:
-        raise RecordingError(f"{path}: not a BDF, EDF or FIF file")
-    if path.suffix.lower() in (".bdf", ".edf"):
-        check_complete(path)
-    try:
-        raw = reader(path, preload=True, verbose="error")
-    except Exception as err:  # MNE raises several types for a corrupt or truncated header / data
-        raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
+    if path.suffix.lower() == ".xdf":
+        raw = read_xdf(path, unit)
+    else:
+        readers = {".bdf": mne.io.read_raw_bdf, ".edf": mne.io.read_raw_edf, ".fif": mne.io.read_raw_fif}
+        reader = readers.get(path.suffix.lower())
+        if reader is None:
+            raise RecordingError(f"{path}: not a BDF, EDF, FIF or XDF file")
+        if path.suffix.lower() in (".bdf", ".edf"):
+            check_complete(path)
+        try:
+            raw = reader(path, preload=True, verbose="error")
+        except Exception as err:  # MNE raises several types for a corrupt or truncated header / data
+            raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
     if not any(a["description"] in EVENT_ID for a in raw.annotations):
         raise RecordingError(f"{path}: no action onsets annotated as {sorted(EVENT_ID)}")
     return with_montage(raw)
+
+
+def read_xdf(path: pathlib.Path, unit: str = "") -> mne.io.BaseRaw:
+    """A LabRecorder file -> Raw in volts with a "correct"/"error" annotation at each action onset.
+
+    The EEG is the file's one stream of type EEG, its channels and units from the stream's
+    metadata as in a live run (lsl.layout_of). The onsets are the markers eeg_source sends in
+    lsl mode (stream "<amplifier>-markers", each "correct" or "error" by the ground truth,
+    stamped with the on-screen onset), or those of the file's one other string stream whose
+    markers start with those words. pyxdf puts every stream on the recorder's clock and smooths
+    the amplifier's timestamps; times then map to samples as eeg_decoder maps them online."""
+    try:
+        streams, _ = pyxdf.load_xdf(str(path), verbose=False)
+    except Exception as err:  # pyxdf raises several types for what is not XDF
+        raise RecordingError(f"{path}: cannot be read as XDF ({type(err).__name__}: {err})") from None
+    described = [f"{_field(s, 'name')} ({_field(s, 'type')})" for s in streams]
+    eeg = [s for s in streams if _field(s, "type").upper() == "EEG" and _field(s, "channel_format") != "string"
+           and float(_field(s, "nominal_srate") or 0) > 0]
+    if len(eeg) != 1:
+        raise RecordingError(f"{path}: {len(eeg)} EEG streams with a sampling rate among {described}; "
+                             "train on a file that holds one amplifier")
+    eeg = eeg[0]
+    name, sfreq = _field(eeg, "name"), float(_field(eeg, "nominal_srate"))
+    try:
+        layout = layout_of(name, int(_field(eeg, "channel_count")), _xdf_channels(eeg["info"]), unit)
+    except LslStreamError as err:
+        raise RecordingError(f"{path}: {err}") from None
+    stamps = np.asarray(eeg["time_stamps"], float)
+    if not len(stamps):
+        raise RecordingError(f"{path}: stream {name!r} holds no samples")
+    volts = (np.asarray(eeg["time_series"], float)[:, layout.rows] * layout.to_volts).T
+    per_s = int(sfreq)  # one stamp a second for the SampleClock, as a live stream gives one a chunk
+    chunks = [(first + c - a, float(stamps[c]), volts[:, c:min(c + per_s, b)])
+              for a, b, first in SampleCounter(sfreq).place(stamps) for c in range(a, b, per_s)]
+    onsets, bad = _judged_onsets(streams, name, path, described)
+    raw, left_out = recording_from_log(chunks, layout.names, sfreq, onsets, bad)
+    if left_out:
+        warnings.warn(f"{path}: {left_out} of {len(onsets)} onsets left out (outside the EEG, or their epoch "
+                      "touches samples that never came)", stacklevel=2)
+    return raw
+
+
+def _field(stream: dict, key: str) -> str:
+    return (stream["info"].get(key) or [""])[0] or ""
+
+
+def _xdf_channels(info: dict) -> list:
+    """(label, type, unit) of every channel in an XDF stream header's desc/channels/channel."""
+    def first(node, key):
+        return ((node or {}).get(key) or [None])[0]
+    channels = first(first(info, "desc"), "channels") or {}
+    return [tuple((first(c, k) or "").strip() for k in ("label", "type", "unit")) for c in channels.get("channel", [])]
+
+
+def _judged_onsets(streams, eeg_name: str, path, described) -> tuple:
+    """(onset times, bad) from the markers that judge the actions shown."""
+    judged = {}
+    for s in streams:
+        if _field(s, "channel_format") == "string":
+            marks = [(float(t), words[0] == "error") for sample, t in zip(s["time_series"], s["time_stamps"])
+                     if (words := (sample[0] or "").split()[:1]) and words[0] in EVENT_ID]
+            if marks:
+                judged[_field(s, "name")] = marks
+    ours = f"{eeg_name}-markers"
+    if ours not in judged and len(judged) != 1:
+        raise RecordingError(f"{path}: {'no' if not judged else len(judged)} marker streams judge the actions "
+                             f"(markers starting with {sorted(EVENT_ID)}) among {described}; eeg_source sends them "
+                             f"as {ours!r}")
+    marks = judged.get(ours) or next(iter(judged.values()))
+    return [t for t, _ in marks], [b for _, b in marks]
 
 
 def with_montage(raw: mne.io.BaseRaw) -> mne.io.BaseRaw:
@@ -116,11 +195,14 @@ def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
 
     chunks: (first_sample, stamp_s, channels x samples) as eeg/raw carried them; onsets: the
     queries' on-screen onsets on the same clock; bad: the ground truth of each action. Times
-    map to samples from the first chunk's stamp, as eeg_decoder maps them online. Samples that
+    map to samples by sample_clock.SampleClock, as eeg_decoder maps them online. Samples that
     never arrived are zeros, and an onset whose epoch, or the filter's settling time around
     it, touches them is left out, as is one outside the recording (cut to whole seconds)."""
     chunks = sorted(chunks, key=lambda c: c[0])
-    first, stamp = chunks[0][0], chunks[0][1]
+    first = chunks[0][0]
+    clock = SampleClock(sfreq)
+    for f, stamp, _ in chunks:
+        clock.add(f, stamp)
     end = max(f + d.shape[1] for f, _, d in chunks) - first
     n = int(end // sfreq * sfreq)  # whole seconds, as write_bdf's one-second data records need
     data, arrived = np.zeros((len(ch_names), end)), np.zeros(end, bool)
@@ -131,7 +213,7 @@ def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
     pre = Preprocessing()
     before = pre.samples_before(sfreq) + int(SETTLE_S * sfreq)
     after = pre.samples_after(sfreq) + int(SETTLE_S * sfreq)
-    at = np.round((np.asarray(onsets, float) - stamp) * sfreq).astype(int)
+    at = np.array([clock.sample_at(t) - first for t in onsets], int)
     keep = np.array([before <= a < n - after and arrived[a - before:a + after].all() for a in at], bool)
     raw = mne.io.RawArray(data, mne.create_info(list(ch_names), sfreq, "eeg"), verbose=False)
     raw.set_annotations(mne.Annotations(at[keep] / sfreq, 0.0, ["error" if b else "correct"
