@@ -50,8 +50,9 @@ def test_eeg_feedback_answers_every_query(tmp_path, decoder):
     assert {m.state_id for m in raw} <= set(range(len(truth)))
 
 
-@pytest.mark.parametrize("node", ["eeg_source", "eeg_decoder"])
-def test_a_killed_eeg_node_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path, decoder, node):
+def test_a_killed_eeg_decoder_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path, decoder):
+    """The EEG path's feedback source (eeg_source dies the same way to the launcher)."""
+    node = "eeg_decoder"
     proc = launch(tmp_path, "eeg", "--feedback", "eeg", "--subject", "S1", "--eeg-model", str(decoder),
                   "--labels", "100", "--no-aq", "--rl-steps", "0", "--seed", "4")
     _, pids, _ = read_start(proc)

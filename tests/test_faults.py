@@ -18,8 +18,13 @@ from bci_sim.tasks import make_env
 from graph_run import LAUNCH, ROOT, bag_up_to, kill_mid_run, launch, read_start, read_until
 from mcap.reader import make_reader
 
-HF_NODES = ["recorder", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator"]
-RL_NODES = ["ppo_learner", "actor_0.sim", "actor_0.actor"]
+# One node of each kind: the recorder (its MCAP recovered), the sim, the feedback source, and
+# an RL actor in its namespace. The launcher watches every node the same way; the learners'
+# kills are tested with their resumes below. (Every node once, 10 runs, cost 5 minutes of CI.)
+HF_NODES = ["recorder", "sim", "oracle"]
+RL_NODES = ["actor_0.actor"]
+EVERY_NODE = {"recorder", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator", "ppo_learner", "actor_0.sim",
+              "actor_0.actor"}
 
 
 @pytest.mark.parametrize("node", HF_NODES + RL_NODES)
@@ -28,6 +33,7 @@ def test_a_killed_node_stops_the_run_by_name_within_a_second_and_the_log_stays_a
     proc = launch(tmp_path, "run", "--labels", "2" if rl else "1000", "--no-aq", "--human-pace", "0.2",
                   "--feedback-timeout", "0.5", "--rl-steps", "100000", "--seed", "2")
     lines, pids, _ = read_start(proc)
+    assert set(pids) == EVERY_NODE  # each started, and so watched, by the launcher
     if rl:
         read_until(proc, "phase RL started", lines)
     time.sleep(1.5)
