@@ -265,6 +265,70 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
     assert len([j for j in jumps if j != 0]) == 1 and max(jumps) > 2 * 2048  # one gap: the silence, in samples
 
 
+def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decoder):
+    """eeg_decoder alone, fed a 12 s session by this test, one chunk of it stamped three years
+    ahead: that stamp is refused and counted, the chunk's samples are kept, and every query
+    after it is decoded exactly as the in-process decoder decodes its epoch."""
+    import os
+    import rclpy
+    from ament_index_python.packages import get_package_prefix
+    from bci_eeg.decoder import ErrPDecoder
+    from bci_eeg.online import Decoded, OnlineDecoder
+    from bci_eeg.recordings import simulate_session
+    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_msgs.msg import EegChunk, Feedback, Query
+    from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS
+    from builtin_interfaces.msg import Time as TimeMsg
+    session = simulate_session(SUBJECTS["S1"], 11, duration_s=12)
+    data, sfreq = session.get_data().astype(np.float32), 2048.0
+    onsets = [a["onset"] for a in session.annotations][1:]  # the first is too near the start
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    rclpy.init()
+    node = rclpy.create_node("stamp_check", namespace="/bci")
+    answers = []
+    node.create_subscription(Feedback, "feedback_raw", answers.append, STREAM_QOS)
+    chunks = node.create_publisher(EegChunk, "eeg/raw", SENSOR_QOS)
+    queries = node.create_publisher(Query, "query", STREAM_QOS)
+    exe = pathlib.Path(get_package_prefix("bci_eeg"), "lib", "bci_eeg", "eeg_decoder")
+    proc = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/bci", "-p", f"model:={decoder}"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def at(t: float) -> TimeMsg:
+        return TimeMsg(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))
+    try:
+        end = time.time() + 30
+        while chunks.get_subscription_count() == 0 and time.time() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        t0 = time.time() - 12.0  # the session ended just now
+        for i, q_onset in enumerate(onsets):
+            queries.publish(Query(query_id=i, onset=at(t0 + q_onset), state_id=0, action=0))
+        for first in range(0, data.shape[1], 256):
+            wild = first == 2048 * 3  # three years ahead
+            msg = EegChunk(first_sample=first, sfreq=sfreq, ch_names=session.ch_names, n_samples=256,
+                           data=data[:, first:first + 256].ravel().tolist())
+            msg.header.stamp = at(t0 + first / sfreq + (3 * 365 * 86400 if wild else 0.0))
+            chunks.publish(msg)
+            rclpy.spin_once(node, timeout_sec=0.01)
+        end = time.time() + 30
+        while len(answers) < len(onsets) and time.time() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    finally:
+        proc.terminate()
+        log = proc.communicate(timeout=20)[0]
+        node.destroy_node()
+        rclpy.shutdown()
+    assert "rejected (bad_stamp #1): chunk at sample 6144 stamped" in log and "bad_stamp #2" not in log, log
+    online = OnlineDecoder(ErrPDecoder.load(decoder))
+    for i, q_onset in enumerate(onsets):
+        online.on_query(i, int(round(q_onset * sfreq)))
+    expected = {r.query_id: r.p_error for first in range(0, data.shape[1], 256)
+                for r in online.on_chunk(first, data[:, first:first + 256]) if isinstance(r, Decoded)}
+    assert len(expected) == len(onsets)
+    got = {a.query_id: 1.0 - a.probability for a in answers}
+    assert sorted(got) == sorted(expected) and max(abs(got[k] - expected[k]) for k in got) < 1e-5
+
+
 def test_a_calibration_session_through_the_graph_trains_a_decoder(tmp_path):
     """launch.py --calibrate: the arm acts at random, every action is a query shown at the
     human pace, the simulated subject's EEG is logged beside it; export_calibration.py writes

@@ -12,10 +12,13 @@ from .online import Decoded, OnlineDecoder
 from .sample_clock import SampleClock
 
 
+MAX_AHEAD_S, MAX_AGE_S = 1.0, 30.0  # a chunk's stamp vs its arrival: more is a clock or a message gone wrong
+
+
 class EegDecoderNode(BciNode):
     def __init__(self):
-        super().__init__("eeg_decoder", ["bad_chunk", "gap", "reordered", "rejected_epoch", "missed_epoch",
-                                         "bad_query"])
+        super().__init__("eeg_decoder", ["bad_chunk", "bad_stamp", "gap", "reordered", "rejected_epoch",
+                                         "missed_epoch", "bad_query"])
         self.declare_parameter("model", "")
         self.declare_parameter("threshold", 0.5)  # P(error) at or above which the action is labelled bad
         path = self.get_parameter("model").value
@@ -45,12 +48,22 @@ class EegDecoderNode(BciNode):
             self.counters.reject("bad_chunk", f"{data.size} values for {msg.n_samples} samples of "
                                               f"{len(self.decoder.ch_names)} channels")
             return
+        self.take_stamp(msg)
+        self.apply(self.online.on_chunk(msg.first_sample, data.reshape(len(self.decoder.ch_names), msg.n_samples)))
+
+    def take_stamp(self, msg: EegChunk) -> None:
+        """The chunk's stamp into the sample clock, unless no amplifier could have stamped it so:
+        its samples are still decoded, but one wild stamp must not move every onset after it."""
+        age = self.get_clock().now().nanoseconds * 1e-9 - seconds(msg.header.stamp)
+        if not -MAX_AHEAD_S <= age <= MAX_AGE_S:
+            self.counters.reject("bad_stamp", f"chunk at sample {msg.first_sample} stamped {age:+.1f} s before "
+                                              f"its arrival; its samples are kept, its time is not")
+            return
         first_chunk = not self.clock.stamps
         self.clock.add(msg.first_sample, seconds(msg.header.stamp))
         if first_chunk:  # queries that came before the stream are placed now
             for q in self.queries.values():
                 self.apply(self.online.on_query(q.query_id, self.clock.sample_at(seconds(q.onset))))
-        self.apply(self.online.on_chunk(msg.first_sample, data.reshape(len(self.decoder.ch_names), msg.n_samples)))
 
     def on_query(self, q: Query) -> None:
         if q.query_id in self.queries:

@@ -16,6 +16,9 @@ from .simulated_eeg import SUBJECTS, SimulatedAmplifier
 
 
 STALL_S = 2.0  # an LSL stream silent this long is reported
+# A backlog (since the stream opened, or after a stall) goes out a few chunks a tick: 85 at once,
+# at the start of an LSL run, once left 3 of them out of the recorder's log (the cause in DDS not found).
+BURST_CHUNKS = 8
 
 
 class RecordingStream:
@@ -97,7 +100,9 @@ class EegSourceNode(BciNode):
             self.t0 = self.get_clock().now()  # a replay starts when someone listens; a live amplifier does not wait
             return
         due = int((self.get_clock().now() - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed)
-        while due - self.sent >= self.chunk:
+        for _ in range(BURST_CHUNKS):
+            if due - self.sent < self.chunk:
+                return
             data = self.stream.read(self.chunk)
             if data.shape[1] == 0:
                 return  # the recording ended
@@ -111,7 +116,7 @@ class EegSourceNode(BciNode):
 
     def tick_lsl(self) -> None:
         silent_s = self.stream.silence_s()
-        blocks = self.stream.pull()
+        blocks = self.stream.pull(max_samples=BURST_CHUNKS * self.chunk)
         if not blocks and silent_s > STALL_S and not self.stalled:
             self.stalled = True
             self.get_logger().warning(f"LSL stream {self.stream.name!r}: no samples for {STALL_S:g} s (amplifier "
