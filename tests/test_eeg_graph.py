@@ -21,6 +21,14 @@ def script(name, *args, timeout=300):
                           timeout=timeout)
 
 
+def own_domain() -> dict:
+    """This process, and the nodes it starts with the env returned, on a ROS domain of their own."""
+    import os
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    return env
+
+
 @pytest.fixture(scope="module")
 def decoder(tmp_path_factory):
     """A decoder calibrated the way a user does it: collect_offline.py, then train_eeg.py."""
@@ -90,7 +98,6 @@ def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     """eeg_source in replay mode at 4x real time: every sample of the file, in order, and
     every annotation at its sample."""
-    import os
     import time
     import rclpy
     from ament_index_python.packages import get_package_prefix
@@ -100,8 +107,7 @@ def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS
     path = write_bdf(simulate_session(SUBJECTS["S2"], 0, duration_s=8), tmp_path / "rec.bdf")
     recording = read_recording(path)
-    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    env = own_domain()
     rclpy.init()
     node = rclpy.create_node("replay_check", namespace="/bci")
     chunks, markers = [], []
@@ -224,8 +230,7 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
         assert "streaming" in proc.stdout.readline()
         return proc
 
-    env = {**os.environ, "ROS_DOMAIN_ID": str(100 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    env = own_domain()
     rclpy.init()
     node = rclpy.create_node("silence_check", namespace="/bci")
     chunks = []
@@ -269,7 +274,6 @@ def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decod
     """eeg_decoder alone, fed a 12 s session by this test, one chunk of it stamped three years
     ahead: that stamp is refused and counted, the chunk's samples are kept, and every query
     after it is decoded exactly as the in-process decoder decodes its epoch."""
-    import os
     import rclpy
     from ament_index_python.packages import get_package_prefix
     from bci_eeg.decoder import ErrPDecoder
@@ -282,8 +286,7 @@ def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decod
     session = simulate_session(SUBJECTS["S1"], 11, duration_s=12)
     data, sfreq = session.get_data().astype(np.float32), 2048.0
     onsets = [a["onset"] for a in session.annotations][1:]  # the first is too near the start
-    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    env = own_domain()
     rclpy.init()
     node = rclpy.create_node("stamp_check", namespace="/bci")
     answers = []
