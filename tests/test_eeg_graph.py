@@ -271,9 +271,10 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
 
 
 def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decoder):
-    """eeg_decoder alone, fed a 12 s session by this test, one chunk of it stamped three years
-    ahead: that stamp is refused and counted, the chunk's samples are kept, and every query
-    after it is decoded exactly as the in-process decoder decodes its epoch."""
+    """eeg_decoder alone, fed a 12 s session by this test after its queries, the first chunk
+    stamped three years ahead (the queries that came before the stream are placed by the first
+    stamp taken): that stamp is refused and counted, the chunk's samples are kept, and every
+    query is decoded exactly as the in-process decoder decodes its epoch."""
     import rclpy
     from ament_index_python.packages import get_package_prefix
     from bci_eeg.decoder import ErrPDecoder
@@ -307,7 +308,7 @@ def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decod
         for i, q_onset in enumerate(onsets):
             queries.publish(Query(query_id=i, onset=at(t0 + q_onset), state_id=0, action=0))
         for first in range(0, data.shape[1], 256):
-            wild = first == 2048 * 3  # three years ahead
+            wild = first == 0
             msg = EegChunk(first_sample=first, sfreq=sfreq, ch_names=session.ch_names, n_samples=256,
                            data=data[:, first:first + 256].ravel().tolist())
             msg.header.stamp = at(t0 + first / sfreq + (3 * 365 * 86400 if wild else 0.0))
@@ -321,7 +322,7 @@ def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decod
         log = proc.communicate(timeout=20)[0]
         node.destroy_node()
         rclpy.shutdown()
-    assert "rejected (bad_stamp #1): chunk at sample 6144 stamped" in log and "bad_stamp #2" not in log, log
+    assert "rejected (bad_stamp #1): chunk at sample 0 stamped" in log and "bad_stamp #2" not in log, log
     online = OnlineDecoder(ErrPDecoder.load(decoder))
     for i, q_onset in enumerate(onsets):
         online.on_query(i, int(round(q_onset * sfreq)))
