@@ -22,6 +22,7 @@ import tempfile
 import time
 
 import numpy as np
+from bci_sim.node_utils import seconds
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -143,10 +144,6 @@ def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
                "ppo_sil_updates": PPOConfig().sil_updates}
     figures["ppo_vs_sb3"] = figures["ppo_update_samples_per_s"] / figures["sb3_update_samples_per_s"]
     return figures
-
-
-def seconds(t) -> float:
-    return t.sec + t.nanosec * 1e-9
 
 
 def stamp(msg) -> float:
@@ -523,9 +520,10 @@ Machine: {machine()}.
   one process, 2 threads); decode latency from the end of each epoch window (query onset
   + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
   with LSL: the same run with `--eeg-lsl`, a simulated session played onto LSL in 32-sample
-  pushes by `scripts/lsl_stream.py` (another process, this machine), and the delay of each
-  `eeg/raw` chunk from its last sample's LSL timestamp to its log time (its p99 comes from the
-  start: in a 15 s scratch run of `lsl_figures` alone, 10 queries and an xDAWN decoder, the
+  pushes by `scripts/lsl_stream.py` (another process, this machine, stamping each sample when
+  it was taken), and the delay of each `eeg/raw` chunk from its last sample's LSL timestamp to
+  its log time (its p99 comes from the start: in a 15 s scratch run of `lsl_figures` alone,
+  10 queries and an xDAWN decoder, while lsl_stream.py still let LSL stamp each push, the
   chunks logged after the first 3 s came within 13 ms, the first block, what queued while the
   graph started, up to 846 ms late);
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a

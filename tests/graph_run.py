@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -39,7 +40,7 @@ def read_start(proc):
 
 
 def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return seconds(msg.header.stamp)
 
 
 def read_bag(run_dir) -> list:

@@ -5,7 +5,8 @@ import uuid
 import numpy as np
 import pylsl
 import pytest
-from bci_eeg.lsl import LslAmplifier, LslStreamError, SampleCounter, channel_layout, connect, resolve, stream_info
+from bci_eeg.lsl import LslAmplifier, LslStreamError, channel_layout, connect, resolve, stream_info
+from bci_eeg.sample_clock import SampleCounter
 
 
 def described(channels, sfreq=256.0, name="test"):

@@ -54,16 +54,21 @@ class EegDecoderNode(BciNode):
     def take_stamp(self, msg: EegChunk) -> None:
         """The chunk's stamp into the sample clock, unless no amplifier could have stamped it so:
         its samples are still decoded, but one wild stamp must not move every onset after it."""
-        age = self.get_clock().now().nanoseconds * 1e-9 - seconds(msg.header.stamp)
+        stamp = seconds(msg.header.stamp)
+        age = self.get_clock().now().nanoseconds * 1e-9 - stamp
         if not -MAX_AHEAD_S <= age <= MAX_AGE_S:
             self.counters.reject("bad_stamp", f"chunk at sample {msg.first_sample} stamped {age:+.1f} s before "
                                               f"its arrival; its samples are kept, its time is not")
             return
         first_chunk = not self.clock.stamps
-        self.clock.add(msg.first_sample, seconds(msg.header.stamp))
+        self.clock.add(msg.first_sample, stamp)
         if first_chunk:  # queries that came before the stream are placed now
             for q in self.queries.values():
-                self.apply(self.online.on_query(q.query_id, self.clock.sample_at(seconds(q.onset))))
+                self.place(q)
+
+    def place(self, q: Query) -> None:
+        """The query's epoch, at the sample shown at its onset, to the online decoder."""
+        self.apply(self.online.on_query(q.query_id, self.clock.sample_at(seconds(q.onset))))
 
     def on_query(self, q: Query) -> None:
         if q.query_id in self.queries:
@@ -71,7 +76,7 @@ class EegDecoderNode(BciNode):
             return
         self.queries[q.query_id] = q
         if self.clock.stamps:
-            self.apply(self.online.on_query(q.query_id, self.clock.sample_at(seconds(q.onset))))
+            self.place(q)
 
     def apply(self, results) -> None:
         for r in results:

@@ -13,12 +13,11 @@ import numpy as np
 import pylsl
 from pylsl.util import TimeoutError as LslTimeout
 
+from .sample_clock import SampleCounter
+
 UNITS_TO_VOLTS = {"v": 1.0, "volt": 1.0, "volts": 1.0, "mv": 1e-3, "millivolt": 1e-3, "millivolts": 1e-3,
                   "uv": 1e-6, "µv": 1e-6, "μv": 1e-6, "microvolt": 1e-6, "microvolts": 1e-6,
                   "nv": 1e-9, "nanovolt": 1e-9, "nanovolts": 1e-9}
-# Consecutive samples' timestamps further apart than this (beyond one sample) mean samples were
-# lost; closer, a late push: LSL stamps a chunk when the driver pushes it, unless it gives times.
-GAP_TOLERANCE_S = 0.25
 
 
 class LslStreamError(ValueError):
@@ -157,27 +156,3 @@ class LslAmplifier:
         self.last_arrival = pylsl.local_clock()
         volts = (np.asarray(data, np.float64)[:, self.layout.rows] * self.layout.to_volts).T
         return [(first, volts[:, a:b], float(stamps[a])) for a, b, first in self.counter.place(np.asarray(stamps))]
-
-
-class SampleCounter:
-    """Sample indices for timestamped samples, block after block: continuous, but for a jump in
-    the timestamps of more than GAP_TOLERANCE_S, which skips the samples that never came."""
-
-    def __init__(self, sfreq: float):
-        self.sfreq = sfreq
-        self.last_stamp = None  # of the last sample placed
-        self.next_sample = 0
-
-    def place(self, stamps: np.ndarray) -> list:
-        """-> (start, stop, first_sample) of each run of samples[start:stop] without a jump."""
-        before = stamps[0] - 1.0 / self.sfreq if self.last_stamp is None else self.last_stamp
-        steps = np.diff(stamps, prepend=before)
-        cuts = set(np.flatnonzero(steps > 1.0 / self.sfreq + GAP_TOLERANCE_S).tolist())
-        bounds = sorted({0, *cuts, len(stamps)})
-        out = []
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            first = self.next_sample + (int(round(steps[a] * self.sfreq)) - 1 if a in cuts else 0)
-            self.next_sample = first + b - a
-            out.append((a, b, first))
-        self.last_stamp = float(stamps[-1])
-        return out

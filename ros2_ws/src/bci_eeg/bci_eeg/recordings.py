@@ -16,9 +16,9 @@ import pyxdf
 from bci_sim.seeding import keyed_rng
 from bci_sim.tasks import make_env
 
-from .lsl import LslStreamError, SampleCounter, layout_of
+from .lsl import LslStreamError, layout_of
 from .preprocessing import EVENT_ID, SETTLE_S, Preprocessing
-from .sample_clock import SampleClock
+from .sample_clock import SampleClock, SampleCounter
 from .simulated_eeg import MONTAGE, SimulatedAmplifier, Subject
 
 

@@ -1,5 +1,12 @@
-"""Stream time -> sample index, from the stamps the chunks carry (core: no rclpy)."""
+"""Stream timing (core: no rclpy): sample indices from timestamps (SampleCounter), and a
+time -> the sample taken then, from the stamps the chunks carry (SampleClock)."""
 import bisect
+
+import numpy as np
+
+# Consecutive samples' timestamps further apart than this (beyond one sample) mean samples were
+# lost; closer, a late push: LSL stamps a chunk when the driver pushes it, unless it gives times.
+GAP_TOLERANCE_S = 0.25
 
 
 class SampleClock:
@@ -31,3 +38,27 @@ class SampleClock:
             last = bisect.bisect(self.stamps, self.stamps[0] + self.window_s)
         since = bisect.bisect_left(self.stamps, self.stamps[last - 1] - self.window_s)
         return int(round((t_s - min(self.zeros[since:last])) * self.sfreq))
+
+
+class SampleCounter:
+    """Sample indices for timestamped samples, block after block: continuous, but for a jump in
+    the timestamps of more than GAP_TOLERANCE_S, which skips the samples that never came."""
+
+    def __init__(self, sfreq: float):
+        self.sfreq = sfreq
+        self.last_stamp = None  # of the last sample placed
+        self.next_sample = 0
+
+    def place(self, stamps: np.ndarray) -> list:
+        """-> (start, stop, first_sample) of each run of samples[start:stop] without a jump."""
+        before = stamps[0] - 1.0 / self.sfreq if self.last_stamp is None else self.last_stamp
+        steps = np.diff(stamps, prepend=before)
+        cuts = set(np.flatnonzero(steps > 1.0 / self.sfreq + GAP_TOLERANCE_S).tolist())
+        bounds = sorted({0, *cuts, len(stamps)})
+        out = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            first = self.next_sample + (int(round(steps[a] * self.sfreq)) - 1 if a in cuts else 0)
+            self.next_sample = first + b - a
+            out.append((a, b, first))
+        self.last_stamp = float(stamps[-1])
+        return out
