@@ -61,6 +61,7 @@ def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
     import torch
     from bci_learning.hf_learning import HFConfig, HFLearner
     from bci_learning.policies import HFPolicy
+    from bci_learning.weights import message_fields
     from bci_sim.reaching import ReachingEnv
     torch.set_num_threads(1)  # as in the nodes
     env = ReachingEnv()
@@ -72,7 +73,8 @@ def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
     for s in states:
         learner.add_label(env.table.observation[s], int(rng.integers(6)), int(rng.integers(2)), int(s))
     update_ms = (time.perf_counter() - t0) / labels * 1e3
-    policy = HFPolicy(low, high, 6)
+    policy = HFPolicy(len(low), 6)
+    policy.load(learner.version, *message_fields(learner.weights()))
     observations = env.table.observation[rng.choice(np.flatnonzero(env.table.reachable), steps)]
     t0 = time.perf_counter()
     for i, obs in enumerate(observations):
@@ -86,7 +88,8 @@ def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
     Stable-Baselines3 PPO on the same env core, network (32 tanh units, separate pi / V),
     rollout length, epochs and minibatch size; one thread each, measured in turn."""
     import torch
-    from bci_learning.ppo import PPOConfig, PPOLearner, Segment
+    from bci_learning.ppo import PPOConfig, PPOLearner
+    from bci_learning.rollouts import Segment
     from bci_sim.reaching import ReachingEnv
     from stable_baselines3 import PPO
     torch.set_num_threads(1)

@@ -313,8 +313,9 @@ def fit_f_hat(env, states, actions, labels, seed: int, updates: int = 4000, batc
     import torch
     from bci_learning import edl
     from bci_learning.hf_learning import HFConfig, make_net
+    from bci_learning.nets import flatten
     from bci_learning.policies import HFPolicy
-    from bci_learning.weights import numpy_params
+    from bci_learning.weights import message_fields
     torch.set_num_threads(1)
     low, high = env.observation_bounds()
     net = make_net(low, high, env.action_space.n, HFConfig().hidden, seed)
@@ -327,8 +328,8 @@ def fit_f_hat(env, states, actions, labels, seed: int, updates: int = 4000, batc
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    policy = HFPolicy(low, high, env.action_space.n)
-    policy.params = numpy_params(net)
+    policy = HFPolicy(len(low), env.action_space.n)
+    policy.load(0, *message_fields(flatten(net)))
     return policy
 
 
@@ -603,7 +604,7 @@ def main() -> int:
         from bci_learning.policies import UniformPolicy
         env = make_env(args.task)
         episodes = 20 * len(seeds) * 100
-        rate = behaviour_goal_rate(env, UniformPolicy(*env.observation_bounds(), env.action_space.n), 0, episodes)
+        rate = behaviour_goal_rate(env, UniformPolicy(len(env.observation_bounds()[0]), env.action_space.n), 0, episodes)
         print(json.dumps({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
         return 0
     if args.what == "coverage":

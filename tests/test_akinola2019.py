@@ -7,7 +7,9 @@ import torch
 from bci_learning.akinola2019 import (BaselineConfig, FeedbackLearner, MixturePolicy, feedback_loss, mixture_probs,
                                       rl_importance)
 from bci_learning.driver import RLRunConfig, run_rl
-from bci_learning.ppo import PPOConfig
+from bci_learning.nets import flatten
+from bci_learning.ppo import PPOConfig, make_actor_critic
+from bci_learning.weights import message_fields
 from bci_sim.tasks import make_env
 
 
@@ -58,7 +60,8 @@ def test_mixture_policy_samples_the_mixture_but_reports_pi_rl():
     env = make_env("navigation")
     low, high = env.observation_bounds()
     cfg = BaselineConfig()
-    policy = MixturePolicy(low, high, 3, 32, 0, cfg)
+    policy = MixturePolicy(len(low), 3, 32, cfg)
+    policy.load(0, *message_fields(flatten(make_actor_critic(low, high, 3, 32, seed=0))))
     learner = FeedbackLearner(cfg, low, high, 3, 0)
     with torch.no_grad():  # F says "left" everywhere, strongly
         learner.net.body[2].weight.zero_()

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 from bci_learning import edl
-from bci_learning.hf_learning import HFConfig, HFLearner
-from bci_learning.policies import HFPolicy
-from bci_learning.weights import WeightsLayoutError, flatten, unflatten_into
+from bci_learning.hf_learning import HFConfig, HFLearner, make_net
+from bci_learning.nets import flatten, layout_of
+from bci_learning.policies import HFPolicy, feedback_net_layout
+from bci_learning.weights import WeightsLayoutError, message_fields, unflatten
 
 LOW, HIGH = np.zeros(9), np.ones(9)
 
@@ -99,37 +100,50 @@ def test_learning_is_deterministic_per_seed():
     assert np.array_equal(runs[0], runs[1])
 
 
+def hf_policy(seed: int) -> HFPolicy:
+    """pi_HF as the actor holds it once the learner's version 0 has arrived."""
+    policy = HFPolicy(len(LOW), 6)
+    policy.load(0, *message_fields(flatten(make_net(LOW, HIGH, 6, 32, seed))))
+    return policy
+
+
 def test_weights_round_trip_and_bad_layouts_change_nothing():
     learner = HFLearner(HFConfig(), LOW, HIGH, 6, seed=1)
-    names, shapes, data = flatten(learner.net)
-    ndims, flat_shapes = [len(s) for s in shapes], [d for s in shapes for d in s]
-    policy = HFPolicy(LOW, HIGH, 6, seed=2)
-    before = flatten(policy.net)[2].copy()
+    names, ndims, flat_shapes, data = message_fields(flatten(learner.net))
+    policy = hf_policy(seed=2)
+    before = {k: v.copy() for k, v in policy.params.items()}
     for bad in ((names[::-1], ndims, flat_shapes, data), (names, ndims, flat_shapes, data[:-1]),
                 (names, ndims, [1] * len(flat_shapes), data), (names, ndims, flat_shapes, data * np.nan)):
         with pytest.raises(WeightsLayoutError):
             policy.load(7, *bad)
-        assert np.array_equal(flatten(policy.net)[2], before) and policy.version == 0
+        assert all(np.array_equal(policy.params[k], v) for k, v in before.items()) and policy.version == 0
     policy.load(7, names, ndims, flat_shapes, data)
-    assert np.array_equal(flatten(policy.net)[2], data) and policy.version == 7
+    assert np.array_equal(np.concatenate([v.ravel() for v in policy.params.values()]), data) and policy.version == 7
 
 
 def test_numpy_inference_equals_the_torch_forward():
     learner = HFLearner(HFConfig(), LOW, HIGH, 6, seed=3)
+    assert feedback_net_layout(9, 6, 32) == layout_of(learner.net)  # what the actors check a message against
     rng = np.random.default_rng(0)
     for _ in range(30):
         learner.add_label(rng.random(9), int(rng.integers(6)), int(rng.integers(2)), 0)
-    policy = HFPolicy(LOW, HIGH, 6)
-    names, shapes, data = flatten(learner.net)
-    policy.load(1, names, [len(s) for s in shapes], [d for s in shapes for d in s], data)
+    policy = HFPolicy(len(LOW), 6)
+    policy.load(1, *message_fields(flatten(learner.net)))
     obs = rng.random((50, 9)).astype(np.float32) * 3 - 1
     with torch.no_grad():
         expected = learner.net(torch.from_numpy(obs)).numpy()
     assert np.allclose(policy.evidence(obs), expected, atol=1e-5)
 
 
+def test_a_policy_without_weights_says_so():
+    policy = HFPolicy(len(LOW), 6)
+    assert not policy.ready and policy.version == -1
+    with pytest.raises(RuntimeError, match="hf policy has no weights yet"):
+        policy.act(np.zeros(9, np.float32), 0, 0, 0)
+
+
 def test_policy_confidence_is_that_of_the_chosen_action():
-    policy = HFPolicy(LOW, HIGH, 6, seed=0)
+    policy = hf_policy(seed=0)
     obs = np.full(9, 0.3, np.float32)
     action, conf, probs = policy.act(obs, seed=0, episode=0, step=0)
     ev = policy.evidence(obs)[0]
@@ -142,5 +156,5 @@ def test_policy_confidence_is_that_of_the_chosen_action():
 def test_config_is_validated():
     with pytest.raises(ValueError, match="eps_pb"):
         HFConfig(eps_pb=1.0).validate()
-    with pytest.raises(ValueError):
-        unflatten_into(torch.nn.Linear(2, 2), ["weight"], [2], [2, 2], [0.0] * 4)
+    with pytest.raises(WeightsLayoutError, match="4 values for 6"):
+        unflatten({"weight": (2, 3)}, ["weight"], [2], [2, 3], [0.0] * 4)

@@ -10,10 +10,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bci_learning import gating
-from bci_learning.hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback
+from bci_learning.hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback, make_net
+from bci_learning.nets import flatten
 from bci_learning.policies import HFPolicy
-from bci_learning.ppo import PPOConfig, PPOLearner, Segment, SegmentError
-from bci_learning.weights import WeightsLayoutError, flatten
+from bci_learning.ppo import PPOConfig, PPOLearner
+from bci_learning.rollouts import Segment, SegmentError
+from bci_learning.weights import WeightsLayoutError, message_fields
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=32)
@@ -145,9 +147,10 @@ def test_ppo_learner_refuses_bad_rollouts_and_keeps_finite_weights(segments):
        scale=st.sampled_from([1.0, 1.0, 1e38, np.nan]))
 def test_a_policy_keeps_its_weights_when_a_weights_message_has_the_wrong_layout(names_cut, extra_dims, values,
                                                                                 n_data, scale):
-    policy = HFPolicy(OBS_LOW, OBS_HIGH, 6)
+    policy = HFPolicy(len(OBS_LOW), 6)
+    names, shapes, data = flatten(make_net(OBS_LOW, OBS_HIGH, 6, 32, seed=0))
+    policy.load(0, *message_fields((names, shapes, data)))
     before = {k: v.copy() for k, v in policy.params.items()}
-    names, shapes, data = flatten(policy.net)
     names = names[:names_cut]
     ndims = [len(s) for s in shapes][:len(names)]
     flat_shapes = [d for s in shapes[:len(names)] for d in s] + extra_dims

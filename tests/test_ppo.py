@@ -3,18 +3,26 @@ hand-computed values, segment checks, B_RL assembly, guided exploration, determi
 import numpy as np
 import pytest
 import torch
-from bci_learning import ppo
+from bci_learning import ppo, rollouts
 from bci_learning.driver import RLRunConfig, run_rl
-from bci_learning.policies import RLPolicy, UniformPolicy
+from bci_learning.nets import flatten, layout_of, numpy_params
+from bci_learning.policies import RLPolicy, UniformPolicy, action_probs, actor_critic_layout
 from bci_learning.rollouts import GuidedActor
-from bci_learning.weights import numpy_params
+from bci_learning.weights import message_fields
 
 LOW, HIGH = np.zeros(3, np.float32), np.ones(3, np.float32)
 
 
+def rl_policy(n_actions: int, hidden: int, seed: int) -> RLPolicy:
+    """pi_RL as an actor holds it once the learner's version 0 has arrived."""
+    policy = RLPolicy(len(LOW), n_actions, hidden)
+    policy.load(0, *message_fields(flatten(ppo.make_actor_critic(LOW, HIGH, n_actions, hidden, seed))))
+    return policy
+
+
 def segment(n=4, actor="0", version=0, dones=None, **over):
     rng = np.random.default_rng(n)
-    seg = ppo.Segment(actor_id=actor, policy_version=version,
+    seg = rollouts.Segment(actor_id=actor, policy_version=version,
                       observations=rng.random((n, 3), np.float32), actions=np.arange(n) % 2,
                       rewards=np.full(n, -0.05, np.float32),
                       dones=np.zeros(n, bool) if dones is None else np.asarray(dones, bool), timeouts=np.zeros(n, bool),
@@ -92,18 +100,18 @@ def test_imitation_losses_only_where_return_beats_value():
 ])
 def test_bad_segments_are_refused(change, message):
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=8), LOW, HIGH, 2, seed=0)
-    with pytest.raises(ppo.SegmentError, match=message):
+    with pytest.raises(rollouts.SegmentError, match=message):
         learner.add(segment(**change))
     assert learner.steps == 0 and len(learner.sil) == 0
 
 
 def test_versions_from_the_future_or_too_old_are_refused():
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=4, max_staleness=1), LOW, HIGH, 2, seed=0)
-    with pytest.raises(ppo.SegmentError, match="has not published"):
+    with pytest.raises(rollouts.SegmentError, match="has not published"):
         learner.add(segment(version=3))
     for _ in range(3):
         assert learner.add(segment(version=learner.version))
-    with pytest.raises(ppo.SegmentError, match="versions behind"):
+    with pytest.raises(rollouts.SegmentError, match="versions behind"):
         learner.add(segment(version=0))
 
 
@@ -111,7 +119,7 @@ def test_lost_and_repeated_rollouts_are_counted_per_actor_and_a_hole_drops_the_o
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=100), LOW, HIGH, 2, seed=0)
     learner.add(segment(3, actor="a", sequence=0))
     learner.add(segment(3, actor="b", sequence=0))
-    with pytest.raises(ppo.SegmentError, match="repeats") as repeated:
+    with pytest.raises(rollouts.SegmentError, match="repeats") as repeated:
         learner.add(segment(3, actor="a", sequence=0))
     assert repeated.value.counter == "repeated_rollout" and learner.steps == 6
     learner.add(segment(2, actor="a", sequence=3, dones=[False, True]))  # 1 and 2 never came
@@ -143,13 +151,13 @@ def test_timed_out_episodes_stay_out_of_b_rl():
 
 def test_a_timeout_that_does_not_end_its_episode_is_refused():
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
-    with pytest.raises(ppo.SegmentError, match="timed out"):
+    with pytest.raises(rollouts.SegmentError, match="timed out"):
         learner.add(segment(3, timeouts=np.array([False, True, False]), timeout_observations=np.zeros((1, 3), np.float32)))
     assert learner.steps == 0
 
 
 def test_guided_actor_marks_the_step_that_timed_out():
-    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(LOW, HIGH, 2), rl_policy=RLPolicy(LOW, HIGH, 2, hidden=8),
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(len(LOW), 2), rl_policy=rl_policy(2, hidden=8, seed=0),
                         guided_steps=0, segment_steps=3)
     obs = np.full(3, 0.5, np.float32)
     actor.on_state(obs, 0.0, False, False, 0, 0)
@@ -167,25 +175,38 @@ def test_self_imitation_pulls_pi_rl_towards_a_good_episode():
     learner = ppo.PPOLearner(config, LOW, HIGH, 2, seed=0)
     good = segment(4, dones=[False, False, False, True], rewards=np.array([0, 0, 0, 10.0], np.float32),
                    from_rl=np.zeros(4, bool), actions=np.array([1, 1, 1, 1]))
-    before = ppo.policy_numpy(numpy_params(learner.net), good.observations)[:, 1].mean()
+    before = action_probs(numpy_params(learner.net), good.observations)[:, 1].mean()
     for _ in range(10):
         good.policy_version = learner.version
         learner.add(good)
-    after = ppo.policy_numpy(numpy_params(learner.net), good.observations)[:, 1].mean()
+    after = action_probs(numpy_params(learner.net), good.observations)[:, 1].mean()
     assert learner.stats["ppo_samples"] == 0 and after > before + 0.2
 
 
 def test_rl_policy_numpy_matches_torch():
-    policy = RLPolicy(LOW, HIGH, 4, hidden=8, seed=3)
+    net = ppo.make_actor_critic(LOW, HIGH, 4, 8, seed=3)
+    assert actor_critic_layout(3, 4, 8) == layout_of(net)  # what the actors check a message against
+    policy = rl_policy(4, hidden=8, seed=3)
     obs = np.random.default_rng(0).random((5, 3), np.float32)
     with torch.no_grad():
-        logits, _ = policy.net(torch.as_tensor(obs))
+        logits, _ = net(torch.as_tensor(obs))
     assert policy.probs(obs) == pytest.approx(torch.softmax(logits, -1).numpy(), abs=1e-6)
 
 
+def test_an_actor_waits_for_the_learners_first_weights():
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(len(LOW), 2), rl_policy=RLPolicy(len(LOW), 2, 8),
+                        guided_steps=0, segment_steps=3)
+    assert not actor.ready
+    with pytest.raises(RuntimeError, match="rl policy has no weights yet"):
+        actor.on_state(np.full(3, 0.5, np.float32), 0.0, False, False, 0, 0)
+    actor.rl_policy.load(3, *message_fields(flatten(ppo.make_actor_critic(LOW, HIGH, 2, 8, seed=0))))
+    assert actor.ready and actor.on_state(np.full(3, 0.5, np.float32), 0.0, False, False, 0, 0)[0] in (0, 1)
+    assert actor.segment_version == 3  # its first segment is stamped with the version it acted with
+
+
 def test_guided_actor_hands_over_from_pi_hf_to_pi_rl():
-    rl = RLPolicy(LOW, HIGH, 2, hidden=8, seed=0)
-    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(LOW, HIGH, 2), rl_policy=rl, guided_steps=3, segment_steps=5)
+    rl = rl_policy(2, hidden=8, seed=0)
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(len(LOW), 2), rl_policy=rl, guided_steps=3, segment_steps=5)
     obs = np.full(3, 0.5, np.float32)
     segments = []
     for step in range(7):
@@ -214,10 +235,10 @@ def test_rollout_messages_round_trip_and_bad_ones_are_refused():
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
     short = rollout_message(seg)
     short.observations = short.observations[:-1]
-    with pytest.raises(ppo.SegmentError, match="observation values"):
+    with pytest.raises(rollouts.SegmentError, match="observation values"):
         segment_from_message(short)
     nan = rollout_message(seg)
     nan.rewards[1] = float("nan")
-    with pytest.raises(ppo.SegmentError, match="NaN"):
+    with pytest.raises(rollouts.SegmentError, match="NaN"):
         learner.add(segment_from_message(nan))
     assert learner.steps == 0

@@ -1,7 +1,7 @@
 """actor: proposes an action for every new state from the current policy, and proposes
-again for the waiting state whenever new weights arrive."""
+again for the waiting state whenever new weights arrive (the first ones too: until the
+learner's first version arrives, a state waits). Acts in numpy: no torch in this process."""
 import numpy as np
-import torch
 from bci_msgs.msg import Proposal, State, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
 from bci_sim.tasks import make_env
@@ -20,11 +20,10 @@ class ActorNode(BciNode):
         self.declare_parameter("temperature", 0.1)
         self.seed = self.get_parameter("seed").value
         env = make_env(self.get_parameter("task").value)
-        low, high = env.observation_bounds()
-        self.obs_dim = len(low)
+        self.obs_dim = len(env.observation_bounds()[0])
         self.policy = POLICIES[self.get_parameter("policy").value](
-            low, high, env.action_space.n, hidden=self.get_parameter("hidden").value,
-            temperature=self.get_parameter("temperature").value, seed=self.seed)
+            self.obs_dim, env.action_space.n, hidden=self.get_parameter("hidden").value,
+            temperature=self.get_parameter("temperature").value)
         self.latest = None  # the newest state that is waiting for an action
         self.pub = self.create_publisher(Proposal, "proposal", STREAM_QOS)
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
@@ -36,7 +35,7 @@ class ActorNode(BciNode):
                                               f"{self.obs_dim} finite values, got {list(s.observation)[:12]}")
             return
         self.latest = None if s.done else s
-        if self.latest is not None:
+        if self.latest is not None and self.policy.ready:
             self.propose(s)
 
     def on_weights(self, w: Weights) -> None:
@@ -61,5 +60,4 @@ class ActorNode(BciNode):
 
 
 def main(args=None):
-    torch.set_num_threads(1)
     run(ActorNode, args)

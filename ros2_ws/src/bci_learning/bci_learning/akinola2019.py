@@ -22,7 +22,8 @@ from torch import nn
 
 from .hf_learning import FeedbackBuffer
 from .policies import RLPolicy, sample_action
-from .weights import numpy_params, register_input_scaling, scale_input, scaled_input_numpy
+from .nets import numpy_params, register_input_scaling, scale_input
+from .weights import scaled_input_numpy
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,8 @@ class MixturePolicy(RLPolicy):
 
     policy_id = "akinola2019"
 
-    def __init__(self, obs_low, obs_high, n_actions: int, hidden: int, seed: int, config: BaselineConfig):
-        super().__init__(obs_low, obs_high, n_actions, hidden, seed)
+    def __init__(self, obs_dim: int, n_actions: int, hidden: int, config: BaselineConfig):
+        super().__init__(obs_dim, n_actions, hidden)
         self.config = config
         self.feedback_params = None
         self.rho = 0.0

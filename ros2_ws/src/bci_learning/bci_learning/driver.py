@@ -17,6 +17,7 @@ from .hf_learning import HFConfig, HFLearner
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo import PPOConfig, PPOLearner
 from .rollouts import GuidedActor
+from .weights import message_fields
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,8 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
     low, high = env.observation_bounds()
     n_actions = env.action_space.n
     learner = HFLearner(config.hf, low, high, n_actions, config.seed, truth=env.table.optimal)
-    policy = HFPolicy(low, high, n_actions, config.hf.hidden, config.hf.temperature, config.seed)
+    policy = HFPolicy(len(low), n_actions, config.hf.hidden, config.hf.temperature)
+    policy.load(learner.version, *message_fields(learner.weights()))  # as the hf_learner publishes at start
     oracle = judge or NoisyOracle(env.table.optimal, config.accuracy, config.seed)
     gate = gating.Arbiter(replace(config.gate, wait_for_learner=True, n_actions=n_actions))
     curve = [(0, *_evaluate(env, policy))]
@@ -81,7 +83,7 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
                                         "oracle" if judge is None else "eeg", now)
         elif isinstance(effect, gating.Label) and effect.label != gating.LABEL_NONE:
             learner.add_label(effect.ask.observation, effect.ask.action, effect.label, effect.ask.state_id)
-            policy.load(learner.version, *_as_message(learner.weights()))
+            policy.load(learner.version, *message_fields(learner.weights()))
             if learner.labels % config.eval_every == 0:
                 curve.append((learner.labels, *_evaluate(env, policy)))
             done = bool(config.hf.label_budget) and learner.labels >= config.hf.label_budget
@@ -152,15 +154,18 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
         truth = envs[0].table.optimal
         feedback, oracle = FeedbackLearner(baseline, low, high, n_actions, config.seed, truth), \
             NoisyOracle(truth, config.accuracy, config.seed)
-        make_policy = lambda: MixturePolicy(low, high, n_actions, cfg.hidden, config.seed, baseline)
+        make_policy = lambda: MixturePolicy(len(low), n_actions, cfg.hidden, baseline)
     else:
-        make_policy = lambda: RLPolicy(low, high, n_actions, cfg.hidden, config.seed)
-    actors = [GuidedActor(k, config.seed, hf_policy or UniformPolicy(low, high, n_actions), make_policy(),
+        make_policy = lambda: RLPolicy(len(low), n_actions, cfg.hidden)
+    actors = [GuidedActor(k, config.seed, hf_policy or UniformPolicy(len(low), n_actions), make_policy(),
                           guided_steps, segment_steps) for k in range(config.actors)]
+    evaluator = RLPolicy(len(low), n_actions, cfg.hidden)
+    weights = message_fields(learner.weights())  # the first version, as the ppo_learner publishes at start
+    for policy in [a.rl_policy for a in actors] + [evaluator]:
+        policy.load(learner.version, *weights)
     if baseline is not None:
         _share_feedback(actors, feedback)
     taken = 0  # actions taken by all actors
-    evaluator = RLPolicy(low, high, n_actions, cfg.hidden, config.seed)
     curve = [(0, *_evaluate(envs[0], evaluator))]
     goals = {True: 0, False: 0}
     episodes = 0
@@ -172,7 +177,7 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
             action, segment = actor.on_state(obs, reward, done, info["outcome"] == OUTCOME_TIMEOUT, info["episode"],
                                              info["step"])
             if segment is not None and learner.add(segment):
-                weights = _as_message(learner.weights())
+                weights = message_fields(learner.weights())
                 for a in actors:
                     a.rl_policy.load(learner.version, *weights)
                 if baseline is not None:
@@ -195,7 +200,7 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
             taken += 1
             obs, reward, term, trunc, info = env.step(action)
             states[k] = (obs, info, reward, term or trunc)
-    evaluator.load(learner.version, *_as_message(learner.weights()))
+    evaluator.load(learner.version, *message_fields(learner.weights()))
     spl, success = _evaluate(envs[0], evaluator)
     if curve[-1][0] != learner.steps:
         curve.append((learner.steps, spl, success))
@@ -214,9 +219,3 @@ def _share_feedback(actors, feedback: FeedbackLearner) -> None:
 def _evaluate(env, policy) -> tuple:
     result = env.evaluate(policy.greedy)
     return result["spl"], result["success_rate"]
-
-
-def _as_message(weights) -> tuple:
-    """(names, ndims, shapes, data) exactly as a Weights message carries them."""
-    names, shapes, data = weights
-    return names, [len(s) for s in shapes], [d for s in shapes for d in s], data

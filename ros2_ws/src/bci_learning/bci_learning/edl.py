@@ -1,17 +1,13 @@
-"""F-hat, the Evidential Deep Learning feedback model of the paper (core: no rclpy).
+"""F-hat, the Evidential Deep Learning feedback model of the paper, and its loss (core: no rclpy).
 
-alpha, p_good and confidence work on torch tensors and numpy arrays alike.
-
-For a state s, F-hat outputs evidence e_ig, e_ib >= 0 that action a_i is good / bad;
-alpha_i = e_i + 1 parameterises a Dirichlet (a Beta) over [p_ig, p_ib] (paper eq. 2).
+How its evidence reads (alpha, p_good, confidence: eqs. 1-3) is evidence.py, which the acting
+nodes use without torch; policies.py runs this network's forward pass in numpy.
 """
-import numpy as np
 import torch
 from torch import nn
 
-from .weights import register_input_scaling, scale_input, scaled_input_numpy
-
-GOOD, BAD = 0, 1  # index of the evidence columns
+from .evidence import BAD, GOOD, alpha, confidence, p_good
+from .nets import register_input_scaling, scale_input
 
 
 class FeedbackNet(nn.Module):
@@ -31,31 +27,6 @@ class FeedbackNet(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Evidence, shape (batch, n_actions, 2) with columns [good, bad]."""
         return nn.functional.softplus(self.body(scale_input(self, obs))).view(-1, self.n_actions, 2)
-
-
-def evidence_numpy(params: dict, obs: np.ndarray) -> np.ndarray:
-    """FeedbackNet.forward in numpy from its state_dict, for the actors' hot path (a torch
-    call costs ~0.3 ms a step); tests/test_edl.py checks that both give the same evidence."""
-    x = scaled_input_numpy(params, obs)
-    hidden = np.maximum(x @ params["body.0.weight"].T + params["body.0.bias"], 0.0)
-    out = hidden @ params["body.2.weight"].T + params["body.2.bias"]
-    return np.logaddexp(0.0, out).reshape(len(x), -1, 2)  # softplus
-
-
-def alpha(evidence):
-    return evidence + 1.0
-
-
-def p_good(evidence):
-    """Mean of the Dirichlet: alpha_g / (alpha_g + alpha_b)."""
-    a = alpha(evidence)
-    return a[..., GOOD] / a.sum(-1)
-
-
-def confidence(evidence):
-    """c_i = (e_ig + e_ib) / (e_ig + e_ib + 2), paper eq. 3."""
-    total = evidence.sum(-1)
-    return total / (total + 2.0)
 
 
 def expected_cross_entropy(a: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -111,10 +82,3 @@ def noisy_label_optimum(accuracy: float, lam: float = 1.0) -> tuple:
 def annealing(labels_seen: int, anneal_labels: int) -> float:
     """lambda rises linearly from 0 to 1 over the first `anneal_labels` labels."""
     return min(1.0, labels_seen / anneal_labels) if anneal_labels > 0 else 1.0
-
-
-def behaviour_probs(good: np.ndarray, temperature: float) -> np.ndarray:
-    """pi_HF(.|s) for acting: softmax(p_good / temperature); its argmax is eq. 1's pi_HF(s)."""
-    z = np.asarray(good, np.float64) / temperature
-    z = np.exp(z - z.max(-1, keepdims=True))
-    return z / z.sum(-1, keepdims=True)

@@ -16,9 +16,9 @@ class EvaluatorNode(BciNode):
         self.declare_parameter("eval_every_rl", 10)
         self.declare_parameter("hidden", 32)
         self.env = make_env(self.get_parameter("task").value)
-        bounds, n = self.env.observation_bounds(), self.env.action_space.n
+        obs_dim, n = len(self.env.observation_bounds()[0]), self.env.action_space.n
         hidden = self.get_parameter("hidden").value
-        self.policies = {"hf": HFPolicy(*bounds, n, hidden), "rl": RLPolicy(*bounds, n, hidden)}
+        self.policies = {"hf": HFPolicy(obs_dim, n, hidden), "rl": RLPolicy(obs_dim, n, hidden)}
         self.every = {"hf": self.get_parameter("eval_every").value, "rl": self.get_parameter("eval_every_rl").value}
         self.rl_steps = {}     # pi_RL version -> RL steps behind it, from rl/stats
         self.waiting = {}      # pi_RL version -> its Evaluation, until rl/stats says its steps

@@ -13,6 +13,7 @@ from bci_sim.tasks import make_env
 
 from .hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback
 from .run_summary import read_topics
+from .weights import message_fields
 
 
 def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
@@ -26,9 +27,8 @@ def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
 
 
 def weights_message(policy_id: str, version: int, weights) -> Weights:
-    names, shapes, data = weights
-    return Weights(policy_id=policy_id, version=version, names=names, ndims=[len(s) for s in shapes],
-                   shapes=[d for s in shapes for d in s], data=data.tolist())
+    names, ndims, shapes, data = message_fields(weights)
+    return Weights(policy_id=policy_id, version=version, names=names, ndims=ndims, shapes=shapes, data=data.tolist())
 
 
 class HFLearnerNode(BciNode):

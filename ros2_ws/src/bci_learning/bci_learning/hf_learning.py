@@ -11,7 +11,7 @@ import torch
 from bci_sim.seeding import keyed_rng
 
 from . import edl
-from .weights import flatten
+from .nets import flatten
 
 
 @dataclass(frozen=True)

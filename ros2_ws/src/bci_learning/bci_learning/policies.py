@@ -1,10 +1,15 @@
-"""Behaviour policies the actor runs (core: no rclpy)."""
+"""Behaviour policies the acting nodes run (core: no rclpy, and no torch).
+
+The actor, the RL actors and the evaluator act in numpy on the weights the learners
+publish (each learner publishes its first version at start), so none of them imports torch.
+Below are edl.FeedbackNet's and ppo.ActorCritic's forward passes in numpy, each beside the
+weight layout it reads; tests/test_edl.py and tests/test_ppo.py check both against torch.
+"""
 import numpy as np
 from bci_sim.seeding import keyed_rng
 
-from . import edl, ppo
-from .hf_learning import make_net
-from .weights import numpy_params, unflatten_into
+from .evidence import behaviour_probs, confidence, p_good
+from .weights import input_layout, scaled_input_numpy, unflatten
 
 
 def sample_action(probs: np.ndarray, seed: int, episode: int, step: int, actor: int = 0) -> int:
@@ -13,12 +18,43 @@ def sample_action(probs: np.ndarray, seed: int, episode: int, step: int, actor: 
     return int(min(np.searchsorted(np.cumsum(probs), u * probs.sum(), side="right"), len(probs) - 1))
 
 
+def feedback_net_layout(obs_dim: int, n_actions: int, hidden: int) -> dict:
+    """edl.FeedbackNet's state_dict: {name: shape}, in order."""
+    return {**input_layout(obs_dim), "body.0.weight": (hidden, obs_dim), "body.0.bias": (hidden,),
+            "body.2.weight": (2 * n_actions, hidden), "body.2.bias": (2 * n_actions,)}
+
+
+def feedback_evidence(params: dict, obs: np.ndarray) -> np.ndarray:
+    """FeedbackNet.forward in numpy: evidence, shape (batch, n_actions, 2) with columns [good, bad]."""
+    x = scaled_input_numpy(params, obs)
+    hidden = np.maximum(x @ params["body.0.weight"].T + params["body.0.bias"], 0.0)
+    out = hidden @ params["body.2.weight"].T + params["body.2.bias"]
+    return np.logaddexp(0.0, out).reshape(len(x), -1, 2)  # softplus
+
+
+def actor_critic_layout(obs_dim: int, n_actions: int, hidden: int) -> dict:
+    """ppo.ActorCritic's state_dict: {name: shape}, in order."""
+    return {**input_layout(obs_dim),
+            "pi.0.weight": (hidden, obs_dim), "pi.0.bias": (hidden,), "pi.2.weight": (n_actions, hidden),
+            "pi.2.bias": (n_actions,),
+            "v.0.weight": (hidden, obs_dim), "v.0.bias": (hidden,), "v.2.weight": (1, hidden), "v.2.bias": (1,)}
+
+
+def action_probs(params: dict, obs: np.ndarray) -> np.ndarray:
+    """ActorCritic's policy head in numpy: pi_RL(.|s) for a batch of observations."""
+    x = scaled_input_numpy(params, obs)
+    logits = np.tanh(x @ params["pi.0.weight"].T + params["pi.0.bias"]) @ params["pi.2.weight"].T + params["pi.2.bias"]
+    z = np.exp(logits - logits.max(-1, keepdims=True))
+    return z / z.sum(-1, keepdims=True)
+
+
 class UniformPolicy:
     """Every action equally likely and no confidence: with it every step is a query."""
 
     policy_id = "uniform"
+    ready = True
 
-    def __init__(self, obs_low, obs_high, n_actions: int, **_):
+    def __init__(self, obs_dim: int, n_actions: int, **_):
         self.n_actions = n_actions
         self.version = 0
 
@@ -30,52 +66,62 @@ class UniformPolicy:
         raise ValueError("the uniform policy has no weights")
 
 
-class HFPolicy:
-    """pi_HF from F-hat: acts with softmax(p_good / T); its confidence is c of the chosen action.
+class LearnedPolicy:
+    """A policy that acts on the last weights a learner sent it; it cannot act before the first."""
 
-    Inference runs in numpy on the parameters; the torch module only checks the layout of
-    incoming weights (and keeps the old ones when it is wrong).
-    """
+    def __init__(self, layout: dict):
+        self.layout = layout
+        self.params = None
+        self.version = -1
 
-    policy_id = "hf"
+    @property
+    def ready(self) -> bool:
+        return self.params is not None
 
-    def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32, temperature: float = 0.1, seed: int = 0):
-        self.net = make_net(obs_low, obs_high, n_actions, hidden, seed)  # same initial F-hat as the learner
-        self.params = numpy_params(self.net)
-        self.temperature = temperature
-        self.version = 0
-
-    def evidence(self, observations: np.ndarray) -> np.ndarray:
-        return edl.evidence_numpy(self.params, observations)
-
-    def act(self, observation: np.ndarray, seed: int, episode: int, step: int, actor: int = 0):
-        ev = self.evidence(observation)[0]
-        probs = edl.behaviour_probs(edl.p_good(ev), self.temperature)
-        action = sample_action(probs, seed, episode, step, actor)
-        return action, float(edl.confidence(ev)[action]), probs
-
-    def greedy(self, observations: np.ndarray) -> np.ndarray:
-        """Eq. 1: pi_HF(s) = argmax_a F-hat(s, a), for a batch of states."""
-        return edl.p_good(self.evidence(observations)).argmax(-1)
+    def weights(self) -> dict:
+        if self.params is None:
+            raise RuntimeError(f"the {self.policy_id} policy has no weights yet: its learner has not published any")
+        return self.params
 
     def load(self, version, names, ndims, shapes, data) -> None:
-        unflatten_into(self.net, names, ndims, shapes, data)  # raises, and keeps the old weights, on a bad layout
-        self.params = numpy_params(self.net)
+        """A Weights message's fields; raises WeightsLayoutError, and keeps the old weights, on a bad layout."""
+        self.params = unflatten(self.layout, names, ndims, shapes, data)
         self.version = int(version)
 
 
-class RLPolicy:
+class HFPolicy(LearnedPolicy):
+    """pi_HF from F-hat: acts with softmax(p_good / T); its confidence is c of the chosen action."""
+
+    policy_id = "hf"
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden: int = 32, temperature: float = 0.1):
+        super().__init__(feedback_net_layout(obs_dim, n_actions, hidden))
+        self.temperature = temperature
+
+    def evidence(self, observations: np.ndarray) -> np.ndarray:
+        return feedback_evidence(self.weights(), observations)
+
+    def act(self, observation: np.ndarray, seed: int, episode: int, step: int, actor: int = 0):
+        ev = self.evidence(observation)[0]
+        probs = behaviour_probs(p_good(ev), self.temperature)
+        action = sample_action(probs, seed, episode, step, actor)
+        return action, float(confidence(ev)[action]), probs
+
+    def greedy(self, observations: np.ndarray) -> np.ndarray:
+        """Eq. 1: pi_HF(s) = argmax_a F-hat(s, a), for a batch of states."""
+        return p_good(self.evidence(observations)).argmax(-1)
+
+
+class RLPolicy(LearnedPolicy):
     """pi_RL: samples from the PPO policy head; it never asks, so its confidence is 1."""
 
     policy_id = "rl"
 
-    def __init__(self, obs_low, obs_high, n_actions: int, hidden: int = 32, seed: int = 0, **_):
-        self.net = ppo.make_actor_critic(obs_low, obs_high, n_actions, hidden, seed)  # the learner's initial weights
-        self.params = numpy_params(self.net)
-        self.version = 0
+    def __init__(self, obs_dim: int, n_actions: int, hidden: int = 32, **_):
+        super().__init__(actor_critic_layout(obs_dim, n_actions, hidden))
 
     def probs(self, observations: np.ndarray) -> np.ndarray:
-        return ppo.policy_numpy(self.params, observations)
+        return action_probs(self.weights(), observations)
 
     def act(self, observation: np.ndarray, seed: int, episode: int, step: int, actor: int = 0):
         probs = self.probs(observation)[0]
@@ -83,11 +129,6 @@ class RLPolicy:
 
     def greedy(self, observations: np.ndarray) -> np.ndarray:
         return self.probs(observations).argmax(-1)
-
-    def load(self, version, names, ndims, shapes, data) -> None:
-        unflatten_into(self.net, names, ndims, shapes, data)
-        self.params = numpy_params(self.net)
-        self.version = int(version)
 
 
 POLICIES = {"uniform": UniformPolicy, "hf": HFPolicy, "rl": RLPolicy}

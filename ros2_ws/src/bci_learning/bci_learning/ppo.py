@@ -1,4 +1,5 @@
 """pi_RL: PPO with self-imitation from pi_HF's guided exploration (stage 3 of Algorithm 1; core).
+Hyperparameters: PPOConfig (ppo_config.py); the experience it learns from: rollouts.Segment.
 
 Off-policy steps. For the first `guided_fraction` of t_RL the behaviour policy is pi_HF.
 Those steps are not pi_RL's, so the PPO terms (clipped surrogate, value, entropy) use only
@@ -15,49 +16,15 @@ collision ends it with 0. B_RL counts time-outs and drops them. Valued as ending
 on the spot for 120 steps (-3.50) beat a crash (about -5.05): PPO learned it, and the
 filter R > V picked those episodes to imitate (docs/RESULTS.md, "Time-outs in the RL stage").
 """
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import torch
 from torch import nn
 
-from .weights import flatten, register_input_scaling, scale_input, scaled_input_numpy
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    hidden: int = 32                 # pi_RL and V have pi_HF's architecture (paper)
-    learning_rate: float = 1e-3      # SB3's 3e-4 imitated pi_HF's successes too slowly (docs/RESULTS.md)
-    rollout_steps: int = 512         # steps per PPO update, over all actors
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    update_epochs: int = 4
-    minibatches: int = 4
-    clip_coef: float = 0.2
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    total_steps: int = 100_000       # t_RL
-    guided_fraction: float = 0.2     # pi_HF acts for the first 20% of t_RL (Algorithm 1)
-    sil_updates: int = 32            # imitation minibatches per PPO update: in the guided 20% they are the
-                                     # only updates (PPO trains on pi_RL's steps); 4 at lr 3e-4 left pi_RL
-                                     # at SPL 0.056 after 227 guided goals, 32 at 1e-3 reached 0.778 (RESULTS.md)
-    sil_batch: int = 128
-    sil_coef: float = 1.0            # weight of L^imit beside L^PPO
-    sil_capacity: int = 100_000      # (s, a, R) triples kept in B_RL, oldest dropped first
-    max_staleness: int = 4           # rollouts from weights older than this many versions are dropped
-
-    def validate(self) -> None:
-        if self.rollout_steps < self.minibatches:
-            raise ValueError(f"rollout_steps ({self.rollout_steps}) must be >= minibatches ({self.minibatches})")
-        if not 0.0 <= self.guided_fraction <= 1.0:
-            raise ValueError(f"guided_fraction must be in [0, 1], got {self.guided_fraction}")
-        if self.total_steps <= 0 or self.hidden <= 0:
-            raise ValueError("total_steps and hidden must be positive")
-
-    def guided(self, step: int) -> bool:
-        """Algorithm 1: pi_HF is the behaviour policy while t <= 0.2 t_RL."""
-        return step < self.guided_fraction * self.total_steps
+from .nets import flatten, register_input_scaling, scale_input
+from .ppo_config import PPOConfig
+from .rollouts import Segment, SegmentError, check_segment
 
 
 class ActorCritic(nn.Module):
@@ -85,14 +52,6 @@ def make_actor_critic(obs_low, obs_high, n_actions: int, hidden: int, seed: int)
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         return ActorCritic(obs_low, obs_high, n_actions, hidden)
-
-
-def policy_numpy(params: dict, obs: np.ndarray) -> np.ndarray:
-    """Action probabilities of ActorCritic in numpy from its state_dict (the actors' hot path)."""
-    x = scaled_input_numpy(params, obs)
-    logits = np.tanh(x @ params["pi.0.weight"].T + params["pi.0.bias"]) @ params["pi.2.weight"].T + params["pi.2.bias"]
-    z = np.exp(logits - logits.max(-1, keepdims=True))
-    return z / z.sum(-1, keepdims=True)
 
 
 # -- the loss terms -------------------------------------------------------------------------
@@ -151,53 +110,6 @@ def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
 
 
 # -- experience ---------------------------------------------------------------------------------
-@dataclass
-class Segment:
-    """Consecutive steps of one actor, as a Rollout message carries them."""
-    actor_id: str
-    policy_version: int
-    observations: np.ndarray         # (n, obs_dim)
-    actions: np.ndarray              # (n,) int
-    rewards: np.ndarray              # (n,)
-    dones: np.ndarray                # (n,) bool: the episode ended after this step
-    timeouts: np.ndarray             # (n,) bool: ... at the step limit (a subset of dones)
-    timeout_observations: np.ndarray  # (timeouts.sum(), obs_dim): the state each of those ended in
-    log_probs: np.ndarray            # (n,) behaviour log-probability of the action
-    from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
-    last_observation: np.ndarray     # (obs_dim,) after the last step
-    sequence: int | None = None      # the actor's segment count from 0 (None: not tracked)
-
-
-class SegmentError(ValueError):
-    """A rollout that cannot be learned from; the message says why, `counter` names the statistic."""
-
-    def __init__(self, why: str, counter: str = "bad_rollout"):
-        super().__init__(why)
-        self.counter = counter
-
-
-def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
-    n = len(seg.actions)
-    if n == 0:
-        raise SegmentError("empty rollout")
-    if seg.observations.shape != (n, obs_dim) or seg.last_observation.shape != (obs_dim,):
-        raise SegmentError(f"observations must be {n} x {obs_dim} and the last observation {obs_dim} values, got "
-                           f"{seg.observations.shape} and {seg.last_observation.shape}")
-    for name in ("rewards", "dones", "timeouts", "log_probs", "from_rl"):
-        if len(getattr(seg, name)) != n:
-            raise SegmentError(f"{name} has {len(getattr(seg, name))} entries for {n} actions")
-    if (seg.timeouts & ~seg.dones).any():
-        raise SegmentError("a step timed out without ending its episode")
-    if seg.timeout_observations.shape != (int(seg.timeouts.sum()), obs_dim):
-        raise SegmentError(f"{int(seg.timeouts.sum())} time-outs need as many final observations of {obs_dim} "
-                           f"values, got {seg.timeout_observations.shape}")
-    if ((seg.actions < 0) | (seg.actions >= n_actions)).any():
-        raise SegmentError(f"actions must be in 0..{n_actions - 1}")
-    for name in ("observations", "rewards", "log_probs", "last_observation", "timeout_observations"):
-        if not np.isfinite(getattr(seg, name)).all():
-            raise SegmentError(f"{name} holds NaN or infinity")
-
-
 class SelfImitationBuffer:
     """B_RL: (s, a, R) of every episode that reached the goal or collided, assembled per actor
     from its segments; episodes that timed out are counted and dropped (module docstring, "Time-outs")."""

@@ -7,11 +7,12 @@ from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 
 from .hf_learner_node import save_checkpoint, weights_message
-from .ppo import PPOConfig, PPOLearner, Segment, SegmentError
+from .ppo import PPOConfig, PPOLearner
+from .rollouts import Segment, SegmentError
 
 
 def segment_from_message(msg: Rollout) -> Segment:
-    """Rollout -> Segment; shapes are checked by ppo.check_segment, not trusted."""
+    """Rollout -> Segment; shapes are checked by rollouts.check_segment, not trusted."""
     n, dim = len(msg.actions), int(msg.obs_dim)
     obs = np.asarray(msg.observations, np.float32)
     ends = np.asarray(msg.timeout_observations, np.float32)

@@ -1,14 +1,14 @@
 """rl_actor: one of the RL phase's K actors. Acts on its own sim's states with pi_HF for its
 share of the guided steps, then pi_RL, and sends its experience to the PPO learner as
-Rollout segments. The acting and cutting are rollouts.GuidedActor; this node converts."""
+Rollout segments. The acting and cutting are rollouts.GuidedActor; this node converts.
+It acts in numpy on the learners' weights, so it waits for their first versions; no torch here."""
 import numpy as np
-import torch
 from bci_msgs.msg import Action, Phase, Rollout, State, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
 from bci_sim.tasks import make_env
 
 from .policies import HFPolicy, RLPolicy, UniformPolicy
-from .ppo import PPOConfig
+from .ppo_config import PPOConfig
 from .rollouts import GuidedActor
 from .weights import WeightsLayoutError
 
@@ -25,11 +25,10 @@ class RLActorNode(BciNode):
                                                        "guided", "total_steps", "guided_fraction", "rollout_steps",
                                                        "start_steps")}
         env = make_env(p["task"])
-        low, high = env.observation_bounds()
-        self.obs_dim = len(low)
-        hf = HFPolicy(low, high, env.action_space.n, p["hidden"], p["temperature"], p["seed"]) if p["guided"] \
-            else UniformPolicy(low, high, env.action_space.n)
-        rl = RLPolicy(low, high, env.action_space.n, p["hidden"], p["seed"])
+        self.obs_dim, n_actions = len(env.observation_bounds()[0]), env.action_space.n
+        hf = HFPolicy(self.obs_dim, n_actions, p["hidden"], p["temperature"]) if p["guided"] \
+            else UniformPolicy(self.obs_dim, n_actions)
+        rl = RLPolicy(self.obs_dim, n_actions, p["hidden"])
         # this actor's share of the guided steps that are left (all of them, unless resumed)
         guided_steps = max(0, int(p["guided_fraction"] * p["total_steps"]) - p["start_steps"]) // p["actors"] \
             if p["guided"] else 0
@@ -37,7 +36,7 @@ class RLActorNode(BciNode):
                                 max(1, p["rollout_steps"] // p["actors"]))
         self.actor_id = str(p["actor_index"])
         self.active = False
-        self.waiting = None  # a state that arrived before this actor heard that the RL phase began
+        self.waiting = None  # a state that arrived before the RL phase began or before both policies had weights
         self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)
         self.rollout_pub = self.create_publisher(Rollout, "rollout", STREAM_QOS)
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
@@ -47,7 +46,10 @@ class RLActorNode(BciNode):
 
     def on_phase(self, msg: Phase) -> None:
         self.active = msg.phase == Phase.PHASE_RL
-        if self.active and self.waiting is not None:
+        self.take_waiting()
+
+    def take_waiting(self) -> None:
+        if self.active and self.core.ready and self.waiting is not None:
             self.on_state(self.waiting)
 
     def on_weights(self, policy, w: Weights) -> None:
@@ -58,13 +60,15 @@ class RLActorNode(BciNode):
         except (WeightsLayoutError, ValueError) as err:
             self.counters.reject("bad_weights", f"{w.policy_id} version {w.version}: {err}; keeping version "
                                                 f"{policy.version}")
+            return
+        self.take_waiting()
 
     def on_state(self, s: State) -> None:
         if len(s.observation) != self.obs_dim or not finite(s.observation) or not np.isfinite(s.reward):
             self.counters.reject("bad_state", f"episode {s.episode} step {s.step}: observation must be "
                                               f"{self.obs_dim} finite values and the reward finite")
             return
-        if not self.active:
+        if not (self.active and self.core.ready):
             self.waiting = s
             return
         self.waiting = None
@@ -91,5 +95,4 @@ def rollout_message(seg) -> Rollout:
 
 
 def main(args=None):
-    torch.set_num_threads(1)
     run(RLActorNode, args)

@@ -1,12 +1,60 @@
-"""The RL phase's actor (core: no rclpy): guided exploration and segments for the learner.
+"""The RL phase's experience (core: no rclpy, no torch): the segments actors send the PPO
+learner, how the learner checks them, and the actor's guided exploration that cuts them.
 
 Each of the K actors acts with pi_HF for its share of the guided steps
 (guided_fraction * t_RL / K), then with pi_RL (Algorithm 1), and cuts its experience into
 segments of `segment_steps` steps for the PPO learner.
 """
+from dataclasses import dataclass
+
 import numpy as np
 
-from .ppo import Segment
+
+@dataclass
+class Segment:
+    """Consecutive steps of one actor, as a Rollout message carries them."""
+    actor_id: str
+    policy_version: int
+    observations: np.ndarray         # (n, obs_dim)
+    actions: np.ndarray              # (n,) int
+    rewards: np.ndarray              # (n,)
+    dones: np.ndarray                # (n,) bool: the episode ended after this step
+    timeouts: np.ndarray             # (n,) bool: ... at the step limit (a subset of dones)
+    timeout_observations: np.ndarray  # (timeouts.sum(), obs_dim): the state each of those ended in
+    log_probs: np.ndarray            # (n,) behaviour log-probability of the action
+    from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
+    last_observation: np.ndarray     # (obs_dim,) after the last step
+    sequence: int | None = None      # the actor's segment count from 0 (None: not tracked)
+
+
+class SegmentError(ValueError):
+    """A rollout that cannot be learned from; the message says why, `counter` names the statistic."""
+
+    def __init__(self, why: str, counter: str = "bad_rollout"):
+        super().__init__(why)
+        self.counter = counter
+
+
+def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
+    n = len(seg.actions)
+    if n == 0:
+        raise SegmentError("empty rollout")
+    if seg.observations.shape != (n, obs_dim) or seg.last_observation.shape != (obs_dim,):
+        raise SegmentError(f"observations must be {n} x {obs_dim} and the last observation {obs_dim} values, got "
+                           f"{seg.observations.shape} and {seg.last_observation.shape}")
+    for name in ("rewards", "dones", "timeouts", "log_probs", "from_rl"):
+        if len(getattr(seg, name)) != n:
+            raise SegmentError(f"{name} has {len(getattr(seg, name))} entries for {n} actions")
+    if (seg.timeouts & ~seg.dones).any():
+        raise SegmentError("a step timed out without ending its episode")
+    if seg.timeout_observations.shape != (int(seg.timeouts.sum()), obs_dim):
+        raise SegmentError(f"{int(seg.timeouts.sum())} time-outs need as many final observations of {obs_dim} "
+                           f"values, got {seg.timeout_observations.shape}")
+    if ((seg.actions < 0) | (seg.actions >= n_actions)).any():
+        raise SegmentError(f"actions must be in 0..{n_actions - 1}")
+    for name in ("observations", "rewards", "log_probs", "last_observation", "timeout_observations"):
+        if not np.isfinite(getattr(seg, name)).all():
+            raise SegmentError(f"{name} holds NaN or infinity")
 
 
 class GuidedActor:
@@ -19,7 +67,12 @@ class GuidedActor:
         self.rows = []           # (obs, action, reward, done, timeout, log_prob, from_rl) of this segment
         self.timeout_observations = []  # where this segment's timed-out episodes were cut (V(s_T) bootstraps)
         self.segments = 0        # segments cut so far: the next one's sequence number
-        self.segment_version = rl_policy.version
+        self.segment_version = None  # pi_RL's version when this segment began (set at its first action)
+
+    @property
+    def ready(self) -> bool:
+        """Both policies hold weights (the learners publish their first version at start)."""
+        return self.hf_policy.ready and self.rl_policy.ready
 
     @property
     def guided(self) -> bool:
@@ -41,6 +94,8 @@ class GuidedActor:
             return None, segment
         policy = self.hf_policy if self.guided else self.rl_policy
         action, _, probs = policy.act(observation, self.seed, episode, step, self.actor_index)
+        if self.segment_version is None:
+            self.segment_version = self.rl_policy.version
         self.pending = (np.asarray(observation, np.float32), action, float(np.log(max(probs[action], 1e-12))),
                         policy is self.rl_policy)
         self.steps += 1
