@@ -11,6 +11,7 @@ p50 non-query step latency <= 3 ms; PPO update >= SB3's; EEGNet training on ~600
 soak of 4 actors + learner grows its resident memory <= 5% after warm-up and loses no rollout.
 """
 import argparse
+import shutil
 import json
 import os
 import pathlib
@@ -407,6 +408,10 @@ def main() -> int:
     p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
     p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
     args = p.parse_args()
+    missing = [tool for tool in ("Xvfb", "ip") if shutil.which(tool) is None]
+    if missing:  # found out before the quarter of an hour of figures that come first, not after
+        p.error(f"{' and '.join(missing)} not found (the onset and two-host figures need them): "
+                f"bash scripts/test_deps.sh installs them")
     figures = {"env_table_steps_per_s": env_steps_per_s("reaching", "table", args.env_steps),
                "env_pybullet_steps_per_s": env_steps_per_s("reaching", "pybullet", args.pybullet_steps),
                "navigation_env_steps_per_s": env_steps_per_s("navigation", "table", args.env_steps),
