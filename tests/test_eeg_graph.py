@@ -195,10 +195,14 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     logged, _ = recording_from_log(blocks, raw.ch_names, 2048.0, [seconds(q.onset) for q in queries],
                                    [not truth[q.state_id, q.action] for q in queries])
     lab = read_recording(tmp_path / "lab.xdf")
-    # the recording's first sample in eeg/raw: near where the clocks put it, exactly where the data does
+    in_file = lab.get_data()
+    # where the file's first sample lies in eeg/raw (before its first logged chunk when LabRecorder
+    # started first): near where the clocks put it, exactly where the data does
     guess = round((recorded[name]["time_stamps"][0] - (stamp(chunks[0]) - lsl_to_ros)) * 2048)
-    near = np.arange(max(guess - 2048, 0), min(guess + 2048, data.shape[1]))
-    began = int(near[np.abs(data[:, near] - lab.get_data()[:, :1]).max(0) < 1e-9][0])
+    lags = [k for k in range(max(guess - 2048, 1 - in_file.shape[1]), min(guess + 2048, data.shape[1]))
+            if np.abs(data[:, max(k, 0)] - in_file[:, max(-k, 0)]).max() < 1e-9]
+    assert lags, f"the XDF's EEG is not the stream's within a second of sample {guess}"
+    began = lags[0]
     in_lab = [(round(a["onset"] * 2048) + began, a["description"]) for a in lab.annotations]
     in_log = [(round(a["onset"] * 2048), a["description"]) for a in logged.annotations]
     assert in_log and set(in_log) <= {(s + d, text) for s, text in in_lab for d in (-1, 0, 1)}
