@@ -41,6 +41,9 @@ FEEDBACK_NODES = {  # what answers the arbiter's queries on feedback_raw: swappe
 }
 # an RL actor's own topics stay in its namespace; these are shared by the whole graph
 SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights")
+# the learners publish their first weights at start, and their stats beside them: the actors act
+# on nothing else, so a phase starts once the stats of every learner of the run have arrived
+LEARNER_STATS = {"hf_learner": "hf", "ppo_learner": "rl"}
 
 
 def node_specs(config: dict) -> list:
@@ -417,10 +420,11 @@ class Monitor:
             self.rl_started = True
             print(f"[launch] phase RL started ({msg.reason})", flush=True)
 
-    def graph_ready(self, paths, recorder: bool = True) -> bool:
-        """Every node is up and (when it is ours) the recorder listens on every topic that has a publisher."""
+    def graph_ready(self, paths, recorder: bool = True, learners=()) -> bool:
+        """Every node is up, every learner in `learners` ("hf", "rl") has published its first stats and
+        weights, and (when it is ours) the recorder listens on every topic that has a publisher."""
         present = {f"{ns}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
-        if not set(paths) <= present:
+        if not set(paths) <= present or any(getattr(self, learner) is None for learner in learners):
             return False
         if not recorder:
             return True
@@ -489,7 +493,8 @@ def main(argv=None) -> int:
             graph.start(*spec)
             print(f"[launch] started {spec[0]} (pid {graph.procs[spec[0]][0].pid})")
         t0 = time.time()
-        while not monitor.graph_ready([f"{ns}/{name}" for _, ns, name, _, _ in specs], home):
+        learners = [LEARNER_STATS[key] for key, *_ in specs if key in LEARNER_STATS]
+        while not monitor.graph_ready([f"{ns}/{name}" for _, ns, name, _, _ in specs], home, learners):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
                 reason = "the graph did not come up in 60 s" if not (failed or interrupted.is_set()) else None
