@@ -48,8 +48,13 @@ class RLActorNode(BciNode):
         self.active = msg.phase == Phase.PHASE_RL
         self.take_waiting()
 
+    @property
+    def acting(self) -> bool:
+        """The RL phase has begun and both policies hold weights."""
+        return self.active and self.core.ready
+
     def take_waiting(self) -> None:
-        if self.active and self.core.ready and self.waiting is not None:
+        if self.acting and self.waiting is not None:
             self.on_state(self.waiting)
 
     def on_weights(self, policy, w: Weights) -> None:
@@ -68,7 +73,7 @@ class RLActorNode(BciNode):
             self.counters.reject("bad_state", f"episode {s.episode} step {s.step}: observation must be "
                                               f"{self.obs_dim} finite values and the reward finite")
             return
-        if not (self.active and self.core.ready):
+        if not self.acting:
             self.waiting = s
             return
         self.waiting = None
