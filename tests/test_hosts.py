@@ -21,9 +21,9 @@ def hosts():
         yield h
 
 
-def start(hosts, k, out, run_id, *args):
-    argv = [*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", "--no-hf", "--actors", "2",
-            "--domain-id", str(DOMAIN), "--network", *args]
+def start(hosts, k, out, run_id, *args, quiet=True):
+    argv = [*LAUNCH, "--out", str(out), "--run-id", run_id, *(["--quiet"] if quiet else []), "--no-hf",
+            "--actors", "2", "--domain-id", str(DOMAIN), "--network", *args]
     return subprocess.Popen(hosts.command(k, argv), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -55,10 +55,10 @@ def test_remote_actors_feed_the_learner_and_follow_its_weights(hosts, tmp_path):
 
 
 def test_a_cut_link_stalls_the_run_and_it_carries_on_counting_what_was_lost(hosts, tmp_path):
-    learners = start(hosts, 0, tmp_path, "learners", "--rl-steps", "16000", "--only", "learners")
+    learners = start(hosts, 0, tmp_path, "learners", "--rl-steps", "16000", "--only", "learners", quiet=False)
     actors = start(hosts, 1, tmp_path, "actors", "--rl-steps", "16000", "--only", "actors")
-    read_until(actors, "joined the run")
-    time.sleep(4.0)
+    read_until(learners, "RL steps ")  # the learner's progress line: the remote actors' rollouts are arriving
+    time.sleep(2.0)
     hosts.link(1, up=False)
     cut = time.time_ns()
     time.sleep(4.0)
