@@ -66,15 +66,18 @@ class EegSourceNode(BciNode):
         if p["mode"] in ("simulated", "lsl"):  # a subject watches the queried actions
             self.good = make_env(p["task"]).table.optimal
             self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
-        self.chunk, self.speed = int(p["chunk"]), float(p["speed"])
-        self.mode = p["mode"]
+        self.chunk, self.mode = int(p["chunk"]), p["mode"]
         self.sfreq, self.ch_names = self.stream.sfreq, list(self.stream.ch_names)
         self.pub = self.create_publisher(EegChunk, "eeg/raw", SENSOR_QOS)
         self.marker_pub = self.create_publisher(EegMarker, "eeg/markers", STREAM_QOS)
-        self.markers = list(getattr(self.stream, "markers", []))  # replay: published as their samples go out
-        self.t0 = self.get_clock().now()
-        self.sent = 0  # samples published
-        self.create_timer(self.chunk / self.sfreq / self.speed / 2, self.tick)
+        if self.mode == "lsl":  # the amplifier's clock paces the samples
+            self.create_timer(self.chunk / self.sfreq / 2, self.tick_lsl)
+        else:  # this node's clock paces them, `speed` times real time
+            self.speed = float(p["speed"])
+            self.markers = list(getattr(self.stream, "markers", []))  # replay: published as their samples go out
+            self.t0 = self.get_clock().now()
+            self.sent = 0  # samples published
+            self.create_timer(self.chunk / self.sfreq / self.speed / 2, self.tick_paced)
 
     def sample_time(self, sample: int) -> Time:
         return self.t0 + rclpy_duration(sample / self.sfreq / self.speed)
@@ -92,10 +95,7 @@ class EegSourceNode(BciNode):
         sample = int(round((onset - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed))
         self.stream.mark(sample, not good)
 
-    def tick(self) -> None:
-        if self.mode == "lsl":
-            self.tick_lsl()
-            return
+    def tick_paced(self) -> None:
         if self.mode == "replay" and not self.sent and not self.pub.get_subscription_count():
             self.t0 = self.get_clock().now()  # a replay starts when someone listens; a live amplifier does not wait
             return
