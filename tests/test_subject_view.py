@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
+from bci_sim.node_utils import seconds
 from bci_sim.reaching_world import ReachingWorld
 from graph_run import launch, read_start, stamp
 from PIL import Image, ImageGrab
@@ -77,7 +78,7 @@ def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp
     joints = np.array([t for t, _ in topics["joint_states"]]) * 1e-9
     frames_per_motion = []
     for q in queries:
-        onset = q.onset.sec + q.onset.nanosec * 1e-9
+        onset = seconds(q.onset)
         decided = actions[(q.episode, q.step)]
         assert 0 < onset - decided == pytest.approx(q.onset_delay_s, abs=0.01) and q.onset_delay_s < 0.5
         assert stamp(onsets[(q.episode, q.step)]) == pytest.approx(onset, abs=1e-6)
