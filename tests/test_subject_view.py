@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import seconds
+from bci_sim.reaching import ReachingConfig, load_table
 from bci_sim.reaching_world import ReachingWorld
 from graph_run import launch, read_start, stamp
 from PIL import Image, ImageGrab
@@ -42,7 +43,7 @@ def window(display) -> np.ndarray | None:
 def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp_path, display):
     pace = 0.6
     proc = launch(tmp_path, "gui", "--gui", "--labels", "6", "--no-aq", "--human-pace", str(pace),
-                  "--feedback-timeout", "1.0", "--rl-steps", "0", "--seed", "3", env={**os.environ, "DISPLAY": display})
+                  "--feedback-timeout", "1.0", "--rl-steps", "0", "--seed", "9", env={**os.environ, "DISPLAY": display})
     read_start(proc)
     shots, refused = [], 0
     while proc.poll() is None:  # the window as the X server holds it, until the run closes it
@@ -72,7 +73,11 @@ def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp
 
     topics = read_topics(tmp_path / "gui")
     queries = [q for _, q in topics["query"]]
-    assert len(queries) == 6 and {q.onset_source for q in queries} == {"screen"}
+    next_state = load_table(ReachingConfig()).next_state
+    blocked = [next_state[q.state_id, q.action] == q.state_id for q in queries]  # the workspace's edge: the arm stays
+    assert len(queries) == 6 and sum(blocked) == 1  # seed 9 runs into the edge once in its first six steps
+    # a blocked move shows nothing new on screen: its onset is the pose's, never a frame still drawing
+    assert [q.onset_source for q in queries] == ["pose" if b else "screen" for b in blocked]
     actions = {(a.episode, a.step): stamp(a) for _, a in topics["action"] if a.queried}
     onsets = {(o.episode, o.step): o for _, o in topics["onset"]}
     joints = np.array([t for t, _ in topics["joint_states"]]) * 1e-9

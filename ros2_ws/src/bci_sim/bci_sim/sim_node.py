@@ -137,8 +137,11 @@ class SimNode(BciNode):
         pose = lambda fraction: self.env.interpolate(q0, q1, min(1.0, fraction))
         frames = [pose((k + 1) * period / pace) for k in range(max(1, round(pace / period)))]
         tried = frames[:8]
-        seen = self.view.first_seen(tried, period) if self.view is not None else None
-        shown = seen + 1 if seen is not None else (len(tried) if self.view is not None else 1)
+        # a move the workspace blocked shows nothing new, whatever the window may still be drawing
+        # of the steps before: no onset on screen for it
+        watch = self.view is not None and not np.array_equal(q0, q1)
+        seen = self.view.first_seen(tried, period) if watch else None
+        shown = seen + 1 if seen is not None else (len(tried) if watch else 1)
         self.publish_joints(frames[shown - 1], show=False)
         now = self.get_clock().now()
         start = now - Duration(seconds=(shown - 1) * period)  # when the first moved frame was posed
