@@ -385,10 +385,11 @@ class Graph:
 class Monitor:
     """An rclpy node inside the launcher: the start barrier, progress, the end of the phase."""
 
-    def __init__(self):
+    def __init__(self, namespaces=(NAMESPACE,)):
         import rclpy
         from bci_msgs.msg import Evaluation, LearnerStats, Phase
         from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
         self.rclpy, self.Phase = rclpy, Phase
         rclpy.init(args=[])
@@ -401,10 +402,22 @@ class Monitor:
         self.node.create_subscription(LearnerStats, "hf/stats", lambda m: setattr(self, "hf", m), LATCHED_QOS)
         self.node.create_subscription(LearnerStats, "rl/stats", lambda m: setattr(self, "rl", m), LATCHED_QOS)
         self.node.create_subscription(Evaluation, "eval", self.on_eval, STREAM_QOS)
+        self.OK, self.status = DiagnosticStatus.OK, {}  # node path -> its last (level, message)
+        for ns in namespaces:
+            self.node.create_subscription(DiagnosticArray, f"{ns}/diagnostics", self.on_diagnostics, LATCHED_QOS)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
+
+    def on_diagnostics(self, msg):
+        for status in msg.status:
+            self.status[status.name] = (status.level, status.message)
+
+    def not_ready(self, paths) -> list:
+        """'node: why' for each node of `paths` that has not reported, or not reported OK."""
+        waiting = {p: self.status.get(p, (None, "no status yet")) for p in paths}
+        return [f"{p}: {message}" for p, (level, message) in waiting.items() if level != self.OK]
 
     def on_eval(self, msg):
         setattr(self, "eval" if msg.policy_id == "hf" else "rl_eval", msg)
@@ -421,10 +434,13 @@ class Monitor:
             print(f"[launch] phase RL started ({msg.reason})", flush=True)
 
     def graph_ready(self, paths, recorder: bool = True, learners=()) -> bool:
-        """Every node is up, every learner in `learners` ("hf", "rl") has published its first stats and
-        weights, and (when it is ours) the recorder listens on every topic that has a publisher."""
+        """Every node is up and says OK, every learner in `learners` ("hf", "rl") has published its
+        first stats and weights, and (when it is ours) the recorder listens on every topic that has
+        a publisher."""
         present = {f"{ns}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
         if not set(paths) <= present or any(getattr(self, learner) is None for learner in learners):
+            return False
+        if self.not_ready(paths):
             return False
         if not recorder:
             return True
@@ -483,7 +499,7 @@ def main(argv=None) -> int:
     from bci_sim.tasks import make_env
     make_env(args.task, urdf=args.urdf).close()  # build the task's pybullet table once, before the nodes
     graph = Graph(config, dict(os.environ))
-    monitor = Monitor()
+    monitor = Monitor(sorted({ns for _, ns, *_ in specs}))
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
@@ -494,10 +510,13 @@ def main(argv=None) -> int:
             print(f"[launch] started {spec[0]} (pid {graph.procs[spec[0]][0].pid})")
         t0 = time.time()
         learners = [LEARNER_STATS[key] for key, *_ in specs if key in LEARNER_STATS]
-        while not monitor.graph_ready([f"{ns}/{name}" for _, ns, name, _, _ in specs], home, learners):
+        paths = [f"{ns}/{name}" for _, ns, name, _, _ in specs]
+        while not monitor.graph_ready(paths, home, learners):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
-                reason = "the graph did not come up in 60 s" if not (failed or interrupted.is_set()) else None
+                waiting = "; ".join(monitor.not_ready(paths))
+                reason = (f"the graph did not come up in 60 s{' (' + waiting + ')' if waiting else ''}"
+                          if not (failed or interrupted.is_set()) else None)
                 break
             time.sleep(0.1)
         if not failed and not interrupted.is_set() and reason is None:

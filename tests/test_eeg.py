@@ -10,7 +10,7 @@ import pytest
 from bci_eeg.decoder import DecoderMismatch, ErrPDecoder, XdawnClassifier, calibrate, epochs_from_recordings, scores
 from bci_eeg.eegnet import EEGNetConfig
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
-from bci_eeg.preprocessing import Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
+from bci_eeg.preprocessing import SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
 from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
 from bci_eeg.sample_clock import SampleClock
 from bci_eeg.simulated_eeg import SFREQ, SUBJECTS, SimulatedAmplifier
@@ -236,3 +236,33 @@ def test_online_decoder_equals_offline_and_rejects_broken_streams(sessions):
     assert counters.count("gap") == 1 and counters.count("bad_chunk") == 1 and counters.count("reordered") == 1
     assert {r.query_id for r in out if isinstance(r, Decoded)} == {0}
     assert {r.query_id for r in out if isinstance(r, Rejected) and r.counter == "rejected_epoch"} == {1, 2}
+
+
+def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):
+    """eeg_decoder reports WARN until `settled` (the launcher starts a run only then): a query
+    with its onset at that moment is decoded, one a chunk earlier is not; a gap unsettles it."""
+    decoder = calibrate(sessions[:3], kind="xdawn", folds=0)
+    data = sessions[3].get_data().astype(np.float32)
+    wait = SETTLE_S * SFREQ + PRE.samples_before(SFREQ)  # samples from the first chunk, or from a gap
+
+    def stream(online, start, stop):
+        """Chunks of 32 from `start` to `stop`: (results, the sample count at which `settled` first held)."""
+        results, first_settled = [], None
+        for i in range(start, stop, 32):
+            results += online.on_chunk(i, data[:, i:i + 32])
+            if online.settled and first_settled is None:
+                first_settled = i + 32
+        return results, first_settled
+
+    online = OnlineDecoder(decoder)
+    assert not online.settled
+    ready = stream(online, 0, 3 * 2048)[1]
+    assert ready == int(np.ceil(wait / 32)) * 32
+    fresh = OnlineDecoder(decoder)
+    results = fresh.on_query(0, ready - 1) + fresh.on_query(1, ready - 33) + stream(fresh, 0, 4 * 2048)[0]
+    assert [type(r) for r in results if r.query_id == 0] == [Decoded]
+    assert [r.counter for r in results if r.query_id == 1] == ["rejected_epoch"]
+
+    resumed = 3 * 2048 + 32  # one chunk missing after 3 s
+    assert online.settled and not stream(online, resumed, resumed + 32)[1]
+    assert stream(online, resumed + 32, 6 * 2048)[1] == resumed + int(np.ceil(wait / 32)) * 32

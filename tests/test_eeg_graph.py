@@ -10,6 +10,7 @@ import pytest
 from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
+from diagnostic_msgs.msg import DiagnosticStatus
 from graph_run import bag_up_to, kill_mid_run, launch, read_start, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -48,6 +49,13 @@ def test_eeg_feedback_answers_every_query(tmp_path, decoder):
     raw = [m for _, m in topics["feedback_raw"]]
     assert len(raw) >= 8 and {m.source for m in raw} == {"eeg"}
     assert all(m.latency_s >= 0.8 for m in raw)          # decoded only once the 0.8 s epoch was in
+    # the decoder said WARN until its stream had settled, and the run began only after its OK:
+    # the first query has an epoch to decode
+    status = [(t, s) for t, m in topics["diagnostics"] for s in m.status if s.name == "/bci/eeg_decoder"]
+    ok, warn = ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN)  # a byte live, an int read back
+    decoding = min(t for t, s in status if s.level == ok)
+    assert status[0][1].level == warn and decoding < topics["query"][0][0]
+    assert raw[0].query_id == 0
     labels = [m for _, m in topics["feedback"] if m.label >= 0]
     assert len(labels) == 8 and {m.source for m in labels} == {"eeg"}
     chunks = [m for _, m in topics["eeg/raw"]]

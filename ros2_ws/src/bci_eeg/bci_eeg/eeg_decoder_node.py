@@ -4,6 +4,7 @@ latency). All decoding is online.OnlineDecoder; this node converts."""
 import numpy as np
 import torch
 from bci_msgs.msg import EegChunk, Feedback, Query
+from diagnostic_msgs.msg import DiagnosticStatus
 from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run, seconds
 from rclpy.time import Time
 
@@ -34,6 +35,15 @@ class EegDecoderNode(BciNode):
         self.create_subscription(EegChunk, "eeg/raw", self.on_chunk, SENSOR_QOS)
         self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
         self.get_logger().info(f"decoder {path}: {len(self.decoder.ch_names)} channels at {self.decoder.sfreq:g} Hz")
+        self.report_stream()
+
+    def report_stream(self) -> None:
+        """WARN until the stream has settled (and again for a while after a gap): a query then
+        would find no epoch to decode, so the launcher starts the run only once it is OK."""
+        if self.online.settled:
+            self.counters.set_status(DiagnosticStatus.OK, "decoding")
+        else:
+            self.counters.set_status(DiagnosticStatus.WARN, "waiting for a settled EEG stream on eeg/raw")
 
     def on_chunk(self, msg: EegChunk) -> None:
         if not self.stream_checked:
@@ -50,6 +60,7 @@ class EegDecoderNode(BciNode):
             return
         self.take_stamp(msg)
         self.apply(self.online.on_chunk(msg.first_sample, data.reshape(len(self.decoder.ch_names), msg.n_samples)))
+        self.report_stream()
 
     def take_stamp(self, msg: EegChunk) -> None:
         """The chunk's stamp into the sample clock, unless no amplifier could have stamped it so:

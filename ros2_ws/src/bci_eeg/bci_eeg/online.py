@@ -45,6 +45,16 @@ class OnlineDecoder:
         self.pending = {}            # query id -> onset sample
         self.before = decoder.pre.samples_before(self.sfreq)
         self.after = decoder.pre.samples_after(self.sfreq)
+        # the model's first call picks torch's kernels and allocates (xDAWN: imports pyriemann), over
+        # 100 ms on a slow CPU: paid here, at start, not by the first query's feedback
+        noise = np.random.default_rng(0).normal(0.0, 1e-5, (1, self.n_channels, decoder.pre.n_times(self.sfreq)))
+        decoder.p_error(noise.astype(np.float32))
+
+    @property
+    def settled(self) -> bool:
+        """The buffer ends in trusted samples for a whole baseline: an epoch with its onset now
+        could be decoded (False before the first chunk, and for SETTLE_S after a gap or NaN)."""
+        return self.next_sample is not None and self.next_sample - self.before >= self.untrusted_until
 
     def on_chunk(self, first_sample: int, data: np.ndarray) -> list:
         """Take one chunk (channels x samples, volts) -> Rejected and Decoded results."""

@@ -33,8 +33,16 @@ class Counters:
     def __init__(self, node, names):
         self.node = node
         self.values = {name: 0 for name in names}
+        self.level, self.message = DiagnosticStatus.OK, "running"
         self.publisher = node.create_publisher(DiagnosticArray, "diagnostics", LATCHED_QOS)
         node.create_timer(1.0, self.publish)
+
+    def set_status(self, level: bytes, message: str) -> None:
+        """The node's state as its diagnostics say it (OK, or WARN while it cannot yet do its
+        work: the launcher starts a run once every node says OK); a change goes out at once."""
+        if (level, message) != (self.level, self.message):
+            self.level, self.message = level, message
+            self.publish()
 
     def reject(self, counter: str, why: str) -> None:
         self.values[counter] = self.values.get(counter, 0) + 1
@@ -44,8 +52,7 @@ class Counters:
         self.values[counter] = self.values.get(counter, 0) + n
 
     def publish(self) -> None:
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.node.get_fully_qualified_name(),
-                                  message="running")
+        status = DiagnosticStatus(level=self.level, name=self.node.get_fully_qualified_name(), message=self.message)
         status.values = [KeyValue(key=k, value=str(v)) for k, v in self.values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.node.get_clock().now().to_msg()
@@ -104,6 +111,7 @@ def run(node_class, args=None) -> None:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     node = node_class()
+    node.counters.publish()  # its first status at once, not a second on: the launcher waits for it
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
