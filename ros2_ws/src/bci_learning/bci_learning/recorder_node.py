@@ -39,6 +39,8 @@ def qos_dict(q) -> dict:
 
 
 class RecorderNode(BciNode):
+    events_executor = False  # drain() spins run()'s executor from on_shutdown: the EventsExecutor fails there
+
     def __init__(self):
         super().__init__("recorder", ["bad_topic"])
         self.declare_parameter("run_dir", "runs/latest")

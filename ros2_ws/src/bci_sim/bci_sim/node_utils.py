@@ -3,6 +3,7 @@
 Only node modules import this (it imports rclpy); the cores never do.
 """
 import math
+import os
 import signal
 import sys
 import threading
@@ -13,6 +14,7 @@ from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -61,6 +63,12 @@ class Counters:
 
 class BciNode(Node):
     """A node with rejection counters and a hook that runs before it is destroyed."""
+
+    # rclpy's EventsExecutor (experimental in Jazzy) runs callbacks off middleware events instead
+    # of rebuilding a wait set for every spin: a graph step (sim -> actor -> arbiter -> sim) takes
+    # about half the time (docs/BENCHMARKS.md). BCI_EXECUTOR=single in the environment goes back
+    # to the SingleThreadedExecutor.
+    events_executor = True
 
     def __init__(self, name: str, counters=()):
         super().__init__(name)
@@ -112,7 +120,10 @@ def run(node_class, args=None) -> None:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     node = node_class()
     node.counters.publish()  # its first status at once, not a second on: the launcher waits for it
-    executor = SingleThreadedExecutor()
+    if node.events_executor and os.environ.get("BCI_EXECUTOR", "events") == "events":
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         while not stop.is_set() and rclpy.ok():
