@@ -385,7 +385,7 @@ class Graph:
 class Monitor:
     """An rclpy node inside the launcher: the start barrier, progress, the end of the phase."""
 
-    def __init__(self, namespaces=(NAMESPACE,)):
+    def __init__(self, namespaces):
         import rclpy
         from bci_msgs.msg import Evaluation, LearnerStats, Phase
         from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS

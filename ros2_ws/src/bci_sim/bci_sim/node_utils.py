@@ -66,7 +66,7 @@ class BciNode(Node):
 
     # rclpy's EventsExecutor (experimental in Jazzy) runs callbacks off middleware events instead
     # of rebuilding a wait set for every spin: a graph step (sim -> actor -> arbiter -> sim) takes
-    # about half the time (docs/BENCHMARKS.md). BCI_EXECUTOR=single in the environment goes back
+    # about half the time (README, "Measured figures"). BCI_EXECUTOR=single in the environment goes back
     # to the SingleThreadedExecutor.
     events_executor = True
 
