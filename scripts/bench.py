@@ -221,7 +221,7 @@ def eeg_figures(stream_s: float, labels: int) -> dict:
     64 x 2048 Hz stream through DDS, chunk by chunk."""
     from bci_eeg.decoder import calibrate
     from bci_eeg.recordings import simulate_session
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     figures = {}
     raws = [simulate_session(SUBJECTS["S2"], s) for s in range(20)]
     decoder = calibrate(raws, "eegnet", folds=0)
@@ -251,7 +251,7 @@ def lsl_figures(out: str, model: pathlib.Path, epoch_s: float, labels: int) -> d
     a session, eeg_source reads it as --eeg-lsl; and each chunk's delay from the capture of its
     last sample (its LSL timestamp, on this clock) to eeg/raw's log time."""
     from bci_eeg.recordings import simulate_session, write_bdf
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     path = write_bdf(simulate_session(SUBJECTS["S2"], 99), pathlib.Path(out, "amp.bdf"))
     name = f"bench-{os.getpid()}"
     amp = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "lsl_stream.py"), str(path), "--name", name,

@@ -122,7 +122,7 @@ def subject_run(job: dict) -> dict:
     from bci_eeg.decoder import calibrate, cross_validate, epochs_from_recordings
     from bci_eeg.online import SimulatedEegJudge
     from bci_eeg.recordings import simulate_session
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     from bci_learning.driver import RLRunConfig, run_hf, run_rl
     from bci_learning.ppo import PPOConfig
     from bci_sim.tasks import make_env
@@ -648,7 +648,7 @@ def main() -> int:
                     f"[results/{name}.csv](results/{name}.csv).\n"), budget_plot)
         return 0
     if args.what == "subjects":
-        from bci_eeg.simulated_eeg import SUBJECTS
+        from bci_eeg.subjects import SUBJECTS
         quick = dict(sessions=3, labels=10, rl_steps=1024, folds=2) if args.quick else \
             dict(sessions=20, labels=300, rl_steps=args.rl_steps, folds=args.folds)
         names = ["S1", "S6"] if args.quick else sorted(SUBJECTS)

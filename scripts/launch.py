@@ -71,8 +71,8 @@ class ConfigError(ValueError):
 
 def parse_args(argv):
     from bci_learning.gating import GateConfig
-    from bci_learning.hf_learning import HFConfig
-    from bci_learning.ppo import PPOConfig
+    from bci_learning.hf_config import HFConfig
+    from bci_learning.ppo_config import PPOConfig
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
@@ -142,8 +142,8 @@ def parse_args(argv):
 def resolve_config(args) -> dict:
     """The whole run's configuration; every bad value is refused here, before any node starts."""
     from bci_learning.gating import GateConfig
-    from bci_learning.hf_learning import HFConfig
-    from bci_learning.ppo import PPOConfig
+    from bci_learning.hf_config import HFConfig
+    from bci_learning.ppo_config import PPOConfig
     from bci_sim.tasks import TASKS, task_config
 
     if args.task not in TASKS:
@@ -151,7 +151,7 @@ def resolve_config(args) -> dict:
     urdf = args.urdf or task_config(args.task).urdf
     eeg = {}
     if args.feedback == "eeg" or args.calibrate:
-        from bci_eeg.simulated_eeg import SUBJECTS
+        from bci_eeg.subjects import SUBJECTS
         if args.eeg_file is not None and args.eeg_lsl is not None:
             raise ConfigError("--eeg-file and --eeg-lsl: one EEG source at a time")
         if args.calibrate and args.eeg_file is not None:

@@ -13,7 +13,8 @@ from bci_eeg.online import Decoded, OnlineDecoder, Rejected
 from bci_eeg.preprocessing import SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
 from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
 from bci_eeg.sample_clock import SampleClock
-from bci_eeg.simulated_eeg import SFREQ, SUBJECTS, SimulatedAmplifier
+from bci_eeg.simulated_eeg import SFREQ, SimulatedAmplifier
+from bci_eeg.subjects import SUBJECTS
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 

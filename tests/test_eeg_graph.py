@@ -94,7 +94,7 @@ def test_two_eeg_sources_at_once_are_refused(tmp_path, decoder):
 def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
     from bci_eeg.decoder import calibrate
     from bci_eeg.recordings import simulate_session
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     raws = [simulate_session(SUBJECTS["S1"], s, duration_s=20).pick(list(range(32))) for s in range(2)]
     path = calibrate(raws, kind="xdawn", folds=0).save(tmp_path / "32ch.pt")
     p = script("launch.py", "--out", tmp_path, "--run-id", "bad", "--quiet", "--feedback", "eeg", "--subject", "S1",
@@ -110,7 +110,7 @@ def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     import rclpy
     from ament_index_python.packages import get_package_prefix
     from bci_eeg.recordings import read_recording, simulate_session, write_bdf
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     from bci_msgs.msg import EegChunk, EegMarker
     from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS
     path = write_bdf(simulate_session(SUBJECTS["S2"], 0, duration_s=8), tmp_path / "rec.bdf")
@@ -149,7 +149,7 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     import os
     import pyxdf
     from bci_eeg.recordings import read_recording, recording_from_log, simulate_session, write_bdf
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     from importlib.resources import files
     path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=20), tmp_path / "rec.bdf")
     raw = read_recording(path)
@@ -230,7 +230,7 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
     import rclpy
     from ament_index_python.packages import get_package_prefix
     from bci_eeg.recordings import simulate_session, write_bdf
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     from bci_msgs.msg import EegChunk
     from bci_sim.node_utils import SENSOR_QOS
     path = write_bdf(simulate_session(SUBJECTS["S2"], 0, duration_s=8), tmp_path / "rec.bdf")
@@ -292,7 +292,7 @@ def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decod
     from bci_eeg.decoder import ErrPDecoder
     from bci_eeg.online import Decoded, OnlineDecoder
     from bci_eeg.recordings import simulate_session
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     from bci_msgs.msg import EegChunk, Feedback, Query
     from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS
     from builtin_interfaces.msg import Time as TimeMsg

@@ -169,7 +169,7 @@ def online_decoder():
     from bci_eeg.decoder import calibrate
     from bci_eeg.online import OnlineDecoder
     from bci_eeg.recordings import simulate_session
-    from bci_eeg.simulated_eeg import SUBJECTS
+    from bci_eeg.subjects import SUBJECTS
     decoder = calibrate([simulate_session(SUBJECTS["S1"], s) for s in range(2)], kind="xdawn", folds=0)
     return lambda: OnlineDecoder(decoder, buffer_s=4)
 

@@ -11,7 +11,7 @@ import pytest
 from bci_eeg.decoder import epochs_from_recordings
 from bci_eeg.lsl import MarkerOutlet
 from bci_eeg.recordings import RecordingError, read_recording, simulate_session
-from bci_eeg.simulated_eeg import SUBJECTS
+from bci_eeg.subjects import SUBJECTS
 from xdf_file import write_xdf
 
 SCRIPTS = pathlib.Path(__file__).resolve().parent.parent / "scripts"

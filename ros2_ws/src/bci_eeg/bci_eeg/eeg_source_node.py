@@ -12,7 +12,8 @@ from rclpy.time import Time
 
 from .lsl import LslAmplifier, MarkerOutlet, connect
 from .recordings import read_recording
-from .simulated_eeg import SUBJECTS, SimulatedAmplifier
+from .simulated_eeg import SimulatedAmplifier
+from .subjects import SUBJECTS
 
 
 STALL_S = 2.0  # an LSL stream silent this long is reported

@@ -19,7 +19,8 @@ from bci_sim.tasks import make_env
 from .lsl import LslStreamError, layout_of
 from .preprocessing import EVENT_ID, SETTLE_S, Preprocessing
 from .sample_clock import SampleClock, SampleCounter
-from .simulated_eeg import MONTAGE, SimulatedAmplifier, Subject
+from .simulated_eeg import MONTAGE, SimulatedAmplifier
+from .subjects import Subject
 
 
 class RecordingError(ValueError):

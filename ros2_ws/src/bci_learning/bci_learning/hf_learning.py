@@ -3,37 +3,15 @@
 Every new label (s_t, a_t, f_t): construct the purified buffer
 B_PB = {(s, a, f) in B_HF : F-hat(s, a) = f and c > eps_pb} with the current F-hat, add
 the triple to B_HF, then update F-hat with batches drawn from both buffers.
+Hyperparameters: HFConfig (hf_config.py).
 """
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from bci_sim.seeding import keyed_rng
 
 from . import edl
+from .hf_config import HFConfig
 from .nets import flatten
-
-
-@dataclass(frozen=True)
-class HFConfig:
-    hidden: int = 32                 # paper: one hidden layer of 32 units
-    lr: float = 1e-3                 # Adam, as in Sensoy et al.
-    weight_decay: float = 0.0        # L2 on F-hat's weights: limits evidence far from the labels
-    batch_size: int = 32             # from B_HF, and as many again from B_PB
-    updates_per_label: int = 10
-    eps_pb: float = 0.4              # purified-buffer confidence threshold (experiment.py grid)
-    purified_buffer: bool = True     # False: the "no PB" ablation
-    anneal_labels: int = 100         # lambda of eq. 4 rises 0 -> 1 over this many labels
-    temperature: float = 0.1         # behaviour policy softmax(p_good / T)
-    label_budget: int = 300          # K
-
-    def validate(self) -> None:
-        if not 0.0 <= self.eps_pb < 1.0:
-            raise ValueError(f"eps_pb must be in [0, 1), got {self.eps_pb}")
-        if self.temperature <= 0 or self.lr <= 0:
-            raise ValueError("temperature and lr must be > 0")
-        if self.batch_size < 1 or self.updates_per_label < 1 or self.label_budget < 0:
-            raise ValueError("batch_size and updates_per_label must be >= 1, label_budget >= 0")
 
 
 class RejectedFeedback(ValueError):
