@@ -123,13 +123,13 @@ def transitions(config: NavigationConfig) -> np.ndarray:
 
 
 def near_obstacles(config: NavigationConfig, xy: np.ndarray, margin: float) -> np.ndarray:
-    """Positions within `margin` of a wall or obstacle box: only there can the robot collide."""
-    near = np.zeros(len(xy), bool)
-    for name, lo, hi, _ in config.scene_boxes():
-        if name == "goal":
-            continue
+    """(positions, obstacles): position p lies within `margin` of wall or obstacle o (scene_boxes'
+    order, the goal left out); only there can the robot touch o."""
+    boxes = [(lo, hi) for name, lo, hi, _ in config.scene_boxes() if name != "goal"]
+    near = np.zeros((len(xy), len(boxes)), bool)
+    for o, (lo, hi) in enumerate(boxes):
         gap = np.maximum(np.maximum(np.asarray(lo[:2]) - xy, xy - np.asarray(hi[:2])), 0.0)
-        near |= np.hypot(gap[:, 0], gap[:, 1]) <= margin
+        near[:, o] = np.hypot(gap[:, 0], gap[:, 1]) <= margin
     return near
 
 
@@ -139,10 +139,12 @@ def build_table(config: NavigationConfig, world: NavigationWorld | None = None) 
     nh = config.n_headings
     poses = lattice_poses(config)
     try:
-        # Collision: pybullet for every pose within the Husky's reach (1 m) of a wall or obstacle.
+        # Collision: pybullet for every pose against the walls and obstacles within the Husky's
+        # reach (1 m) of it.
         collision = np.zeros(config.n_states, bool)
-        for s in np.flatnonzero(near_obstacles(config, poses[:, :2], 1.0)):
-            collision[s] = world.collides(poses[s])
+        near = near_obstacles(config, poses[:, :2], 1.0)
+        for s in np.flatnonzero(near.any(1)):
+            collision[s] = world.collides(poses[s], np.flatnonzero(near[s]))
         # Lasers: absolute directions are multiples of the heading step plus the ten offsets,
         # so each position casts every distinct direction once.
         xy = poses[::nh, :2]

@@ -4,6 +4,8 @@
 Husky's collision model touches a wall or an obstacle there (`collides`), and the laser
 ranges from it (`ranges`); the cached lattice table is built from these two.
 """
+import math
+
 import numpy as np
 import pybullet
 
@@ -25,6 +27,10 @@ class NavigationWorld(PybulletScene):
         w, h = config.arena
         self.floor = self.box((0.0, 0.0, -0.05), (w, h, 0.0), (0.85, 0.85, 0.8, 1.0), collides=False)
         self.show()
+        # bound once: the table build calls them for each of ~450,000 poses, and every attribute
+        # of the client is a lookup through BulletClient.__getattr__
+        self._place = self.client.resetBasePositionAndOrientation
+        self._closest = self.client.getClosestPoints
 
     def camera(self) -> dict:
         """The subject's viewpoint (paper Fig. 2, top): the arena from above and behind the start."""
@@ -36,13 +42,14 @@ class NavigationWorld(PybulletScene):
     def set_joints(self, pose) -> None:
         """Show the robot at pose (x, y, yaw)."""
         x, y, yaw = (float(v) for v in pose)
-        self.client.resetBasePositionAndOrientation(self.robot, [x, y, 0.0],
-                                                    self.client.getQuaternionFromEuler([0.0, 0.0, yaw]))
+        self._place(self.robot, [x, y, 0.0], [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])  # about z
 
-    def collides(self, pose) -> bool:
-        """The Husky's collision shapes touch a wall or an obstacle at pose (x, y, yaw)."""
+    def collides(self, pose, obstacles=None) -> bool:
+        """The Husky's collision shapes touch a wall or an obstacle at pose (x, y, yaw); only the
+        `obstacles` given (indices in scene_boxes' order, the goal left out), if any are."""
         self.set_joints(pose)
-        return any(self.client.getClosestPoints(self.robot, body, distance=0.0) for body in self.obstacles)
+        bodies = self.obstacles if obstacles is None else [self.obstacles[o] for o in obstacles]
+        return any(self._closest(self.robot, body, distance=0.0) for body in bodies)
 
     def ranges(self, positions: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(P, D) laser ranges, m: from every position (P, 2) at laser height along every
