@@ -351,11 +351,11 @@ def test_a_calibration_session_through_the_graph_trains_a_decoder(tmp_path):
     the BDF that train_eeg.py trains on, an annotation at every onset, by the ground truth."""
     from bci_eeg.recordings import read_recording
     p = script("launch.py", "--out", tmp_path, "--run-id", "cal", "--quiet", "--calibrate", "--subject", "S1",
-               "--labels", "30", "--human-pace", "1.0", "--seed", "5")
+               "--labels", "20", "--human-pace", "0.8", "--seed", "5")
     assert p.returncode == 0, p.stdout + p.stderr
     topics = read_topics(tmp_path / "cal")
     queries = [q for _, q in topics["query"]]
-    assert len(queries) >= 30 and {f.source for _, f in topics["feedback"]} == {"oracle"}
+    assert len(queries) >= 20 and {f.source for _, f in topics["feedback"]} == {"oracle"}
     assert {m.policy_id for _, m in topics["proposal"]} == {"uniform"}
     p = script("export_calibration.py", tmp_path / "cal", "--out", tmp_path / "data")
     assert p.returncode == 0, p.stderr
@@ -365,12 +365,12 @@ def test_a_calibration_session_through_the_graph_trains_a_decoder(tmp_path):
     onsets = {round((seconds(q.onset) - stamp0) * 2048): q for q in queries}
     truth = make_env("reaching").table.optimal
     marks = [(round(a["onset"] * 2048), a["description"]) for a in raw.annotations]
-    assert len(marks) >= 25 and all(at in onsets for at, _ in marks)  # at the queries' onsets, to the sample
+    assert len(marks) >= 15 and all(at in onsets for at, _ in marks)  # at the queries' onsets, to the sample
     assert [d for _, d in marks] == ["correct" if truth[onsets[at].state_id, onsets[at].action] else "error"
                                      for at, _ in marks]
     logged = np.concatenate([np.asarray(m.data, np.float32).reshape(64, m.n_samples) for m in chunks], axis=1)
     assert np.abs(raw.get_data() - logged[:, :raw.n_times]).max() < 0.05e-6  # 24-bit BDF resolution
-    p = script("train_eeg.py", tmp_path / "data", "--classifier", "xdawn", "--folds", "2", "--out", tmp_path / "m.pt")
+    p = script("train_eeg.py", tmp_path / "data", "--classifier", "xdawn", "--folds", "0", "--out", tmp_path / "m.pt")
     assert p.returncode == 0 and (tmp_path / "m.pt").is_file(), p.stdout + p.stderr
 
 

@@ -7,15 +7,6 @@ import sys
 from graph_run import ROOT
 
 
-def test_json_output_stays_parseable_when_pybullet_builds_the_table(tmp_path):
-    """A cold table cache makes pybullet connect and print ("argv[0]="): that must not reach stdout."""
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "random", "--seeds", "1"],
-                       capture_output=True, text=True, timeout=600, env={**os.environ, "BCI_CACHE_DIR": str(tmp_path)})
-    assert p.returncode == 0, p.stderr
-    assert list(tmp_path.glob("reaching-*.npz")), "the table was not built in the empty cache"
-    assert json.loads(p.stdout)["episodes"] == 2000
-
-
 def test_quick_hf_experiment_writes_its_artefacts(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "hf", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
@@ -133,16 +124,19 @@ def test_offline_f_hat_needs_more_labels_than_a_few_to_get_every_path_state_righ
     assert len(few["wrong"]) == round((1 - few["greedy_optimal_on_paths"]) * few["path_states"]) > 0
 
 
-def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one():
+def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one(tmp_path):
+    """Reaching runs on an empty table cache: building its table makes pybullet connect and
+    print ("argv[0]="), and that must not reach the JSON on stdout."""
     rates = {}
-    for task in ("navigation", "reaching"):
+    for task, cache in (("navigation", {}), ("reaching", {"BCI_CACHE_DIR": str(tmp_path)})):
         p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "random", "--task", task,
-                            "--quick"], capture_output=True, text=True, timeout=300)
+                            "--seeds", "1"], capture_output=True, text=True, timeout=300, env={**os.environ, **cache})
         assert p.returncode == 0, p.stderr
         result = json.loads(p.stdout)
-        assert result["task"] == task and result["episodes"] == 4000
+        assert result["task"] == task and result["episodes"] == 2000
         rates[task] = result["uniform_policy_goal_rate"]
     assert rates["reaching"] == 0.0 < rates["navigation"] < 0.01
+    assert list(tmp_path.glob("reaching-*.npz")), "the table was not built in the empty cache"
 
 
 def test_quick_grid_search_reports_every_pair_and_one_choice_per_accuracy(tmp_path):

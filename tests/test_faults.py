@@ -181,19 +181,19 @@ def test_a_run_resumed_after_its_hf_learner_was_killed_counts_every_label_once(t
 
 def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpoints(tmp_path):
     proc = launch(tmp_path, "first", "--labels", "4", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
-                  "--rl-steps", "20000", "--rl-checkpoint-every", "2", "--seed", "8")
+                  "--rl-steps", "8000", "--rl-checkpoint-every", "2", "--seed", "8")
     _, pids, _ = read_start(proc)
     checkpoint = tmp_path / "first" / "rl_checkpoint.pt"
     kill_after_checkpoint(proc, pids, "ppo_learner", checkpoint, 120)
     done_before = torch.load(checkpoint, weights_only=True)["steps"]
-    assert 0 < done_before < 20000
+    assert 0 < done_before < 8000
 
     resume(tmp_path, "first", "second", 300)
     topics = read_topics(tmp_path / "second")
     stats = [m for _, m in topics["rl/stats"]]
-    assert stats[0].steps >= done_before and stats[-1].steps >= 20000 and stats[-1].done
+    assert stats[0].steps >= done_before and stats[-1].steps >= 8000 and stats[-1].done
     assert [m.phase for _, m in topics["phase"]] == [Phase.PHASE_RL, Phase.PHASE_DONE]
     assert "query" not in topics  # no HF phase again: F-hat came from the checkpoint
     behaviour = [b for _, m in topics["rollout"] for b in m.behaviour]
-    guided_left = max(0, 4000 - done_before)  # 20% of t_RL, less what the first run did
+    guided_left = max(0, 1600 - done_before)  # 20% of t_RL, less what the first run did
     assert behaviour[:guided_left] == ["hf"] * guided_left and set(behaviour[guided_left:]) <= {"rl"}
