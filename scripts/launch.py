@@ -85,6 +85,8 @@ def parse_args(argv):
                    help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
     p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "
                                                   "(microvolts, millivolts, volts)")
+    p.add_argument("--eeg-lsl-timeout", type=float, default=10.0, metavar="S",
+                   help="--eeg-lsl: seconds to wait for the stream before the run stops naming it")
     p.add_argument("--calibrate", action="store_true",
                    help="record an EEG calibration session instead of learning: the arm acts at random, every "
                         "action shown at --human-pace and recorded with the EEG (the simulated --subject's or "
@@ -154,6 +156,8 @@ def resolve_config(args) -> dict:
         from bci_eeg.subjects import SUBJECTS
         if args.eeg_file is not None and args.eeg_lsl is not None:
             raise ConfigError("--eeg-file and --eeg-lsl: one EEG source at a time")
+        if args.eeg_lsl_timeout <= 0:
+            raise ConfigError(f"--eeg-lsl-timeout {args.eeg_lsl_timeout:g}: must be > 0")
         if args.calibrate and args.eeg_file is not None:
             raise ConfigError("--calibrate records a subject watching the arm: a simulated --subject or --eeg-lsl, "
                               "not --eeg-file")
@@ -164,7 +168,8 @@ def resolve_config(args) -> dict:
         mode = "replay" if args.eeg_file else "lsl" if args.eeg_lsl is not None else "simulated"
         eeg = {"eeg_source": {"task": args.task, "subject": args.subject, "mode": mode,
                               "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
-                              "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit}}
+                              "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit,
+                              "lsl_timeout": args.eeg_lsl_timeout}}
     if args.feedback == "eeg" and not args.calibrate:
         model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()
         if not model.is_file():

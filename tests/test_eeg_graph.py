@@ -218,9 +218,10 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
 
 def test_an_lsl_stream_that_is_not_there_stops_the_run_naming_it(tmp_path, decoder):
     p = script("launch.py", "--out", tmp_path, "--run-id", "nolsl", "--quiet", "--feedback", "eeg", "--eeg-lsl",
-               "nobody-here", "--eeg-model", decoder, "--labels", "3", "--rl-steps", "0", timeout=120)
+               "nobody-here", "--eeg-lsl-timeout", "2", "--eeg-model", decoder, "--labels", "3", "--rl-steps", "0",
+               timeout=120)
     assert p.returncode == 1
-    assert "node 'eeg_source' exited" in p.stderr and "no LSL stream with name 'nobody-here'" in p.stderr
+    assert "node 'eeg_source' exited" in p.stderr and "no LSL stream with name 'nobody-here' within 2 s" in p.stderr
 
 
 def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path):

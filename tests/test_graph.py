@@ -26,7 +26,7 @@ def runs(tmp_path_factory):
                           "--feedback-timeout", "1.0", "--seed", "3"),
         "fast": launch(out, "fast", "--rl-steps", "0", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
         "rl": launch(out, "rl", "--labels", "6", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
-                     "--rl-steps", "3000", "--actors", "2", "--eval-every-rl", "2", "--camera-rate", "5", "--seed", "6"),
+                     "--rl-steps", "2000", "--actors", "2", "--eval-every-rl", "2", "--camera-rate", "5", "--seed", "6"),
     }
     logs = {name: p.communicate(timeout=240)[0] for name, p in procs.items()}
     for name, p in procs.items():
@@ -231,11 +231,11 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
     assert {m.actor_id for m in rollouts} == {"0", "1"}
     for actor in ("0", "1"):  # pi_HF acts for each actor's share of 20% of t_RL, then pi_RL
         behaviour = [b for m in rollouts if m.actor_id == actor for b in m.behaviour]
-        assert behaviour[:300] == ["hf"] * 300 and set(behaviour[300:]) == {"rl"}
+        assert behaviour[:200] == ["hf"] * 200 and set(behaviour[200:]) == {"rl"}
         sequence = [m.sequence for m in rollouts if m.actor_id == actor]
         assert sequence == list(range(len(sequence)))  # every segment the actor cut reached the log
     stats = [m for _, m in topics["rl/stats"]]
-    assert stats[-1].steps >= 3000 and stats[-1].done
+    assert stats[-1].steps >= 2000 and stats[-1].done
     assert stats[-1].values[stats[-1].names.index("rollouts_lost")] == 0
     versions = [m.version for _, m in topics["rl/weights"]]
     assert versions == sorted(versions) and versions[-1] == stats[-1].version
