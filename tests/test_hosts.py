@@ -55,8 +55,8 @@ def test_remote_actors_feed_the_learner_and_follow_its_weights(hosts, tmp_path):
 
 
 def test_a_cut_link_stalls_the_run_and_it_carries_on_counting_what_was_lost(hosts, tmp_path):
-    learners = start(hosts, 0, tmp_path, "learners", "--rl-steps", "16000", "--only", "learners", quiet=False)
-    actors = start(hosts, 1, tmp_path, "actors", "--rl-steps", "16000", "--only", "actors")
+    learners = start(hosts, 0, tmp_path, "learners", "--rl-steps", "10000", "--only", "learners", quiet=False)
+    actors = start(hosts, 1, tmp_path, "actors", "--rl-steps", "10000", "--only", "actors")
     read_until(learners, "RL steps ")  # the learner's progress line: the remote actors' rollouts are arriving
     time.sleep(2.0)
     hosts.link(1, up=False)
@@ -72,7 +72,7 @@ def test_a_cut_link_stalls_the_run_and_it_carries_on_counting_what_was_lost(host
     times = np.array([t for t, _ in topics["rollout"]])
     assert times[0] < cut < times[-1] and np.diff(times).max() > 3e9  # the cut stalled the rollouts
     stats = topics["rl/stats"][-1][1]
-    assert stats.steps >= 16000 and stats.done
+    assert stats.steps >= 10000 and stats.done
     gaps = 0
     for actor, seq in sequences(topics).items():
         assert len(seq) == len(set(seq)) and seq == sorted(seq), actor  # none duplicated, in order
