@@ -184,7 +184,7 @@ def test_decoders_beat_chance_on_held_out_sessions(sessions):
 def test_eegnet_learns_an_errp_from_enough_epochs():
     X, y, _, _ = epochs_from_recordings([simulate_session(CLEAR, s) for s in range(10)])  # ~290 epochs
     from bci_eeg.eegnet import predict_error_probability, train_eegnet
-    model = train_eegnet(X[:232], y[:232], EEGNetConfig(epochs=60, min_epochs=60, batch_size=16), seed=0)
+    model = train_eegnet(X[:232], y[:232], EEGNetConfig(epochs=30, min_epochs=30, batch_size=16), seed=0)
     assert scores(y[232:], predict_error_probability(model, X[232:]))["balanced_accuracy"] > 0.6  # chance: 0.5
 
 
