@@ -375,6 +375,9 @@ def offline_run(job: dict) -> dict:
 
 
 def run_all(jobs, workers, fn=one_run):
+    """fn over the jobs, in that order; one worker runs them in this process (no pool to start)."""
+    if workers == 1 or len(jobs) == 1:
+        return [fn(job) for job in jobs]
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
         return pool.map(fn, jobs, chunksize=1)
 
@@ -550,7 +553,7 @@ def main() -> int:
     p.add_argument("--sil-updates", type=int, default=None, help="paper: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
     p.add_argument("--ppo-lr", type=float, default=None, help="paper: PPO learning rate (default: PPOConfig's)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes running the jobs; 1: this one")
     p.add_argument("--out", default=str(ROOT / "docs"))
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
