@@ -85,10 +85,13 @@ def test_missing_decoder_is_refused_with_the_commands_that_make_one(tmp_path):
     assert p.returncode == 2 and "collect_offline.py --subject S3" in p.stderr and "train_eeg.py" in p.stderr
 
 
-def test_two_eeg_sources_at_once_are_refused(tmp_path, decoder):
+def test_eeg_source_options_that_cannot_work_are_refused(tmp_path, decoder):
     p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-file", decoder,
                "--eeg-lsl", "amp", timeout=60)
     assert p.returncode == 2 and "--eeg-file and --eeg-lsl: one EEG source at a time" in p.stderr
+    p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-lsl", "amp",
+               "--eeg-lsl-timeout", "0", timeout=60)
+    assert p.returncode == 2 and "--eeg-lsl-timeout 0: must be > 0" in p.stderr
 
 
 def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
