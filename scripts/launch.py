@@ -70,6 +70,7 @@ class ConfigError(ValueError):
 
 
 def parse_args(argv):
+    from bci_eeg.lsl import TIMEOUT_S
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
@@ -85,7 +86,7 @@ def parse_args(argv):
                    help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
     p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "
                                                   "(microvolts, millivolts, volts)")
-    p.add_argument("--eeg-lsl-timeout", type=float, default=10.0, metavar="S",
+    p.add_argument("--eeg-lsl-timeout", type=float, default=TIMEOUT_S, metavar="S",
                    help="--eeg-lsl: seconds to wait for the stream before the run stops naming it")
     p.add_argument("--calibrate", action="store_true",
                    help="record an EEG calibration session instead of learning: the arm acts at random, every "

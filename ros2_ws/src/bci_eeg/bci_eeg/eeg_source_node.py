@@ -10,7 +10,7 @@ from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 from rclpy.time import Time
 
-from .lsl import LslAmplifier, MarkerOutlet, connect
+from .lsl import TIMEOUT_S, LslAmplifier, MarkerOutlet, connect
 from .recordings import read_recording
 from .simulated_eeg import SimulatedAmplifier
 from .subjects import SUBJECTS
@@ -44,7 +44,7 @@ class EegSourceNode(BciNode):
         super().__init__("eeg_source", ["bad_query"])
         defaults = (("mode", "simulated"), ("subject", "S2"), ("file", ""), ("chunk", 32), ("speed", 1.0),
                     ("task", "reaching"), ("session", 1000),
-                    ("lsl_name", ""), ("lsl_type", "EEG"), ("lsl_unit", ""), ("lsl_timeout", 10.0))
+                    ("lsl_name", ""), ("lsl_type", "EEG"), ("lsl_unit", ""), ("lsl_timeout", TIMEOUT_S))
         for name, default in defaults:
             self.declare_parameter(name, default)
         p = {name: self.get_parameter(name).value for name, _ in defaults}

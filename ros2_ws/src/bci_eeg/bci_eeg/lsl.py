@@ -15,6 +15,7 @@ from pylsl.util import TimeoutError as LslTimeout
 
 from .sample_clock import SampleCounter
 
+TIMEOUT_S = 10.0  # how long to wait for a stream to be found, and then to answer
 UNITS_TO_VOLTS = {"v": 1.0, "volt": 1.0, "volts": 1.0, "mv": 1e-3, "millivolt": 1e-3, "millivolts": 1e-3,
                   "uv": 1e-6, "µv": 1e-6, "μv": 1e-6, "microvolt": 1e-6, "microvolts": 1e-6,
                   "nv": 1e-9, "nanovolt": 1e-9, "nanovolts": 1e-9}
@@ -100,7 +101,7 @@ class MarkerOutlet:
         self.outlet.push_sample([text], lsl_time)
 
 
-def resolve(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0) -> pylsl.StreamInfo:
+def resolve(name: str = "", stream_type: str = "EEG", timeout_s: float = TIMEOUT_S) -> pylsl.StreamInfo:
     """The stream called `name` (or, without one, the first of type `stream_type`) on the network."""
     prop, value = ("name", name) if name else ("type", stream_type)
     found = pylsl.resolve_byprop(prop, value, minimum=1, timeout=timeout_s)
@@ -111,7 +112,7 @@ def resolve(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0) -
     return found[0]
 
 
-def connect(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0, unit: str = "") -> "LslAmplifier":
+def connect(name: str = "", stream_type: str = "EEG", timeout_s: float = TIMEOUT_S, unit: str = "") -> "LslAmplifier":
     """Resolve the amplifier's stream (see resolve) and open it."""
     return LslAmplifier(resolve(name, stream_type, timeout_s), timeout_s, unit)
 
@@ -119,7 +120,7 @@ def connect(name: str = "", stream_type: str = "EEG", timeout_s: float = 10.0, u
 class LslAmplifier:
     """An LSL EEG stream, read without blocking: pull() -> [(first_sample, volts, lsl_time)]."""
 
-    def __init__(self, found: pylsl.StreamInfo, timeout_s: float = 10.0, unit: str = ""):
+    def __init__(self, found: pylsl.StreamInfo, timeout_s: float = TIMEOUT_S, unit: str = ""):
         if found.nominal_srate() <= 0:
             raise LslStreamError(f"LSL stream {found.name()!r} has no nominal sampling rate (an irregular "
                                  "stream, a marker stream?): EEG epochs need a fixed rate")
