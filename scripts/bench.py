@@ -11,6 +11,7 @@ p50 non-query step latency <= 3 ms; PPO update >= SB3's; EEGNet training on ~600
 soak of 4 actors + learner grows its resident memory <= 5% after warm-up and loses no rollout.
 """
 import argparse
+import functools
 import shutil
 import json
 import os
@@ -57,14 +58,28 @@ def table_build_s(task: str) -> float:
     return time.perf_counter() - t0
 
 
+def one_torch_thread(figures):
+    """Takes a function's figures with torch on one thread, as the nodes run it, and gives the
+    figures after it (EEGNet's training) torch's default back."""
+    @functools.wraps(figures)
+    def on_one_thread(*args, **kwargs):
+        import torch
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return figures(*args, **kwargs)
+        finally:
+            torch.set_num_threads(threads)
+    return on_one_thread
+
+
+@one_torch_thread
 def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
     """F-hat update time per label (Algorithm 1's inner loop) and pi_HF inference per step."""
-    import torch
     from bci_learning.hf_learning import HFConfig, HFLearner
     from bci_learning.policies import HFPolicy
     from bci_learning.weights import message_fields
     from bci_sim.reaching import ReachingEnv
-    torch.set_num_threads(1)  # as in the nodes
     env = ReachingEnv()
     low, high = env.observation_bounds()
     rng = np.random.default_rng(0)
@@ -84,6 +99,7 @@ def hf_timings(labels: int = 300, steps: int = 2000) -> dict:
             "hf_inference_ms_per_step": (time.perf_counter() - t0) / steps * 1e3}
 
 
+@one_torch_thread
 def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
     """Learner update throughput (rollout samples per second of update), ours beside
     Stable-Baselines3 PPO on the same env core, network (32 tanh units, separate pi / V),
@@ -93,7 +109,6 @@ def ppo_throughput(rollout: int = 2048, repeats: int = 5) -> dict:
     from bci_learning.rollouts import Segment
     from bci_sim.reaching import ReachingEnv
     from stable_baselines3 import PPO
-    torch.set_num_threads(1)
     cfg = PPOConfig(rollout_steps=rollout, sil_updates=0)
     env = ReachingEnv(seed=0)
     low, high = env.observation_bounds()
@@ -217,8 +232,10 @@ def split_hosts_figures(steps: int, actors: int) -> dict:
 
 
 def eeg_figures(stream_s: float, labels: int) -> dict:
-    """EEGNet training time on a full calibration set; decode latency in the graph; a long
-    64 x 2048 Hz stream through DDS, chunk by chunk."""
+    """EEGNet training time on a full calibration set (torch's default threads, as
+    train_eeg.py trains); decode latency in the graph; a long 64 x 2048 Hz stream through
+    DDS, chunk by chunk."""
+    import torch
     from bci_eeg.decoder import calibrate
     from bci_eeg.recordings import simulate_session
     from bci_eeg.subjects import SUBJECTS
@@ -227,6 +244,7 @@ def eeg_figures(stream_s: float, labels: int) -> dict:
     decoder = calibrate(raws, "eegnet", folds=0)
     figures["eegnet_train_epochs"] = decoder.metrics["epochs"]
     figures["eegnet_train_s"] = decoder.metrics["train_s"]
+    figures["eegnet_train_threads"] = torch.get_num_threads()
     with tempfile.TemporaryDirectory() as out:
         model = decoder.save(pathlib.Path(out, "S2.pt"))
         topics = launch(out, "--feedback", "eeg", "--subject", "S2", "--eeg-model", str(model), "--labels", str(labels),
@@ -459,7 +477,8 @@ def main() -> int:
         *[(f"graph RL steps, {k} actor{'s' * (k > 1)}: one host / learner and actors on two hosts",
            f"{figures[f'graph_rl_steps_per_s_{k}_actors']:,.0f} / {figures[f'split_rl_steps_per_s_{k}_actors']:,.0f} "
            f"steps/s ({figures[f'split_ratio_{k}_actors']:.2f} x)", "-", None) for k in (1, 2, 4)],
-        (f"EEGNet offline training, {figures['eegnet_train_epochs']} epochs", f"{figures['eegnet_train_s']:.1f} s",
+        (f"EEGNet offline training, {figures['eegnet_train_epochs']} epochs, "
+         f"{figures['eegnet_train_threads']} torch threads", f"{figures['eegnet_train_s']:.1f} s",
          "<= 60 s", met["eegnet_train_s"]),
         (f"EEG decode latency p50 ({figures['eeg_decoded']} queries)", f"{figures['eeg_decode_latency_p50_ms']:.1f} ms",
          "-", None),
@@ -525,8 +544,9 @@ Machine: {machine()}.
   namespaces joined by a bridge (scripts/netns_hosts.py, Fast DDS over UDP only, one
   machine's two cores shared by both), one after the other in the same bench run.
 - EEG: EEGNet trained on 20 simulated one-minute sessions of subject S2 (early stopping,
-  one process, 2 threads); decode latency from the end of each epoch window (query onset
-  + 0.8 s) to the `feedback_raw` message in the MCAP, in a `--feedback eeg --no-aq` run;
+  one process, torch's default threads as in train_eeg.py: the row says how many); decode
+  latency from the end of each epoch window (query onset + 0.8 s) to the `feedback_raw`
+  message in the MCAP, in a `--feedback eeg --no-aq` run;
   with LSL: the same run with `--eeg-lsl`, a simulated session played onto LSL in 32-sample
   pushes by `scripts/lsl_stream.py` (another process, this machine, stamping each sample when
   it was taken), and the delay of each `eeg/raw` chunk from its last sample's LSL timestamp to
