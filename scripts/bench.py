@@ -58,16 +58,16 @@ def table_build_s(task: str) -> float:
     return time.perf_counter() - t0
 
 
-def one_torch_thread(figures):
-    """Takes a function's figures with torch on one thread, as the nodes run it, and gives the
-    figures after it (EEGNet's training) torch's default back."""
-    @functools.wraps(figures)
+def one_torch_thread(measure):
+    """Runs `measure` with torch on one thread, as the nodes run it, then gives torch its
+    thread count back (the EEGNet figure after it trains as train_eeg.py does)."""
+    @functools.wraps(measure)
     def on_one_thread(*args, **kwargs):
         import torch
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            return figures(*args, **kwargs)
+            return measure(*args, **kwargs)
         finally:
             torch.set_num_threads(threads)
     return on_one_thread
