@@ -53,6 +53,8 @@ def node_specs(config: dict) -> list:
     if config["run"]["hf_phase"]:
         nodes = HF_NODES + FEEDBACK_NODES[config["run"]["feedback"]]
         specs += [(name, NAMESPACE, name, pkg, exe) for name, pkg, exe in nodes]
+        if "camera" in config:  # --camera-rate: renders the HF phase's sim from its joint_states
+            specs.append(("camera", NAMESPACE, "camera", "bci_sim", "camera"))
     elif config["run"].get("serve_hf"):  # resumed: F-hat's weights for the guided steps that are left
         specs.append(("hf_learner", NAMESPACE, "hf_learner", "bci_learning", "hf_learner"))
     specs.append(("evaluator", NAMESPACE, "evaluator", "bci_learning", "evaluator"))
@@ -117,7 +119,8 @@ def parse_args(argv):
                    help="show the subject the arm in a pybullet window (needs a display; queries are stamped with "
                         "the moment their motion is on screen)")
     p.add_argument("--camera-rate", type=float, default=0.0, metavar="HZ",
-                   help="publish the scene as camera/image/compressed (JPEG) at this rate (0: off)")
+                   help="start the camera node: the scene as camera/image/compressed (JPEG) at up to this rate "
+                        "(0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(ROOT / "runs"), help="parent folder of run directories")
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
@@ -236,7 +239,8 @@ def resolve_config(args) -> dict:
                 "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
                 "only": args.only},
-        "sim": {**common, "reward": args.reward, "urdf": urdf, "gui": args.gui, "camera_rate": args.camera_rate},
+        "sim": {**common, "reward": args.reward, "urdf": urdf, "gui": args.gui},
+        **({"camera": {"task": args.task, "urdf": urdf, "camera_rate": args.camera_rate}} if args.camera_rate else {}),
         "actor": {**common, "policy": "uniform" if args.calibrate else "hf", "hidden": hf.hidden,
                   "temperature": hf.temperature},
         "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},

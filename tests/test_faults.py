@@ -66,7 +66,7 @@ def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
 
 def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
-                  "--feedback-timeout", "0.5", "--seed", "1")
+                  "--feedback-timeout", "0.5", "--camera-rate", "2", "--seed", "1")
     lines, pids, domain = read_start(proc)
     env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     subprocess.run([sys.executable, str(ROOT / "tests" / "inject_bad_input.py")], env=env, check=True, timeout=60)
@@ -86,6 +86,7 @@ def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     assert counters["oracle"]["bad_query"] >= 1
     assert counters["hf_learner"]["bad_feedback"] >= 1
     assert counters["actor"]["bad_weights"] >= 1 and counters["evaluator"]["bad_weights"] >= 1
+    assert counters["camera"]["bad_joint_state"] >= 1
     assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
 
 

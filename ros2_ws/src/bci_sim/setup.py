@@ -22,6 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim = bci_sim.sim_node:main",
+            "camera = bci_sim.camera_node:main",
         ],
     },
 )

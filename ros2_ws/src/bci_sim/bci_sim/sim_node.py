@@ -7,15 +7,13 @@ frame is on screen (seen in the window's pixels; without a window, the first mov
 `joint_states`) goes out on `onset`: the arbiter stamps the query with it, so ErrP epochs
 lock to what the subject saw.
 """
-import io
 import time
 
 import numpy as np
 from bci_msgs.msg import Action, EpisodeResult, MotionOnset, Phase, State
-from PIL import Image
 from rclpy.duration import Duration
 from rclpy.time import Time
-from sensor_msgs.msg import CompressedImage, JointState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -35,20 +33,14 @@ class SimNode(BciNode):
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
         self.declare_parameter("first_episode", 0)  # a resumed run goes on with the first run's numbering
         self.declare_parameter("frame_rate", 30.0)   # frames per second of a queried action's motion
-        self.declare_parameter("camera_rate", 0.0)   # Hz of camera/image/compressed (0: off)
-        self.declare_parameter("camera_size", [320, 240])
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui",
-                                                        "frame_rate", "camera_rate", "camera_size")}
+                                                        "frame_rate")}
         self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
-        # the pybullet scenes the robot is shown in (the subject's window, the camera); the core never needs them
+        # the pybullet scene of the subject's window; the core never needs it (the camera node renders its own)
         self.view = self.env.scene(gui=True) if p["gui"] else None
         self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
         self.frame_period = 1.0 / p["frame_rate"]
         self.onset_pub = self.create_publisher(MotionOnset, "onset", STREAM_QOS)
-        if p["camera_rate"] > 0:
-            self.camera, self.camera_size = self.env.scene(), tuple(p["camera_size"])
-            self.camera_pub = self.create_publisher(CompressedImage, "camera/image/compressed", SENSOR_QOS)
-            self.create_timer(1.0 / p["camera_rate"], self.publish_camera)
         self.state_pub = self.create_publisher(State, "state", STREAM_QOS)
         self.episode_pub = self.create_publisher(EpisodeResult, "episode", STREAM_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
@@ -61,7 +53,6 @@ class SimNode(BciNode):
         self.motion = None           # the animation timer while a queried action moves
         self.policy_id = ""
         self.last_joints = 0.0
-        self.angles = None           # the pose shown last
 
     def publish_scene(self) -> None:
         """What a viewer needs to draw the run, once and latched: the robot's URDF (Foxglove's 3D
@@ -179,7 +170,6 @@ class SimNode(BciNode):
 
     def publish_joints(self, angles, show: bool = True) -> None:
         self.last_joints = time.monotonic()
-        self.angles = angles
         if self.view is not None and show:
             self.view.set_joints(angles)
         if not self.joint_period:
@@ -187,18 +177,6 @@ class SimNode(BciNode):
         msg = JointState(name=self.env.table.joint_names, position=[float(a) for a in angles])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.joint_pub.publish(msg)
-
-    def publish_camera(self) -> None:
-        """A JPEG of the scene from the subject's viewpoint, for the log and Foxglove."""
-        if self.angles is None:
-            return
-        self.camera.set_joints(self.angles)
-        buffer = io.BytesIO()
-        Image.fromarray(self.camera.render(*self.camera_size)).save(buffer, format="JPEG", quality=80)
-        msg = CompressedImage(format="jpeg", data=buffer.getvalue())
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = "camera"
-        self.camera_pub.publish(msg)
 
 
 def main(args=None):
