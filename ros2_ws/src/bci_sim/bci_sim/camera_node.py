@@ -21,6 +21,7 @@ class CameraNode(BciNode):
         self.joint_names = list(env.table.joint_names)
         self.scene, self.size = env.scene(), tuple(p["camera_size"])
         self.pose = None  # the last joint_states, in joint_names order
+        self.frame = None  # (pose, JPEG) of the last frame rendered: an unchanged pose is not drawn again
         self.image_pub = self.create_publisher(CompressedImage, "camera/image/compressed", SENSOR_QOS)
         self.create_subscription(JointState, "joint_states", self.on_joints, SENSOR_QOS)
         self.create_timer(1.0 / p["camera_rate"], self.publish_frame)
@@ -36,10 +37,12 @@ class CameraNode(BciNode):
     def publish_frame(self) -> None:
         if self.pose is None:
             return
-        self.scene.set_joints(self.pose)
-        buffer = io.BytesIO()
-        Image.fromarray(self.scene.render(*self.size)).save(buffer, format="JPEG", quality=80)
-        msg = CompressedImage(format="jpeg", data=buffer.getvalue())
+        if self.frame is None or self.frame[0] != self.pose:  # the HF sim stands still through the RL phase
+            self.scene.set_joints(self.pose)
+            buffer = io.BytesIO()
+            Image.fromarray(self.scene.render(*self.size)).save(buffer, format="JPEG", quality=80)
+            self.frame = (self.pose, buffer.getvalue())
+        msg = CompressedImage(format="jpeg", data=self.frame[1])
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = "camera"
         self.image_pub.publish(msg)
