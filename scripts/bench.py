@@ -393,11 +393,6 @@ def soak(seconds: float, actors: int = 4, warmup_s: float = 120.0, sample_s: flo
     cut = {}
     for _, m in topics["rollout"]:
         cut[m.actor_id] = max(cut.get(m.actor_id, -1), m.sequence)
-    counters = {}
-    for _, msg in topics["diagnostics"]:
-        for status in msg.status:
-            if status.name.endswith("/ppo_learner"):
-                counters = {kv.key: int(kv.value) for kv in status.values}
     return {"soak_s": seconds, "soak_actors": actors, "soak_rl_steps": stats.steps,
             "soak_rss_warm_mib": sum(warm.values()) / 1024, "soak_rss_end_mib": sum(end.values()) / 1024,
             "soak_rss_growth": sum(end.values()) / sum(warm.values()) - 1,
@@ -405,7 +400,7 @@ def soak(seconds: float, actors: int = 4, warmup_s: float = 120.0, sample_s: flo
             "soak_rollouts_cut": sum(v + 1 for v in cut.values()),
             "soak_rollouts_logged": len(topics["rollout"]),
             "soak_rollouts_lost": int(stats.values[stats.names.index("rollouts_lost")]),
-            "soak_rollouts_stale": counters.get("stale_rollout", 0)}
+            "soak_rollouts_stale": int(stats.values[stats.names.index("rollouts_stale")])}
 
 
 def machine() -> str:
@@ -505,7 +500,7 @@ def main() -> int:
          "-", None),
         (f"soak: rollouts ({figures['soak_rl_steps']:,} RL steps)",
          f"{figures['soak_rollouts_cut']:,} cut, {figures['soak_rollouts_logged']:,} logged, "
-         f"{figures['soak_rollouts_lost']} lost, {figures['soak_rollouts_stale']} dropped as stale", "0 lost",
+         f"{figures['soak_rollouts_lost']} lost, {figures['soak_rollouts_stale']} stale", "0 lost",
          met["soak_rollouts_lost"]),
     ]
     table = "\n".join(f"| {name} | {value} | {target} | {'' if ok is None else ('yes' if ok else 'NO')} |"
@@ -565,8 +560,9 @@ Machine: {machine()}.
   (VmRSS of each node and its children, summed) sampled every 5 s, growth from the sample
   at 2 min to the last; rollouts: each actor numbers its segments, "cut" is the count the
   sequence numbers imply, "logged" what the recorder got, "lost" the learner's gap count,
-  "stale" those it dropped for being more than `max_staleness` versions behind (counted,
-  not lost).
+  "stale" those whose pi_RL steps were more than `max_staleness` versions behind: kept out of
+  PPO's batch, still in B_RL and t_RL (counted, not lost; pi_HF's guided segments are never
+  stale).
 """
     path = ROOT / "docs" / "BENCHMARKS.md"
     path.parent.mkdir(exist_ok=True)

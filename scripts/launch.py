@@ -40,7 +40,7 @@ FEEDBACK_NODES = {  # what answers the arbiter's queries on feedback_raw: swappe
     "calibration": (("eeg_source", "bci_eeg", "eeg_source"), ("oracle", "bci_eeg", "oracle")),
 }
 # an RL actor's own topics stay in its namespace; these are shared by the whole graph
-SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights")
+SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights", "rl/stats")
 # the learners publish their first weights at start, and their stats beside them: the actors act
 # on nothing else, so a phase starts once the stats of every learner of the run have arrived
 LEARNER_STATS = {"hf_learner": "hf", "ppo_learner": "rl"}
@@ -76,6 +76,7 @@ def parse_args(argv):
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
+    from bci_learning.rollouts import FlowControl
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
@@ -100,6 +101,10 @@ def parse_args(argv):
     p.add_argument("--actors", type=int, default=1, help="RL actor+sim pairs sending rollouts to the PPO learner")
     p.add_argument("--no-hf", action="store_true", help="no HF phase: the RL sparse / RL rich baselines")
     p.add_argument("--guided-fraction", type=float, default=PPOConfig.guided_fraction, help="share of t_RL that pi_HF acts (Algorithm 1)")
+    p.add_argument("--rollout-window", type=int, default=FlowControl.window,
+                   help="segments an RL actor may have sent and not yet acknowledged by the learner (0: no limit)")
+    p.add_argument("--ack-timeout", type=float, default=FlowControl.ack_timeout_s,
+                   help="seconds an RL actor waits for an acknowledgement before it presumes the segment lost")
     p.add_argument("--eval-every-rl", type=int, default=10, help="evaluate greedy pi_RL every this many PPO updates")
     p.add_argument("--eps-aq", type=float, default=GateConfig.eps_aq, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
@@ -218,6 +223,9 @@ def resolve_config(args) -> dict:
         raise ConfigError("--gui needs a display: set DISPLAY (or run under xvfb-run)")
     if not 0 <= args.foxglove <= 65535:
         raise ConfigError(f"--foxglove {args.foxglove}: not a port number")
+    if args.rollout_window < 0 or args.ack_timeout <= 0:
+        raise ConfigError(f"--rollout-window {args.rollout_window} must be >= 0 and --ack-timeout "
+                          f"{args.ack_timeout:g} positive")
     if min(args.eval_every, args.eval_every_rl, args.hf_checkpoint_every, args.rl_checkpoint_every) < 1:
         raise ConfigError("--eval-every, --eval-every-rl, --hf-checkpoint-every and --rl-checkpoint-every must be >= 1")
     run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
@@ -225,7 +233,8 @@ def resolve_config(args) -> dict:
     common = {"seed": args.seed, "task": args.task}
     rl_actor = {**common, "actors": args.actors, "hidden": hf.hidden, "temperature": hf.temperature,
                 "guided": not args.no_hf, "total_steps": ppo.total_steps, "guided_fraction": ppo.guided_fraction,
-                "rollout_steps": ppo.rollout_steps}
+                "rollout_steps": ppo.rollout_steps, "rollout_window": args.rollout_window,
+                "ack_timeout_s": args.ack_timeout}
     actors = {}
     for k in range(args.actors if args.rl_steps else 0):
         # seeds as driver.run_rl gives them: actor k's episodes and draws are its own

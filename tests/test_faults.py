@@ -2,6 +2,7 @@
 resumed runs, each checked from the run's MCAP (read by our reader and by rosbags)."""
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -90,8 +91,8 @@ def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
 
 
-def last_counters(topics, node) -> dict:
-    status = [s for _, m in topics["diagnostics"] for s in m.status if s.name.endswith("/" + node)][-1]
+def last_counters(topics, node, topic="diagnostics") -> dict:
+    status = [s for _, m in topics[topic] for s in m.status if s.name.endswith("/" + node)][-1]
     return {kv.key: int(kv.value) for kv in status.values}
 
 
@@ -178,6 +179,24 @@ def test_a_run_resumed_after_its_hf_learner_was_killed_counts_every_label_once(t
     assert second["state"][0][1].episode == max(s.episode for _, s in first["state"]) + 1
     assert {f.query_id for f in new}.isdisjoint(f.query_id for f in labelled)
     assert [m.phase for _, m in second["phase"]] == [Phase.PHASE_HF, Phase.PHASE_DONE]
+
+
+def test_actors_waiting_on_a_stalled_learner_presume_their_segments_lost_and_send_on(tmp_path):
+    proc = launch(tmp_path, "stall", "--no-hf", "--rl-steps", "6000", "--actors", "2", "--ack-timeout", "1",
+                  "--eval-every-rl", "1000", "--seed", "9")
+    text = "".join(read_until(proc, "phase RL started"))
+    learner = int(re.search(r"started ppo_learner \(pid (\d+)\)", text)[1])
+    time.sleep(1.0)
+    os.kill(learner, signal.SIGSTOP)  # a learner that hangs (its acknowledgements stop), then catches up
+    time.sleep(3.5)
+    os.kill(learner, signal.SIGCONT)
+    out = proc.communicate(timeout=180)[0]
+    assert proc.returncode == 0, out
+    topics = read_topics(tmp_path / "stall")
+    presumed = [last_counters(topics, f"actor_{k}/actor", f"actor_{k}/diagnostics")["presumed_lost"] for k in (0, 1)]
+    assert min(presumed) >= 1  # each actor gave up waiting at least once, and sent on
+    stats = topics["rl/stats"][-1][1]
+    assert stats.done and stats.values[stats.names.index("rollouts_lost")] == 0  # they were late, not lost
 
 
 def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpoints(tmp_path):

@@ -133,7 +133,7 @@ def test_ppo_learner_refuses_bad_rollouts_and_keeps_finite_weights(segments):
         try:
             learner.add(seg)
         except SegmentError as err:
-            assert err.counter in {"bad_rollout", "stale_rollout", "repeated_rollout"}
+            assert err.counter in {"bad_rollout", "repeated_rollout"}
         if seg.sequence is not None and learner.sequences.get(seg.actor_id) == seg.sequence:
             received.setdefault(seg.actor_id, set()).add(seg.sequence)
     assert learner.lost == sum(max(s) + 1 - len(s) for s in received.values())

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from bci_learning.rollouts import FlowControl
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
@@ -18,8 +19,8 @@ from graph_run import LAUNCH, ROOT, launch, read_bag, replay_matches, stamp
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Runs side by side, in their own ROS domains: every step a query, no query at all, and
-    a short HF phase followed by PPO with two actors."""
+    """Runs side by side, in their own ROS domains: every step a query, no query at all,
+    a short HF phase followed by PPO with two actors, and PPO alone with four."""
     out = tmp_path_factory.mktemp("runs")
     procs = {
         "queries": launch(out, "queries", "--labels", "6", "--rl-steps", "0", "--no-aq", "--human-pace", "0.3",
@@ -27,6 +28,8 @@ def runs(tmp_path_factory):
         "fast": launch(out, "fast", "--rl-steps", "0", "--eps-aq", "0", "--labels", "0", "--steps", "300", "--seed", "4"),
         "rl": launch(out, "rl", "--labels", "6", "--no-aq", "--human-pace", "0.3", "--feedback-timeout", "1.0",
                      "--rl-steps", "2000", "--actors", "2", "--eval-every-rl", "2", "--camera-rate", "5", "--seed", "6"),
+        "actors4": launch(out, "actors4", "--no-hf", "--rl-steps", "6000", "--actors", "4", "--eval-every-rl", "1000",
+                          "--seed", "7"),
     }
     logs = {name: p.communicate(timeout=240)[0] for name, p in procs.items()}
     for name, p in procs.items():
@@ -248,3 +251,27 @@ def test_rl_phase_follows_the_label_budget_with_two_actors(runs):
     first_rl_state = min(stamp(m) for name in ("actor_0/state", "actor_1/state") for _, m in topics[name])
     rl_start = min(stamp(m) for _, m in topics["phase"] if m.phase == Phase.PHASE_RL)  # arbiter or hf_learner
     assert first_rl_state >= rl_start
+
+
+def test_rl_actors_wait_for_the_learner_to_acknowledge_their_segments(runs):
+    """Four actors beside three other runs outrun the learner on two cores (a soak of four had
+    1,237 of 3,129 rollouts stale, docs/BENCHMARKS.md at 2df651b): no actor may send segment n
+    before the learner has acknowledged n - rollout_window, and none arrives stale."""
+    topics = read_topics(runs["actors4"][0])
+    acks = {}  # actor -> [(stamp, last sequence received)], from the learner's stats
+    for _, m in topics["rl/stats"]:
+        for actor, received in zip(m.actor_ids, m.received):
+            acks.setdefault(actor, []).append((stamp(m), received))
+    rollouts = [m for _, m in topics["rollout"]]
+    assert {m.actor_id for m in rollouts} == {"0", "1", "2", "3"}
+    window = FlowControl.window
+    for m in rollouts:
+        if m.sequence >= window:
+            acked_at = min((t for t, n in acks[m.actor_id] if n >= m.sequence - window), default=float("inf"))
+            assert acked_at < stamp(m), f"actor {m.actor_id} sent {m.sequence} before {m.sequence - window} was acknowledged"
+    stats = topics["rl/stats"][-1][1]
+    assert stats.done and stats.values[stats.names.index("rollouts_stale")] == 0
+    assert stats.values[stats.names.index("rollouts_lost")] == 0
+    presumed = [int(kv.value) for k in range(4) for _, d in topics[f"actor_{k}/diagnostics"] for st in d.status
+                for kv in st.values if kv.key == "presumed_lost"]
+    assert presumed and max(presumed) == 0

@@ -105,14 +105,25 @@ def test_bad_segments_are_refused(change, message):
     assert learner.steps == 0 and len(learner.sil) == 0
 
 
-def test_versions_from_the_future_or_too_old_are_refused():
-    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=4, max_staleness=1), LOW, HIGH, 2, seed=0)
+def test_versions_from_the_future_are_refused():
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=4), LOW, HIGH, 2, seed=0)
+    learner.add(segment(2, version=0, sequence=0))
     with pytest.raises(rollouts.SegmentError, match="has not published"):
-        learner.add(segment(version=3))
+        learner.add(segment(2, version=3, sequence=1))
+    learner.add(segment(2, version=0, sequence=2, dones=[False, True]))
+    assert learner.steps == 2 + 2 and learner.sil.episodes == 1 and len(learner.sil) == 2  # the refused hole not glued
+
+
+def test_old_pi_rl_steps_stay_out_of_ppo_but_feed_b_rl_and_old_guided_steps_are_never_stale():
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=4, max_staleness=1), LOW, HIGH, 2, seed=0)
     for _ in range(3):
         assert learner.add(segment(version=learner.version))
-    with pytest.raises(rollouts.SegmentError, match="versions behind"):
-        learner.add(segment(version=0))
+    assert learner.version == 3
+    assert not learner.add(segment(version=1, dones=[False, False, False, True]))  # 2 versions behind
+    assert learner.stale == 1 and learner.pending == [] and learner.steps == 16 and learner.sil.episodes == 1
+    guided = segment(version=0, from_rl=np.zeros(4, bool))
+    assert learner.add(guided) and learner.stale == 1 and learner.version == 4
+    assert learner.stats["rollouts_stale"] == 1
 
 
 def test_lost_and_repeated_rollouts_are_counted_per_actor_and_a_hole_drops_the_open_episode():
@@ -242,3 +253,17 @@ def test_rollout_messages_round_trip_and_bad_ones_are_refused():
     with pytest.raises(rollouts.SegmentError, match="NaN"):
         learner.add(segment_from_message(nan))
     assert learner.steps == 0
+
+
+def test_an_actor_counts_its_segments_the_learner_has_not_acknowledged():
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(len(LOW), 2), rl_policy=rl_policy(2, hidden=8, seed=0),
+                        guided_steps=0, segment_steps=2)
+    obs = np.full(3, 0.5, np.float32)
+    cut = [actor.on_state(obs, -0.05, False, False, 0, step)[1] is not None for step in range(7)]
+    assert cut == [False, False, True, False, True, False, True] and actor.unacknowledged == 3
+    actor.acknowledge(1)
+    assert actor.unacknowledged == 1
+    actor.acknowledge(0)  # an older acknowledgement, arriving late, takes nothing back
+    assert actor.unacknowledged == 1
+    actor.acknowledge(99)  # an acknowledgement beyond what was sent (a learner of an earlier run) counts only what was
+    assert actor.unacknowledged == 0 and actor.acknowledged == 2

@@ -169,20 +169,28 @@ class PPOLearner:
         self.stats = {}
         self.sequences = {}  # actor_id -> sequence of its last segment received
         self.lost = 0        # segments that never arrived (gaps in an actor's sequence)
+        self.stale = 0       # segments kept out of the PPO batch for their old pi_RL weights (add)
 
     def add(self, seg: Segment) -> bool:
-        """Take one segment; True when it completed a batch and an update ran."""
+        """Take one segment; True when it completed a batch and an update ran.
+
+        Staleness bounds what PPO trains on, nothing else: a segment whose pi_RL steps were
+        chosen by weights more than max_staleness versions old stays out of the PPO batch and
+        is counted (`stale`), yet feeds B_RL and counts toward t_RL like every other, because
+        imitation (eqs. 5-7) learns from any policy's past episodes. pi_HF's guided steps are
+        never PPO's, so a segment of them is never stale, however far behind its actor runs."""
         check_segment(seg, self.obs_dim, self.n_actions)
         self._count_sequence(seg)
-        if self.version - seg.policy_version > self.config.max_staleness:
-            raise SegmentError(f"rollout from version {seg.policy_version} is more than "
-                               f"{self.config.max_staleness} versions behind {self.version}", "stale_rollout")
         if seg.policy_version > self.version:
+            self.sil.open.pop(seg.actor_id, None)  # refused: its actor's open episode now has a hole in it
             raise SegmentError(f"rollout from version {seg.policy_version}, which this learner has not published "
                                f"(latest {self.version})")
         self.sil.add(seg)
-        self.pending.append(seg)
         self.steps += len(seg.actions)
+        if seg.from_rl.any() and self.version - seg.policy_version > self.config.max_staleness:
+            self.stale += 1
+            return False
+        self.pending.append(seg)
         if sum(len(s.actions) for s in self.pending) < self.config.rollout_steps:
             return False
         self.update()
@@ -222,7 +230,7 @@ class PPOLearner:
         self.pending = []
         stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes,
                  "sil_timeouts": self.sil.timeouts,
-                 "rollouts_lost": self.lost}
+                 "rollouts_lost": self.lost, "rollouts_stale": self.stale}
         if len(actions) >= cfg.minibatches:
             stats.update(self._ppo_epochs(obs, actions.long(), old_logp, advantages, returns))
         if len(self.sil) and cfg.sil_updates:

@@ -24,7 +24,8 @@ class PPOConfig:
     sil_batch: int = 128
     sil_coef: float = 1.0            # weight of L^imit beside L^PPO
     sil_capacity: int = 100_000      # (s, a, R) triples kept in B_RL, oldest dropped first
-    max_staleness: int = 4           # rollouts from weights older than this many versions are dropped
+    max_staleness: int = 4           # pi_RL steps from weights older than this many versions stay out of
+                                     # PPO's batch (B_RL still gets them: PPOLearner.add)
 
     def validate(self) -> None:
         if self.rollout_steps < self.minibatches:

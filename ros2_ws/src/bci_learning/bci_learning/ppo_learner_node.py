@@ -30,7 +30,7 @@ def segment_from_message(msg: Rollout) -> Segment:
 
 class PPOLearnerNode(BciNode):
     def __init__(self):
-        super().__init__("ppo_learner", ["bad_rollout", "stale_rollout", "repeated_rollout"])
+        super().__init__("ppo_learner", ["bad_rollout", "repeated_rollout"])
         self.declare_parameter("task", "reaching")
         self.declare_parameter("seed", 0)
         self.declare_parameter("run_dir", "")
@@ -75,7 +75,8 @@ class PPOLearnerNode(BciNode):
         names = sorted(self.learner.stats)
         s = LearnerStats(learner="rl", version=self.learner.version, steps=self.learner.steps, done=self.done,
                          loss=float(self.learner.stats.get("policy_loss", float("nan"))),
-                         names=names, values=[float(self.learner.stats[n]) for n in names])
+                         names=names, values=[float(self.learner.stats[n]) for n in names],
+                         actor_ids=list(self.learner.sequences), received=list(self.learner.sequences.values()))
         s.header.stamp = stamp
         self.stats_pub.publish(s)  # before the weights: the evaluator labels them with these steps
         w = weights_message("rl", self.learner.version, self.learner.weights())

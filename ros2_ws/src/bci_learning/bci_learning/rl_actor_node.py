@@ -1,26 +1,34 @@
 """rl_actor: one of the RL phase's K actors. Acts on its own sim's states with pi_HF for its
 share of the guided steps, then pi_RL, and sends its experience to the PPO learner as
 Rollout segments. The acting and cutting are rollouts.GuidedActor; this node converts.
-It acts in numpy on the learners' weights, so it waits for their first versions; no torch here."""
+It acts in numpy on the learners' weights, so it waits for their first versions; no torch here.
+It also waits while `rollout_window` of its segments are unacknowledged in the learner's
+stats (rollouts.py, "Flow control"); after `ack_timeout_s` without an acknowledgement it
+presumes the oldest lost (counted), so a cut link or a lost stats message cannot stall it."""
+import time
+
 import numpy as np
-from bci_msgs.msg import Action, Phase, Rollout, State, Weights
+from bci_msgs.msg import Action, LearnerStats, Phase, Rollout, State, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
 from bci_sim.tasks import make_env
 
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo_config import PPOConfig
-from .rollouts import GuidedActor
+from .rollouts import FlowControl, GuidedActor
 from .weights import WeightsLayoutError
 
 
 class RLActorNode(BciNode):
     def __init__(self):
-        super().__init__("rl_actor", ["bad_state", "bad_weights"])
+        super().__init__("rl_actor", ["bad_state", "bad_weights", "presumed_lost"])
         for name, default in (("task", "reaching"), ("seed", 0), ("actor_index", 0), ("actors", 1), ("hidden", 32),
                               ("temperature", 0.1), ("guided", True), ("total_steps", PPOConfig.total_steps),
                               ("guided_fraction", PPOConfig.guided_fraction),
-                              ("rollout_steps", PPOConfig.rollout_steps), ("start_steps", 0)):
+                              ("rollout_steps", PPOConfig.rollout_steps), ("start_steps", 0),
+                              ("rollout_window", FlowControl.window), ("ack_timeout_s", FlowControl.ack_timeout_s)):
             self.declare_parameter(name, default)
+        self.window = self.get_parameter("rollout_window").value
+        self.ack_timeout_s = self.get_parameter("ack_timeout_s").value
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "actor_index", "actors", "hidden", "temperature",
                                                        "guided", "total_steps", "guided_fraction", "rollout_steps",
                                                        "start_steps")}
@@ -36,13 +44,17 @@ class RLActorNode(BciNode):
                                 max(1, p["rollout_steps"] // p["actors"]))
         self.actor_id = str(p["actor_index"])
         self.active = False
-        self.waiting = None  # a state that arrived before the RL phase began or before both policies had weights
+        self.waiting = None  # a state that arrived before the RL phase began, before both policies had
+                             # weights, or while the window of unacknowledged segments was full
+        self.last_progress = time.monotonic()  # the last segment sent or acknowledgement received
         self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)
         self.rollout_pub = self.create_publisher(Rollout, "rollout", STREAM_QOS)
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
         self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
         self.create_subscription(Weights, "hf/weights", lambda w: self.on_weights(hf, w), LATCHED_QOS)
         self.create_subscription(Weights, "rl/weights", lambda w: self.on_weights(rl, w), LATCHED_QOS)
+        self.create_subscription(LearnerStats, "rl/stats", self.on_learner_stats, LATCHED_QOS)
+        self.create_timer(min(1.0, self.ack_timeout_s / 2), self.check_acknowledgements)
 
     def on_phase(self, msg: Phase) -> None:
         self.active = msg.phase == Phase.PHASE_RL
@@ -50,8 +62,12 @@ class RLActorNode(BciNode):
 
     @property
     def acting(self) -> bool:
-        """The RL phase has begun and both policies hold weights."""
-        return self.active and self.core.ready
+        """The RL phase has begun, both policies hold weights and the window has room."""
+        return self.active and self.core.ready and not self.window_full
+
+    @property
+    def window_full(self) -> bool:
+        return 0 < self.window <= self.core.unacknowledged  # rollout_window 0: no flow control
 
     def take_waiting(self) -> None:
         if self.acting and self.waiting is not None:
@@ -68,6 +84,24 @@ class RLActorNode(BciNode):
             return
         self.take_waiting()
 
+    def on_learner_stats(self, msg: LearnerStats) -> None:
+        if self.actor_id in msg.actor_ids:
+            before = self.core.acknowledged
+            self.core.acknowledge(msg.received[msg.actor_ids.index(self.actor_id)])
+            if self.core.acknowledged > before:
+                self.last_progress = time.monotonic()
+                self.take_waiting()
+
+    def check_acknowledgements(self) -> None:
+        if not (self.active and self.window_full) or time.monotonic() - self.last_progress < self.ack_timeout_s:
+            return
+        self.counters.add("presumed_lost")
+        self.get_logger().warning(f"no acknowledgement of segment {self.core.acknowledged + 1} in "
+                                  f"{self.ack_timeout_s:.0f} s: presumed lost, sending on")
+        self.core.acknowledge(self.core.acknowledged + 1)
+        self.last_progress = time.monotonic()
+        self.take_waiting()
+
     def on_state(self, s: State) -> None:
         if len(s.observation) != self.obs_dim or not finite(s.observation) or not np.isfinite(s.reward):
             self.counters.reject("bad_state", f"episode {s.episode} step {s.step}: observation must be "
@@ -80,7 +114,10 @@ class RLActorNode(BciNode):
         action, segment = self.core.on_state(np.asarray(s.observation, np.float32), s.reward, s.done,
                                              s.outcome == State.OUTCOME_TIMEOUT, s.episode, s.step)
         if segment is not None:
-            self.rollout_pub.publish(rollout_message(segment))
+            msg = rollout_message(segment)
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self.rollout_pub.publish(msg)
+            self.last_progress = time.monotonic()
         if action is not None:
             msg = Action(episode=s.episode, step=s.step, action=int(action), queried=False, pace_s=0.0,
                          policy_id="rl" if self.core.pending[3] else "hf",

@@ -4,6 +4,12 @@ learner, how the learner checks them, and the actor's guided exploration that cu
 Each of the K actors acts with pi_HF for its share of the guided steps
 (guided_fraction * t_RL / K), then with pi_RL (Algorithm 1), and cuts its experience into
 segments of `segment_steps` steps for the PPO learner.
+
+Flow control. The learner acknowledges the last segment it has received from each actor
+(in its stats, after every update), and an actor with `window` segments sent and not yet
+acknowledged waits. Actors that step faster than the learner trains would otherwise fill
+its queue with segments that are stale by the time it reads them: in a 10-minute soak of 4
+actors on 2 cores the learner had dropped 1,237 of 3,129 (docs/BENCHMARKS.md at 2df651b).
 """
 from dataclasses import dataclass
 
@@ -25,6 +31,14 @@ class Segment:
     from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
     last_observation: np.ndarray     # (obs_dim,) after the last step
     sequence: int | None = None      # the actor's segment count from 0 (None: not tracked)
+
+
+@dataclass(frozen=True)
+class FlowControl:
+    """How far an actor may run ahead of the learner (module docstring, "Flow control")."""
+    window: int = 2               # segments sent and not yet acknowledged (0: no flow control): one in the
+                                  # learner's batch and one on the way keeps the actor stepping while it trains
+    ack_timeout_s: float = 5.0    # without an acknowledgement for this long, the oldest is presumed lost
 
 
 class SegmentError(ValueError):
@@ -67,12 +81,22 @@ class GuidedActor:
         self.rows = []           # (obs, action, reward, done, timeout, log_prob, from_rl) of this segment
         self.timeout_observations = []  # where this segment's timed-out episodes were cut (V(s_T) bootstraps)
         self.segments = 0        # segments cut so far: the next one's sequence number
+        self.acknowledged = -1   # the last of them the learner has received
         self.segment_version = None  # pi_RL's version when this segment began (set at its first action)
 
     @property
     def ready(self) -> bool:
         """Both policies hold weights (the learners publish their first version at start)."""
         return self.hf_policy.ready and self.rl_policy.ready
+
+    @property
+    def unacknowledged(self) -> int:
+        """Segments sent that the learner has not yet acknowledged (flow control, module docstring)."""
+        return self.segments - 1 - self.acknowledged
+
+    def acknowledge(self, sequence: int) -> None:
+        """The learner has received this actor's segments up to `sequence` (or gave up on them)."""
+        self.acknowledged = max(self.acknowledged, min(sequence, self.segments - 1))
 
     @property
     def guided(self) -> bool:

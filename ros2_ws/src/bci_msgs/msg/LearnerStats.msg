@@ -11,3 +11,5 @@ float32 purified_accuracy     # accuracy of B_PB against the ground truth (NaN w
 bool done                     # this update ended the learner's phase (its budget is used up)
 string[] names                # further named figures (counters of rejected input, ...)
 float64[] values
+string[] actor_ids            # rl: the actors it has received rollouts from ...
+uint32[] received             # ... and the sequence of the last one from each (the actors' flow control)
