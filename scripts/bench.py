@@ -198,16 +198,28 @@ def launch(out: str, *args) -> dict:
 
 
 def rl_steps_per_s(topics) -> float:
-    rollouts = topics["rollout"]
-    n = sum(len(m.actions) for _, m in rollouts[1:])  # steps collected after the first rollout arrived
-    return n / ((rollouts[-1][0] - rollouts[0][0]) * 1e-9)
+    """t_RL's progress: the learner's step count from its first update to its last, per second."""
+    stats = [(t, m.steps) for t, m in topics["rl/stats"] if m.steps]
+    return (stats[-1][1] - stats[0][1]) / ((stats[-1][0] - stats[0][0]) * 1e-9)
 
 
-def graph_rl_figures(steps: int, actors: int) -> dict:
+def stale_share(topics) -> float:
+    stats = topics["rl/stats"][-1][1]
+    return stats.values[stats.names.index("rollouts_stale")] / len(topics["rollout"])
+
+
+def graph_rl_figures(steps: int, actors: int, *args: str, name: str = "graph") -> dict:
     """RL steps per second through the graph: K actor+sim pairs sending rollouts to the PPO learner."""
     with tempfile.TemporaryDirectory() as out:
-        topics = launch(out, "--no-hf", "--rl-steps", str(steps), "--actors", str(actors), "--eval-every-rl", "1000")
-    return {f"graph_rl_steps_per_s_{actors}_actors": rl_steps_per_s(topics)}
+        topics = launch(out, "--no-hf", "--rl-steps", str(steps), "--actors", str(actors), "--eval-every-rl", "1000",
+                        *args)
+    return {f"{name}_rl_steps_per_s_{actors}_actors": rl_steps_per_s(topics),
+            f"{name}_rl_stale_share_{actors}_actors": stale_share(topics)}
+
+
+def flow_control_figures(steps: int, actors: int = 4) -> dict:
+    """The same K-actor run without flow control (--rollout-window 0), beside the run with it."""
+    return graph_rl_figures(steps, actors, "--rollout-window", "0", name="unbounded")
 
 
 def split_hosts_figures(steps: int, actors: int) -> dict:
@@ -435,6 +447,7 @@ def main() -> int:
     figures.update(ppo_throughput())
     for actors in (1, 2, 4):
         figures.update(split_hosts_figures(args.rl_steps, actors))
+    figures.update(flow_control_figures(args.rl_steps))
     figures.update(eeg_figures(args.stream_s, args.eeg_labels))
     figures.update(subject_view_figures(args.onset_queries))
     figures.update(soak(args.soak_s))
@@ -472,6 +485,10 @@ def main() -> int:
         *[(f"graph RL steps, {k} actor{'s' * (k > 1)}: one host / learner and actors on two hosts",
            f"{figures[f'graph_rl_steps_per_s_{k}_actors']:,.0f} / {figures[f'split_rl_steps_per_s_{k}_actors']:,.0f} "
            f"steps/s ({figures[f'split_ratio_{k}_actors']:.2f} x)", "-", None) for k in (1, 2, 4)],
+        ("graph RL steps, 4 actors, one host: with flow control / without (`--rollout-window 0`)",
+         f"{figures['graph_rl_steps_per_s_4_actors']:,.0f} / {figures['unbounded_rl_steps_per_s_4_actors']:,.0f} "
+         f"steps/s; {figures['graph_rl_stale_share_4_actors']:.0%} / "
+         f"{figures['unbounded_rl_stale_share_4_actors']:.0%} of the rollouts stale", "-", None),
         (f"EEGNet offline training, {figures['eegnet_train_epochs']} epochs, "
          f"{figures['eegnet_train_threads']} torch threads", f"{figures['eegnet_train_s']:.1f} s",
          "<= 60 s", met["eegnet_train_s"]),
@@ -533,8 +550,10 @@ Machine: {machine()}.
   minibatches; 32 tanh units, separate pi and V), ours (`PPOLearner.add`, which also
   computes the values and GAE) and SB3's `PPO.train()` on the same rollout length, epochs,
   minibatch size and network, one thread each, median of 5, in the same process.
-- Graph RL steps: `launch.py --no-hf --rl-steps N --actors K`, steps of the rollouts
-  the learner received over the time between the first and the last one (MCAP log times);
+- Graph RL steps: `launch.py --no-hf --rl-steps N --actors K`, t_RL's progress: the
+  learner's step count between its first update and its last over the time between them
+  (MCAP log times; until 2026-12-18 the steps of every rollout received, stale ones too);
+  "stale": the share of rollouts whose pi_RL steps PPO left out for their age;
   "two hosts": the same run as `--only learners` and `--only actors` on two network
   namespaces joined by a bridge (scripts/netns_hosts.py, Fast DDS over UDP only, one
   machine's two cores shared by both), one after the other in the same bench run.
