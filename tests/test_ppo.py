@@ -7,7 +7,7 @@ from bci_learning import ppo, rollouts
 from bci_learning.driver import RLRunConfig, run_rl
 from bci_learning.nets import flatten, layout_of, numpy_params
 from bci_learning.policies import RLPolicy, UniformPolicy, action_probs, actor_critic_layout
-from bci_learning.rollouts import GuidedActor
+from bci_learning.rollouts import GuidedActor, acknowledgement
 from bci_learning.weights import message_fields
 
 LOW, HIGH = np.zeros(3, np.float32), np.ones(3, np.float32)
@@ -267,3 +267,10 @@ def test_an_actor_counts_its_segments_the_learner_has_not_acknowledged():
     assert actor.unacknowledged == 1
     actor.acknowledge(99)  # an acknowledgement beyond what was sent (a learner of an earlier run) counts only what was
     assert actor.unacknowledged == 0 and actor.acknowledged == 2
+
+
+def test_an_actor_reads_its_acknowledgement_from_the_learners_stats_and_refuses_a_garbled_one():
+    assert acknowledgement("1", ["0", "1"], [4, 7]) == 7
+    assert acknowledgement("2", ["0", "1"], [4, 7]) is None  # nothing received from actor 2 yet
+    with pytest.raises(ValueError, match="2 actor ids for 1 acknowledgements"):
+        acknowledgement("0", ["0", "1"], [4])

@@ -14,13 +14,13 @@ from bci_sim.tasks import make_env
 
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo_config import PPOConfig
-from .rollouts import FlowControl, GuidedActor
+from .rollouts import FlowControl, GuidedActor, acknowledgement
 from .weights import WeightsLayoutError
 
 
 class RLActorNode(BciNode):
     def __init__(self):
-        super().__init__("rl_actor", ["bad_state", "bad_weights", "presumed_lost"])
+        super().__init__("rl_actor", ["bad_state", "bad_weights", "bad_stats", "presumed_lost"])
         for name, default in (("task", "reaching"), ("seed", 0), ("actor_index", 0), ("actors", 1), ("hidden", 32),
                               ("temperature", 0.1), ("guided", True), ("total_steps", PPOConfig.total_steps),
                               ("guided_fraction", PPOConfig.guided_fraction),
@@ -85,19 +85,24 @@ class RLActorNode(BciNode):
         self.take_waiting()
 
     def on_learner_stats(self, msg: LearnerStats) -> None:
-        if self.actor_id in msg.actor_ids:
-            before = self.core.acknowledged
-            self.core.acknowledge(msg.received[msg.actor_ids.index(self.actor_id)])
-            if self.core.acknowledged > before:
-                self.last_progress = time.monotonic()
-                self.take_waiting()
+        try:
+            sequence = acknowledgement(self.actor_id, msg.actor_ids, msg.received)
+        except ValueError as err:
+            self.counters.reject("bad_stats", f"rl/stats version {msg.version}: {err}")
+            return
+        before = self.core.acknowledged
+        if sequence is not None:
+            self.core.acknowledge(sequence)
+        if self.core.acknowledged > before:
+            self.last_progress = time.monotonic()
+            self.take_waiting()
 
     def check_acknowledgements(self) -> None:
         if not (self.active and self.window_full) or time.monotonic() - self.last_progress < self.ack_timeout_s:
             return
         self.counters.add("presumed_lost")
         self.get_logger().warning(f"no acknowledgement of segment {self.core.acknowledged + 1} in "
-                                  f"{self.ack_timeout_s:.0f} s: presumed lost, sending on")
+                                  f"{self.ack_timeout_s:g} s: presumed lost, sending on")
         self.core.acknowledge(self.core.acknowledged + 1)
         self.last_progress = time.monotonic()
         self.take_waiting()

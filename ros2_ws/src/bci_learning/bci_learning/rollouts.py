@@ -41,6 +41,13 @@ class FlowControl:
     ack_timeout_s: float = 5.0    # without an acknowledgement for this long, the oldest is presumed lost
 
 
+def acknowledgement(actor_id: str, actor_ids, received) -> int | None:
+    """The last sequence the learner's stats say it received from `actor_id` (None: nothing yet)."""
+    if len(actor_ids) != len(received):
+        raise ValueError(f"{len(actor_ids)} actor ids for {len(received)} acknowledgements")
+    return int(received[list(actor_ids).index(actor_id)]) if actor_id in actor_ids else None
+
+
 class SegmentError(ValueError):
     """A rollout that cannot be learned from; the message says why, `counter` names the statistic."""
 
