@@ -79,15 +79,16 @@ def test_run_folder_opens_as_a_rosbag2_bag(runs):
 
 
 def test_runs_launched_at_once_do_not_see_each_other(runs):
-    """The fixture's three runs ran side by side, each in a ROS domain of its own: every log
+    """The fixture's four runs ran side by side, each in a ROS domain of its own: every log
     holds its own run only (its seed's states, its own topics)."""
     domains = {name: re.search(r"ROS_DOMAIN_ID=(\d+)", log)[1] for name, (_, log) in runs.items()}
-    assert len(set(domains.values())) == 3
+    assert len(set(domains.values())) == 4
     logs = {name: read_topics(run_dir) for name, (run_dir, _) in runs.items()}
     for name, seed in (("queries", 3), ("fast", 4), ("rl", 6)):
         first = ReachingEnv(seed=seed).reset(options={"episode": 0})[1]["state_id"]
         assert logs[name]["state"][0][1].state_id == first, name
     assert "query" not in logs["fast"] and not any(t.startswith("actor_") for t in logs["queries"])
+    assert "query" not in logs["actors4"] and "actor_3/state" in logs["actors4"] and "actor_2/state" not in logs["rl"]
     assert len(logs["queries"]["query"]) == 6 and len(logs["rl"]["query"]) == 6
 
 
