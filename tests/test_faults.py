@@ -188,7 +188,10 @@ def test_actors_waiting_on_a_stalled_learner_presume_their_segments_lost_and_sen
     learner = int(re.search(r"started ppo_learner \(pid (\d+)\)", text)[1])
     time.sleep(1.0)
     os.kill(learner, signal.SIGSTOP)  # a learner that hangs (its acknowledgements stop), then catches up
-    time.sleep(3.5)
+    logs = [tmp_path / "stall" / "logs" / f"actor_{k}.actor.log" for k in (0, 1)]
+    deadline = time.time() + 60
+    while not all("presumed lost" in log.read_text() for log in logs) and time.time() < deadline:
+        time.sleep(0.2)
     os.kill(learner, signal.SIGCONT)
     out = proc.communicate(timeout=180)[0]
     assert proc.returncode == 0, out
