@@ -43,6 +43,12 @@ def stamp(msg) -> float:
     return seconds(msg.header.stamp)
 
 
+def last_counters(topics, node, topic="diagnostics") -> dict:
+    """The last counters a node published on a run's diagnostics topic (an RL actor's are on actor_k/diagnostics)."""
+    status = [s for _, m in topics[topic] for s in m.status if s.name.endswith("/" + node)][-1]
+    return {kv.key: int(kv.value) for kv in status.values}
+
+
 def read_bag(run_dir) -> list:
     """Every message of a run folder read by `rosbags` (not by our reader) as (topic, log time ns,
     message), the bci_msgs types registered from the schemas the bag carries."""

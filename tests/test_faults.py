@@ -16,7 +16,7 @@ from bci_learning.hf_learning import HFConfig, HFLearner
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.tasks import make_env
-from graph_run import LAUNCH, ROOT, bag_up_to, kill_mid_run, launch, read_start, read_until
+from graph_run import LAUNCH, ROOT, bag_up_to, kill_mid_run, last_counters, launch, read_start, read_until
 from mcap.reader import make_reader
 
 # One node of each kind: the recorder (its MCAP recovered), the sim, the feedback source, and
@@ -89,11 +89,6 @@ def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     assert counters["actor"]["bad_weights"] >= 1 and counters["evaluator"]["bad_weights"] >= 1
     assert counters["camera"]["bad_joint_state"] >= 1
     assert len(topics["feedback"]) >= 1  # the graph kept running through the bad input
-
-
-def last_counters(topics, node, topic="diagnostics") -> dict:
-    status = [s for _, m in topics[topic] for s in m.status if s.name.endswith("/" + node)][-1]
-    return {kv.key: int(kv.value) for kv in status.values}
 
 
 def test_a_stalled_feedback_source_times_out_and_its_late_answers_are_refused(tmp_path):

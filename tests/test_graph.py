@@ -14,7 +14,7 @@ from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
-from graph_run import LAUNCH, ROOT, launch, read_bag, replay_matches, stamp
+from graph_run import LAUNCH, ROOT, last_counters, launch, read_bag, replay_matches, stamp
 
 
 @pytest.fixture(scope="module")
@@ -273,6 +273,4 @@ def test_rl_actors_wait_for_the_learner_to_acknowledge_their_segments(runs):
     stats = topics["rl/stats"][-1][1]
     assert stats.done and stats.values[stats.names.index("rollouts_stale")] == 0
     assert stats.values[stats.names.index("rollouts_lost")] == 0
-    presumed = [int(kv.value) for k in range(4) for _, d in topics[f"actor_{k}/diagnostics"] for st in d.status
-                for kv in st.values if kv.key == "presumed_lost"]
-    assert presumed and max(presumed) == 0
+    assert all(last_counters(topics, "actor", f"actor_{k}/diagnostics")["presumed_lost"] == 0 for k in range(4))
