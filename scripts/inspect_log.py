@@ -49,7 +49,7 @@ def report(s: dict) -> str:
     lines.append("node counters (rejected input and other events; zeros left out):")
     lines += [f"  {node}: {c}" for node, c in s["counters"].items() if c] or ["  none"]
     if s["silent_nodes"]:
-        lines.append(f"nodes that stopped reporting before the end (died or hung): {', '.join(s['silent_nodes'])}")
+        lines.append(f"nodes that stopped reporting before the others did (died or hung): {', '.join(s['silent_nodes'])}")
     return "\n".join(lines)
 
 

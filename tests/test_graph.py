@@ -58,6 +58,7 @@ def test_every_step_a_query_run(runs):
     replay_matches(topics, seed=3)
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["labels"] == 6 and summary["stop_reason"] == "label budget of 6 reached"
+    assert summary["silent_nodes"] == []  # every node reported until the run stopped
     assert "MCAP log:" in log
 
 

@@ -3,8 +3,9 @@ import shutil
 
 import yaml
 from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, is_finished, message_definition, recover, type_hash
-from bci_learning.run_summary import load_run, read_topics
+from bci_learning.run_summary import load_run, read_topics, summarize
 from bci_msgs.msg import Query, State
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from rclpy.serialization import serialize_message
 
@@ -97,3 +98,17 @@ def test_a_killed_recorders_log_is_recovered_as_a_bag_up_to_its_last_flush(tmp_p
         recovered = load_run(run)
         assert not recovered.truncated and recovered.metadata["bci_run"] == {"config_yaml": "run: {}"}
         assert [m.step for _, m in recovered.topics["state"]] == list(range(4))
+
+
+def test_a_node_is_silent_when_it_stops_reporting_before_the_others_not_before_the_recorder(tmp_path):
+    """A clean stop: every node stops reporting together and the recorder logs on for seconds
+    while they shut down. A hung node went quiet long before the others."""
+    log = RunLog(tmp_path)
+    log.add_topic("/bci/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", QOS)
+    last_report_s = {"recorder": 10, "sim": 6, "arbiter": 6, "oracle": 3}  # the oracle hung at 3 s
+    for second in range(11):
+        names = [n for n, last in last_report_s.items() if second <= last]
+        array = DiagnosticArray(status=[DiagnosticStatus(name=f"/bci/{n}") for n in names])
+        log.write("/bci/diagnostics", serialize_message(array), second * 10 ** 9)
+    log.close()
+    assert summarize(tmp_path)["silent_nodes"] == ["oracle"]

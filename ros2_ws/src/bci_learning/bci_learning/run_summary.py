@@ -16,6 +16,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from .mcap_log import MAGIC
 PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
+SILENCE_S = 2.5  # nodes report each second: this much quiet is a node that died or hung
 
 
 class NotMcapError(ValueError):
@@ -111,6 +112,14 @@ def _counters(run: Run) -> dict:
     return out
 
 
+def _silent(counters: dict) -> list:
+    """Nodes that stopped reporting SILENCE_S before the others did: died or hung. Measured
+    against the last report of any node but the recorder, which records the others' shutdown."""
+    ends = [c["last_report_ns"] for name, c in counters.items() if name != "recorder"]
+    end = max(ends, default=0)
+    return sorted(name for name, c in counters.items() if (end - c["last_report_ns"]) * 1e-9 > SILENCE_S)
+
+
 def summarize(run, namespace: str = "/bci") -> dict:
     run = run if isinstance(run, Run) else load_run(run, namespace)
     topics = run.topics
@@ -128,7 +137,6 @@ def summarize(run, namespace: str = "/bci") -> dict:
     last = episodes[-10:]
     config = run_config(run)
     counters = _counters(run)
-    silent = sorted(n for n, c in counters.items() if (t1 - c["last_report_ns"]) * 1e-9 > 2.5)
     return {
         "mcap": str(run.path),
         "truncated": run.truncated,
@@ -167,7 +175,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
         },
         "counters": {node: {k: v for k, v in c.items() if k != "last_report_ns" and v}
                      for node, c in counters.items()},
-        "silent_nodes": silent,  # stopped reporting over 2.5 s before the log ends: died or hung
+        "silent_nodes": _silent(counters),
         "topics": {k: {"type": run.types[k], "count": len(v), "rate_hz": len(v) / duration if duration else 0.0}
                    for k, v in sorted(topics.items())},
     }
