@@ -13,7 +13,6 @@ soak of 4 actors + learner grows its resident memory <= 5% after warm-up and los
 import argparse
 import functools
 import shutil
-import json
 import os
 import pathlib
 import platform
@@ -24,6 +23,7 @@ import tempfile
 import time
 
 import numpy as np
+from bci_learning.run_summary import to_json
 from bci_sim.node_utils import seconds
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -458,7 +458,7 @@ def main() -> int:
     met["soak_rollouts_lost"] = figures["soak_rollouts_lost"] == 0 and (
         figures["soak_rollouts_logged"] == figures["soak_rollouts_cut"])
     if args.json:
-        print(json.dumps({"machine": machine(), "figures": figures, "targets_met": met}, indent=2))
+        print(to_json({"machine": machine(), "figures": figures, "targets_met": met}, indent=2))
         return 0
     command = "python scripts/bench.py " + " ".join(sys.argv[1:])
     rows = [

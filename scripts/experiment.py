@@ -32,7 +32,6 @@ CSV and PNG go to docs/results/ (or --out); the figures of the table are measure
 """
 import argparse
 import csv
-import json
 import multiprocessing
 import os
 import pathlib
@@ -45,6 +44,7 @@ from workspace import reenter  # noqa: E402
 reenter(__file__)
 
 import numpy as np  # noqa: E402
+from bci_learning.run_summary import to_json  # noqa: E402
 
 # simulated accuracy C -> label budget K (paper, Experiments)
 SETTINGS = {"reaching": {0.6: 1000, 0.7: 300}, "navigation": {0.6: 1000, 0.7: 450}}
@@ -226,7 +226,7 @@ def publish(out: pathlib.Path, name: str, quick: bool, rows, text: str, as_json,
     write_csv(rows, out / "results" / f"{name}.csv")
     if plot:
         plot(rows, out / "results" / f"{name}.png")
-    print(json.dumps(as_json, indent=2) if as_json is not None else text)
+    print(to_json(as_json, indent=2) if as_json is not None else text)
     if section and not quick:
         write_section(out / "RESULTS.md", name, section(text))
 
@@ -581,7 +581,7 @@ def main() -> int:
                     **overrides)
 
     if args.what == "capacity":
-        print(json.dumps(capacity(), indent=2))
+        print(to_json(capacity(), indent=2))
         return 0
     if args.what == "ceiling":  # no runs: the optimum of eq. 4's expectation per (s, a)
         from bci_learning.edl import noisy_label_optimum
@@ -592,7 +592,7 @@ def main() -> int:
         for r in rows:
             r.update(stops_asking=not unsure(r["confidence"], eps_aq),
                      enters_purified_buffer=purified(True, r["confidence"], eps_pb))
-        print(json.dumps({"eps_aq": eps_aq, "eps_pb": eps_pb, "rows": rows}, indent=2))
+        print(to_json({"eps_aq": eps_aq, "eps_pb": eps_pb, "rows": rows}, indent=2))
         return 0
     if args.what == "offline":
         from bci_eeg.oracle import bits_per_label
@@ -600,7 +600,7 @@ def main() -> int:
                        offline_run)
         summary = {"labels": args.labels, "accuracy": args.accuracy, "bits": args.labels * bits_per_label(args.accuracy),
                    **group_stats(rows, ("greedy_optimal_on_paths", "spl")), "runs": rows}
-        print(json.dumps(summary, indent=2))
+        print(to_json(summary, indent=2))
         return 0
     if args.what == "random":  # how often exploration alone finds the goal: what RL sparse starts from
         from bci_learning.driver import behaviour_goal_rate
@@ -608,12 +608,12 @@ def main() -> int:
         env = make_env(args.task)
         episodes = 20 * len(seeds) * 100
         rate = behaviour_goal_rate(env, UniformPolicy(len(env.observation_bounds()[0]), env.action_space.n), 0, episodes)
-        print(json.dumps({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
+        print(to_json({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
         return 0
     if args.what == "coverage":
         rows = run_all([stage2_job(args.accuracy, args.labels, args.variant, s) for s in seeds], args.workers,
                        coverage_run)
-        print(json.dumps(coverage_summary(rows), indent=2))
+        print(to_json(coverage_summary(rows), indent=2))
         return 0
     if args.what == "hf":
         jobs = [stage2_job(acc, k, v, s) for acc, k in settings.items() for v in VARIANTS for s in seeds]

@@ -13,7 +13,6 @@ needed (the .venv has them): the messages are decoded from the schemas inside th
 """
 import argparse
 import csv
-import json
 import pathlib
 import sys
 
@@ -22,7 +21,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
-from bci_learning.run_summary import NotMcapError, load_run, summarize  # noqa: E402
+from bci_learning.run_summary import NotMcapError, load_run, summarize, to_json  # noqa: E402
 
 SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "labels", "label_budget", "timeouts",
            "queries_per_step", "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl",
@@ -160,7 +159,7 @@ def main(argv=None) -> int:
         print(f"inspect_log.py: error: {err}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(summaries if compare else next(iter(summaries.values())), indent=2, default=str))
+        print(to_json(summaries if compare else next(iter(summaries.values())), indent=2, default=str))
     elif compare:
         names = list(summaries)
         print("| " + " | ".join(["figure", *names]) + " |\n|" + "---|" * (len(names) + 1))

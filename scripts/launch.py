@@ -10,7 +10,6 @@ or when any node dies (then it names the node, shows its last log lines, exits 1
 """
 import argparse
 import fcntl
-import json
 import os
 import pathlib
 import signal
@@ -582,7 +581,7 @@ def main(argv=None) -> int:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
         return 1 if failed or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
     from bci_learning.mcap_log import is_finished, recover
-    from bci_learning.run_summary import summarize
+    from bci_learning.run_summary import summarize, to_json
     mcap = run_dir / "run.mcap"
     recovered = mcap.exists() and not is_finished(mcap)
     if recovered:
@@ -596,8 +595,8 @@ def main(argv=None) -> int:
         return 1
     summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died",
                     "recovered": recovered})
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
+    (run_dir / "summary.json").write_text(to_json(summary, indent=2))
+    print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
     if failed or (reason and reason.startswith("the graph")):
         return 1

@@ -46,6 +46,11 @@ def step_delays(topics, queried):
             if a.queried == queried and (a.episode, a.step + 1) in state_time]
 
 
+def strict_json(text: str):
+    """JSON as a browser or jq reads it: NaN and Infinity are not numbers there."""
+    return json.loads(text, parse_constant=lambda word: pytest.fail(f"{word} in the JSON"))
+
+
 def test_every_step_a_query_run(runs):
     run_dir, log = runs["queries"]
     topics = read_topics(run_dir)
@@ -56,7 +61,8 @@ def test_every_step_a_query_run(runs):
     assert [a.queried for _, a in topics["action"]] == [True] * 6          # no AQ: every step a query
     assert min(step_delays(topics, queried=True)) >= 0.3                  # human pace
     replay_matches(topics, seed=3)
-    summary = json.loads((run_dir / "summary.json").read_text())
+    summary = strict_json((run_dir / "summary.json").read_text())
+    assert summary["mean_spl"] is None  # no episode ended: no mean, and the file stays standard JSON
     assert summary["labels"] == 6 and summary["stop_reason"] == "label budget of 6 reached"
     assert summary["silent_nodes"] == []  # every node reported until the run stopped
     assert "MCAP log:" in log
@@ -115,7 +121,7 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     run_dir, _ = runs["queries"]
     p = inspect(run_dir, "--json", "--plot", tmp_path / "run.png", "--csv", tmp_path / "csv", "--view", tmp_path / "view.png")
     assert p.returncode == 0, p.stderr
-    s = json.loads(p.stdout)
+    s = strict_json(p.stdout)
     topics = read_topics(run_dir)
     assert s["labels"] == 6 == s["label_budget"] and s["queries"] == len(topics["query"])
     assert s["steps"] == len(topics["action"]) and not s["truncated"] and s["seed"] == 3

@@ -3,6 +3,7 @@
 Needs only the mcap libraries, so scripts/inspect_log.py runs without a ROS environment.
 """
 from dataclasses import dataclass, field
+import json
 import math
 import pathlib
 import struct
@@ -179,3 +180,17 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "topics": {k: {"type": run.types[k], "count": len(v), "rate_hz": len(v) / duration if duration else 0.0}
                    for k, v in sorted(topics.items())},
     }
+
+
+def to_json(value, **kwargs) -> str:
+    """Standard JSON for a summary: a figure that does not exist (NaN, as the mean SPL of a
+    run without episodes) is null, which every JSON reader parses; `NaN` is Python's own."""
+    def finite(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [finite(x) for x in v]
+        return v
+    return json.dumps(finite(value), allow_nan=False, **kwargs)
