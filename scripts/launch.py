@@ -191,7 +191,11 @@ def resolve_config(args) -> dict:
         args.feedback, args.accuracy, args.no_aq, args.rl_steps = "calibration", 1.0, True, 0
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
-    if not args.no_hf and args.labels <= 0 and args.steps <= 0 and args.timeout <= 0:
+    negative = [f"{flag} {value:g}" for flag, value in (("--labels", args.labels), ("--steps", args.steps),
+                ("--rl-steps", args.rl_steps), ("--timeout", args.timeout), ("--seed", args.seed)) if value < 0]
+    if negative:
+        raise ConfigError(f"{', '.join(negative)}: must be >= 0")
+    if not args.no_hf and args.labels == 0 and args.steps == 0 and args.timeout == 0:
         raise ConfigError("--labels, --steps and --timeout are all 0: the run would never end")
     if args.no_hf and args.rl_steps <= 0:
         raise ConfigError("--no-hf needs --rl-steps > 0: there would be nothing to run")

@@ -101,10 +101,11 @@ def test_runs_launched_at_once_do_not_see_each_other(runs):
 
 
 
-def test_bad_config_is_refused_before_any_node_starts(tmp_path):
-    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--accuracy", "1.7"], capture_output=True, text=True,
-                       timeout=60)
-    assert p.returncode == 2 and "--accuracy 1.7" in p.stderr
+@pytest.mark.parametrize("bad, named", [(["--accuracy", "1.7"], "--accuracy 1.7"),
+                                        (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0")])
+def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
+    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and named in p.stderr
     assert not list(tmp_path.iterdir())
 
 
