@@ -525,6 +525,39 @@ def grid_markdown(summary, best, command, machine_s) -> str:
     return md_report(command, machine_s, header, body)
 
 
+def parse_settings(p: argparse.ArgumentParser, values: list) -> dict:
+    """--setting C:K options as {accuracy C: label budget K}; a malformed one is a usage error."""
+    chosen = {}
+    for value in values:
+        try:
+            c, k = value.split(":")
+            chosen[float(c)] = int(k)
+        except ValueError:
+            p.error(f"--setting {value}: expected C:K, as 0.7:300")
+        if not 0.0 <= float(c) <= 1.0 or int(k) < 1:
+            p.error(f"--setting {value}: C must be in [0, 1] and K >= 1")
+    return chosen
+
+
+def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: float) -> None:
+    """Every bad option is a usage error here, before any job starts (not a traceback in a worker)."""
+    from bci_learning.gating import GateConfig
+    from bci_learning.hf_config import HFConfig
+    for flag, value, least in (("--seeds", args.seeds, 1), ("--first-seed", args.first_seed, 0),
+                               ("--workers", args.workers, 1), ("--rl-steps", args.rl_steps, 1),
+                               ("--labels", args.labels, 1), ("--folds", args.folds, 2),
+                               ("--updates-per-label", args.updates_per_label, 1)):
+        if value is not None and value < least:
+            p.error(f"{flag} {value}: must be >= {least}")
+    if not 0.0 <= args.accuracy <= 1.0:
+        p.error(f"--accuracy {args.accuracy:g}: must be in [0, 1]")
+    try:
+        GateConfig(eps_aq=eps_aq, human_pace_s=args.human_pace).validate()
+        HFConfig(eps_pb=eps_pb).validate()
+    except ValueError as err:
+        p.error(str(err))
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "ceiling", "offline", "paper",
@@ -557,16 +590,16 @@ def main() -> int:
     p.add_argument("--out", default=str(ROOT / "docs"))
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
-    from bci_learning.akinola2019 import BaselineConfig
     from bci_learning.gating import GateConfig
-    from bci_learning.hf_learning import HFConfig
-    from bci_sim.tasks import make_env
+    from bci_learning.hf_config import HFConfig
     eps_aq = GateConfig().eps_aq if args.eps_aq is None else args.eps_aq
     eps_pb = HFConfig().eps_pb if args.eps_pb is None else args.eps_pb
+    refuse_bad_options(p, args, eps_aq, eps_pb)
+    from bci_learning.akinola2019 import BaselineConfig
+    from bci_sim.tasks import make_env
     n_seeds = 2 if args.quick else args.seeds or (3 if args.what == "grid" else 10)
     seeds = range(args.first_seed, args.first_seed + n_seeds)
-    chosen = {float(c): int(k) for c, k in (x.split(":") for x in args.setting)} if args.setting \
-        else SETTINGS[args.task]
+    chosen = parse_settings(p, args.setting) if args.setting else SETTINGS[args.task]
     starts = f"all {len(make_env(args.task).starts)} start states"
     settings = {acc: 30 for acc in chosen} if args.quick else chosen
     out = pathlib.Path(args.out)

@@ -162,3 +162,15 @@ def test_coverage_puts_every_label_in_one_band_of_steps_to_the_goal():
     assert abs(sum(b["label_fraction"] for b in summary["by_steps_to_goal"].values()) - 1.0) < 1e-9
     assert all(0.0 <= b[key] <= 1.0 for b in summary["by_steps_to_goal"].values()
                for key in ("greedy_right_on_paths", "sure_wrong_on_paths"))
+
+
+def test_bad_options_are_refused_before_any_job_starts(tmp_path):
+    """One usage error naming the option, not a traceback from a worker (and --seeds 0 is not "the default")."""
+    for bad, named in ((["hf", "--seeds", "0"], "--seeds 0: must be >= 1"),
+                       (["hf", "--setting", "0.7"], "--setting 0.7: expected C:K"),
+                       (["paper", "--setting", "1.5:300"], "--setting 1.5:300: C must be in [0, 1]"),
+                       (["hf", "--eps-aq", "2"], "eps_aq must be in [0, 1]")):
+        p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), *bad, "--out", str(tmp_path)],
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2 and named in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert not list(tmp_path.iterdir())
