@@ -433,6 +433,10 @@ def main() -> int:
     p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
     p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
     args = p.parse_args()
+    not_positive = [f"--{name.replace('_', '-')} {value:g}" for name, value in vars(args).items()
+                    if name != "json" and value <= 0]
+    if not_positive:
+        p.error(f"{', '.join(not_positive)}: must be > 0")
     missing = [tool for tool in ("Xvfb", "ip") if shutil.which(tool) is None]
     if missing:  # found out before the quarter of an hour of figures that come first, not after
         p.error(f"{' and '.join(missing)} not found (the onset and two-host figures need them): "
