@@ -2,6 +2,7 @@
 import io
 import json
 import os
+import pathlib
 import re
 import struct
 import subprocess
@@ -109,6 +110,19 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
     assert not list(tmp_path.iterdir())
 
 
+
+
+@pytest.mark.parametrize("package, node, parameter, why", [
+    ("bci_sim", "sim", "seed:=-4", "Parameter seed out of range"),
+    ("bci_learning", "hf_learner", "eps_pb:=1.5", "eps_pb must be in [0, 1), got 1.5")])
+def test_a_node_started_by_hand_refuses_a_bad_parameter_in_one_line(package, node, parameter, why):
+    """As `ros2 run` starts it, without the launcher's checks: exit 2 and the reason, no traceback."""
+    from ament_index_python.packages import get_package_prefix
+    exe = pathlib.Path(get_package_prefix(package), "lib", package, node)
+    env = {**os.environ, "ROS_DOMAIN_ID": "231", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    p = subprocess.run([str(exe), "--ros-args", "-p", parameter], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 2 and f"[{node}] refused its parameters: " in p.stderr and why in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
 
 
 def inspect(*args):

@@ -13,7 +13,7 @@ class OracleNode(BciNode):
     def __init__(self):
         super().__init__("oracle", ["bad_query"])
         self.declare_parameter("task", "reaching")
-        self.declare_parameter("seed", 0)
+        self.declare_seed()
         self.declare_parameter("accuracy", 0.7)
         task = self.get_parameter("task").value
         env = make_env(task)

@@ -14,7 +14,7 @@ class ActorNode(BciNode):
     def __init__(self):
         super().__init__("actor", ["bad_state", "bad_weights"])
         self.declare_parameter("task", "reaching")
-        self.declare_parameter("seed", 0)
+        self.declare_seed()
         self.declare_parameter("policy", "hf")
         self.declare_parameter("hidden", 32)
         self.declare_parameter("temperature", 0.1)

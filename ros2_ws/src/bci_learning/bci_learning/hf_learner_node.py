@@ -35,7 +35,7 @@ class HFLearnerNode(BciNode):
     def __init__(self):
         super().__init__("hf_learner", ["bad_feedback", "repeated_query"])
         self.declare_parameter("task", "reaching")
-        self.declare_parameter("seed", 0)
+        self.declare_seed()
         self.declare_parameter("run_dir", "")
         self.declare_parameter("checkpoint_every", 50)
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows; 0: the run ends with the HF phase

@@ -32,7 +32,7 @@ class PPOLearnerNode(BciNode):
     def __init__(self):
         super().__init__("ppo_learner", ["bad_rollout", "repeated_rollout"])
         self.declare_parameter("task", "reaching")
-        self.declare_parameter("seed", 0)
+        self.declare_seed()
         self.declare_parameter("run_dir", "")
         self.declare_parameter("checkpoint_every", 20)  # updates
         self.declare_parameter("resume", "")            # an rl_checkpoint.pt to continue from

@@ -21,7 +21,8 @@ from .weights import WeightsLayoutError
 class RLActorNode(BciNode):
     def __init__(self):
         super().__init__("rl_actor", ["bad_state", "bad_weights", "bad_stats", "presumed_lost"])
-        for name, default in (("task", "reaching"), ("seed", 0), ("actor_index", 0), ("actors", 1), ("hidden", 32),
+        self.declare_seed()
+        for name, default in (("task", "reaching"), ("actor_index", 0), ("actors", 1), ("hidden", 32),
                               ("temperature", 0.1), ("guided", True), ("total_steps", PPOConfig.total_steps),
                               ("guided_fraction", PPOConfig.guided_fraction),
                               ("rollout_steps", PPOConfig.rollout_steps), ("start_steps", 0),

@@ -12,7 +12,9 @@ import time
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -82,6 +84,12 @@ class BciNode(Node):
             self.declare_parameter(name, getattr(defaults, name))
         return config_class(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
 
+    def declare_seed(self) -> int:
+        """The run's seed; ROS refuses a negative one at start-up (numpy's generators take none)."""
+        at_least_0 = IntegerRange(from_value=0, to_value=2 ** 63 - 1, step=1)
+        return self.declare_parameter("seed", 0, ParameterDescriptor(description="the run's seed",
+                                                                     integer_range=[at_least_0])).value
+
     def on_shutdown(self) -> None:
         self.counters.publish()
         self.wait_for_readers()
@@ -118,7 +126,12 @@ def run(node_class, args=None) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    node = node_class()
+    try:
+        node = node_class()
+    except (ValueError, ParameterException) as err:  # a parameter the core refuses: one line, not a traceback
+        print(f"[{sys.argv[0].rsplit('/', 1)[-1]}] refused its parameters: {err}", file=sys.stderr)
+        rclpy.shutdown()
+        sys.exit(2)
     node.counters.publish()  # its first status at once, not a second on: the launcher waits for it
     if node.events_executor and os.environ.get("BCI_EXECUTOR", "events") == "events":
         executor = EventsExecutor()

@@ -25,7 +25,7 @@ class SimNode(BciNode):
     def __init__(self):
         super().__init__("sim", ["bad_action", "stale_action", "busy"])
         self.declare_parameter("task", "reaching")
-        self.declare_parameter("seed", 0)
+        self.declare_seed()
         self.declare_parameter("reward", "sparse")
         self.declare_parameter("urdf", "")  # empty: the task's own robot
         self.declare_parameter("joint_state_rate", 30.0)
