@@ -102,6 +102,19 @@ def test_runs_launched_at_once_do_not_see_each_other(runs):
 
 
 
+def test_the_sims_of_clean_runs_reject_nothing(runs):
+    """A rejection counter flags a fault: an action still on its way when its phase ends is
+    not one (the sim counts it apart, as after_phase)."""
+    for name, (run_dir, _) in runs.items():
+        topics = read_topics(run_dir)
+        last = {s.name: s for t, msgs in topics.items() if t.endswith("diagnostics") for _, m in msgs for s in m.status
+                if s.name.endswith("/sim")}
+        assert len(last) == {"queries": 1, "fast": 1, "rl": 3, "actors4": 4}[name], (name, sorted(last))
+        for sim, status in last.items():
+            counters = {kv.key: int(kv.value) for kv in status.values}
+            assert counters["bad_action"] == counters["stale_action"] == counters["busy"] == 0, (name, sim, counters)
+
+
 @pytest.mark.parametrize("bad, named", [(["--accuracy", "1.7"], "--accuracy 1.7"),
                                         (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0")])
 def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):

@@ -23,7 +23,7 @@ from .tasks import make_env
 
 class SimNode(BciNode):
     def __init__(self):
-        super().__init__("sim", ["bad_action", "stale_action", "busy"])
+        super().__init__("sim", ["bad_action", "stale_action", "busy", "after_phase"])
         self.declare_parameter("task", "reaching")
         self.declare_seed()
         self.declare_parameter("reward", "sparse")
@@ -103,6 +103,9 @@ class SimNode(BciNode):
             self.counters.reject("bad_action", f"action {msg.action} / pace {msg.pace_s} out of range")
             return
         cur = self.current
+        if not self.running and cur is not None:  # the phase ended while this action was on its way
+            self.counters.add("after_phase")
+            return
         if not self.running or cur is None or cur.done:
             self.counters.reject("stale_action", f"no state is waiting for an action (episode {msg.episode} step {msg.step})")
             return
