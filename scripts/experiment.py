@@ -119,7 +119,7 @@ def subject_run(job: dict) -> dict:
     (the better of EEGNet and xDAWN by cross-validation), K labels decoded from its EEG
     (online path), pi_HF, then PPO + SIL guided by it."""
     import torch
-    from bci_eeg.decoder import calibrate, cross_validate, epochs_from_recordings
+    from bci_eeg.decoder import better_classifier, calibrate, cross_validate, epochs_from_recordings
     from bci_eeg.online import SimulatedEegJudge
     from bci_eeg.recordings import simulate_session
     from bci_eeg.subjects import SUBJECTS
@@ -132,7 +132,7 @@ def subject_run(job: dict) -> dict:
     raws = [simulate_session(subject, s) for s in range(job["sessions"])]
     X, y, _, _ = epochs_from_recordings(raws)
     cv = cross_validate(X, y, folds=job["folds"], seed=job["seed"])
-    kind = "eegnet" if cv["eegnet"]["balanced_accuracy"] >= cv["xdawn_ts_lr"]["balanced_accuracy"] else "xdawn"
+    kind = better_classifier(cv)
     decoder = calibrate(raws, kind, folds=0, seed=job["seed"])
     truth = make_env("reaching").table.optimal
     judge = SimulatedEegJudge(truth, subject, decoder)

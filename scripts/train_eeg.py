@@ -32,7 +32,7 @@ def recordings(paths) -> list:
 
 
 def main(argv=None) -> int:
-    from bci_eeg.decoder import CLASSIFIERS, calibrate
+    from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate
     from bci_eeg.eegnet import EEGNetConfig
     from bci_eeg.recordings import RecordingError, read_recording
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -66,8 +66,9 @@ def main(argv=None) -> int:
             print(f"  {name:12s} accuracy {s['accuracy']:.3f}  balanced {s['balanced_accuracy']:.3f}  "
                   f"AUC {s['roc_auc']:.3f}  ({s['train_s_per_fold']:.1f} s per fold)")
         if "cv" in m:
-            best = max(m["cv"], key=lambda n: m["cv"][n]["balanced_accuracy"])
-            print(f"  better on these splits: {best}")
+            best = better_classifier(m["cv"])
+            print(f"  better on these splits: {best}" + (
+                "" if best == args.classifier else f" (this model is {args.classifier}: --classifier {best} trains that one)"))
         print(f"{args.classifier} trained on all epochs in {m['train_s']:.1f} s -> {path}")
     return 0
 

@@ -7,7 +7,8 @@ import sys
 import mne
 import numpy as np
 import pytest
-from bci_eeg.decoder import DecoderMismatch, ErrPDecoder, XdawnClassifier, calibrate, epochs_from_recordings, scores
+from bci_eeg.decoder import (DecoderMismatch, ErrPDecoder, XdawnClassifier, better_classifier, calibrate,
+                             epochs_from_recordings, scores)
 from bci_eeg.eegnet import EEGNetConfig
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
 from bci_eeg.preprocessing import SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
@@ -179,6 +180,13 @@ def test_decoders_beat_chance_on_held_out_sessions(sessions):
     from bci_eeg.decoder import xdawn_baseline
     sk = xdawn_baseline().fit(X.astype(np.float64), y).predict_proba(Xt.astype(np.float64))[:, 1]
     np.testing.assert_allclose(XdawnClassifier.fit(X, y).p_error(Xt), sk, atol=1e-6)
+
+
+def test_the_better_classifier_is_named_as_calibrate_takes_it_eegnet_on_a_tie():
+    def cv(eegnet, xdawn):
+        return {"eegnet": {"balanced_accuracy": eegnet}, "xdawn_ts_lr": {"balanced_accuracy": xdawn}}
+    assert better_classifier(cv(0.6, 0.7)) == "xdawn" and better_classifier(cv(0.7, 0.6)) == "eegnet"
+    assert better_classifier(cv(0.7, 0.7)) == "eegnet"
 
 
 def test_eegnet_learns_an_errp_from_enough_epochs():

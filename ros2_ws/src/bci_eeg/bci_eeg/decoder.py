@@ -135,22 +135,30 @@ def scores(y: np.ndarray, p_error: np.ndarray) -> dict:
             "roc_auc": float(roc_auc_score(y, p_error)) if len(set(y)) == 2 else float("nan")}
 
 
+# each decoder's classifier (--classifier) -> the name of its cross-validation scores
+CV_NAMES = {"eegnet": "eegnet", "xdawn": "xdawn_ts_lr"}
+CLASSIFIERS = tuple(CV_NAMES)
+
+
 def cross_validate(X: np.ndarray, y: np.ndarray, net: EEGNetConfig = EEGNetConfig(), folds: int = 5,
                    seed: int = 0) -> dict:
     """Out-of-fold scores of EEGNet and of the xDAWN baseline on the same stratified splits."""
-    p = {"eegnet": np.zeros(len(y)), "xdawn_ts_lr": np.zeros(len(y))}
+    eegnet, xdawn = CV_NAMES["eegnet"], CV_NAMES["xdawn"]
+    p = {eegnet: np.zeros(len(y)), xdawn: np.zeros(len(y))}
     seconds = {name: 0.0 for name in p}
     for fold, (train, test) in enumerate(StratifiedKFold(folds, shuffle=True, random_state=seed).split(X, y)):
         t = time.perf_counter()
-        p["eegnet"][test] = predict_error_probability(train_eegnet(X[train], y[train], net, seed + fold), X[test])
-        seconds["eegnet"] += time.perf_counter() - t
+        p[eegnet][test] = predict_error_probability(train_eegnet(X[train], y[train], net, seed + fold), X[test])
+        seconds[eegnet] += time.perf_counter() - t
         t = time.perf_counter()
-        p["xdawn_ts_lr"][test] = XdawnClassifier.fit(X[train], y[train]).p_error(X[test])
-        seconds["xdawn_ts_lr"] += time.perf_counter() - t
+        p[xdawn][test] = XdawnClassifier.fit(X[train], y[train]).p_error(X[test])
+        seconds[xdawn] += time.perf_counter() - t
     return {name: {**scores(y, p[name]), "train_s_per_fold": seconds[name] / folds} for name in p}
 
 
-CLASSIFIERS = ("eegnet", "xdawn")
+def better_classifier(cv: dict) -> str:
+    """The classifier whose out-of-fold balanced accuracy is higher (EEGNet on a tie)."""
+    return max(CLASSIFIERS, key=lambda kind: (cv[CV_NAMES[kind]]["balanced_accuracy"], kind == "eegnet"))
 
 
 def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), folds: int = 5, seed: int = 0,
