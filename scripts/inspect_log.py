@@ -167,12 +167,18 @@ def main(argv=None) -> int:
             print("| " + " | ".join([k, *(fmt(summaries[n][k]) for n in names)]) + " |")
     else:
         print(report(next(iter(summaries.values()))))
-    if args.plot:
-        plot(summaries, args.plot)
-    if args.view and not compare:
-        view(paths[0], args.view)
-    if args.csv and not compare:
-        export_csv(next(iter(summaries.values())), pathlib.Path(args.csv))
+    try:
+        for picture in filter(None, (args.plot, args.view)):
+            pathlib.Path(picture).parent.mkdir(parents=True, exist_ok=True)
+        if args.plot:
+            plot(summaries, args.plot)
+        if args.view and not compare:
+            view(paths[0], args.view)
+        if args.csv and not compare:
+            export_csv(next(iter(summaries.values())), pathlib.Path(args.csv))
+    except OSError as err:
+        print(f"inspect_log.py: error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -147,7 +147,8 @@ def inspect(*args):
 
 def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     run_dir, _ = runs["queries"]
-    p = inspect(run_dir, "--json", "--plot", tmp_path / "run.png", "--csv", tmp_path / "csv", "--view", tmp_path / "view.png")
+    p = inspect(run_dir, "--json", "--plot", tmp_path / "figs" / "run.png", "--csv", tmp_path / "csv",
+                "--view", tmp_path / "view.png")  # figs/ does not exist yet
     assert p.returncode == 0, p.stderr
     s = strict_json(p.stdout)
     topics = read_topics(run_dir)
@@ -156,7 +157,7 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert {k: v["count"] for k, v in s["topics"].items()} == {k: len(v) for k, v in topics.items()}
     assert [p["phase"] for p in s["phases"]] == ["hf", "done"]
     assert s["human_time_s"] == pytest.approx(6 * 0.3)
-    assert (tmp_path / "run.png").stat().st_size > 10_000 and (tmp_path / "csv" / "spl.csv").exists()
+    assert (tmp_path / "figs" / "run.png").stat().st_size > 10_000 and (tmp_path / "csv" / "spl.csv").exists()
     assert (tmp_path / "view.png").stat().st_size > 10_000
     both = inspect("compare", run_dir, runs["fast"][0], "--json")
     assert set(json.loads(both.stdout)) == {"queries", "fast"}
