@@ -305,6 +305,9 @@ def resumed_config(args) -> dict:
     if config["run"]["hf_phase"] and not hf.is_file():
         raise ConfigError(f"--resume {args.resume}: no hf_checkpoint.pt, its HF phase never ended; start it again")
     start = int(torch.load(rl, weights_only=True)["steps"]) if rl.is_file() else 0
+    if start >= config["run"]["rl_steps"]:
+        raise ConfigError(f"--resume {args.resume}: its RL phase ended ({start} of t_RL = "
+                          f"{config['run']['rl_steps']} steps): nothing to resume")
     config["run"].update(hf_phase=False, serve_hf=hf.is_file())
     config["hf_learner"]["resume_log"] = ""
     config["ppo_learner"]["resume"] = str(rl) if rl.is_file() else ""

@@ -215,3 +215,8 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
     behaviour = [b for _, m in topics["rollout"] for b in m.behaviour]
     guided_left = max(0, 1600 - done_before)  # 20% of t_RL, less what the first run did
     assert behaviour[:guided_left] == ["hf"] * guided_left and set(behaviour[guided_left:]) <= {"rl"}
+    runs = sorted(tmp_path.iterdir())
+    again = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--quiet", "--resume", str(tmp_path / "second")],
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and "its RL phase ended (" in again.stderr, again.stderr  # a finished run
+    assert sorted(tmp_path.iterdir()) == runs
