@@ -505,6 +505,9 @@ def main(argv=None) -> int:
     try:
         config = resumed_config(args) if args.resume else resolve_config(args)
         specs = selected(node_specs(config), config["run"].get("only", ""))
+        taken = pathlib.Path(config["run"]["dir"])
+        if taken.is_dir() and any(taken.iterdir()):
+            raise ConfigError(f"{taken} already holds a run: give another --run-id (nothing was overwritten)")
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2

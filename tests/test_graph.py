@@ -125,6 +125,15 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
 
 
 
+def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):
+    run_dir, _ = runs["queries"]
+    before = {f.name: f.stat().st_mtime_ns for f in run_dir.iterdir()}
+    p = subprocess.run([*LAUNCH, "--out", str(run_dir.parent), "--run-id", "queries", "--labels", "3"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and f"{run_dir} already holds a run" in p.stderr, p.stderr
+    assert {f.name: f.stat().st_mtime_ns for f in run_dir.iterdir()} == before
+
+
 @pytest.mark.parametrize("package, node, parameter, why", [
     ("bci_sim", "sim", "seed:=-4", "Parameter seed out of range"),
     ("bci_learning", "hf_learner", "eps_pb:=1.5", "eps_pb must be in [0, 1), got 1.5")])
