@@ -1,5 +1,6 @@
 """The EEG path's cores: simulated subject, preprocessing against MNE run directly, BDF
 recordings, decoders (accuracy on held-out simulated epochs, save/load), online decoding."""
+import argparse
 import pathlib
 import subprocess
 import sys
@@ -7,6 +8,7 @@ import sys
 import mne
 import numpy as np
 import pytest
+import torch
 from bci_eeg.decoder import (DecoderMismatch, ErrPDecoder, XdawnClassifier, better_classifier, calibrate,
                              epochs_from_recordings, scores)
 from bci_eeg.eegnet import EEGNetConfig
@@ -209,6 +211,10 @@ def test_saved_decoder_loads_with_its_metadata_and_refuses_other_streams(tmp_pat
     (tmp_path / "junk.pt").write_bytes(b"\x00" * 64)
     with pytest.raises(ValueError, match="not a decoder checkpoint"):
         ErrPDecoder.load(tmp_path / "junk.pt")
+    torch.save({"model": argparse.Namespace(run="code")}, tmp_path / "pickled.pt")  # an object, not tensors
+    with pytest.raises(ValueError, match="weights_only=True refused it") as refused:
+        ErrPDecoder.load(tmp_path / "pickled.pt")
+    assert "False" not in str(refused.value)  # not torch's advice to load it unsafely
     assert not list(tmp_path.glob("*.part"))
 
 

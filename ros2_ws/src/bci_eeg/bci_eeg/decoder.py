@@ -101,7 +101,9 @@ class ErrPDecoder:
         try:
             blob = torch.load(path, weights_only=True)
         except Exception as err:
-            raise ValueError(f"{path}: not a decoder checkpoint ({type(err).__name__}: {err})") from None
+            # torch's own text advises weights_only=False, which would run whatever the file holds
+            raise ValueError(f"{path}: not a decoder checkpoint (torch.load with weights_only=True refused it: "
+                             f"{type(err).__name__}); scripts/train_eeg.py writes one") from None
         if not isinstance(blob, dict) or blob.get("format") != "bci_eeg.ErrPDecoder/1":
             raise ValueError(f"{path}: not a bci_eeg ErrP decoder")
         pre, net = Preprocessing(**blob["preprocessing"]), EEGNetConfig(**blob["eegnet"])
