@@ -271,12 +271,21 @@ def resolve_config(args) -> dict:
     }
 
 
+def load_checkpoint(path: pathlib.Path) -> dict:
+    """A run's checkpoint, tensors and plain values only; anything else is refused, never unpickled."""
+    import torch
+    try:
+        return torch.load(path, weights_only=True)
+    except Exception as err:
+        raise ConfigError(f"--resume: {path} is not a checkpoint of a run (torch.load with weights_only=True "
+                          f"refused it: {type(err).__name__})") from None
+
+
 def resumed_config(args) -> dict:
     """The configuration of the run in --resume, moved to a new run directory. An HF phase that
     did not end goes on: F-hat from its checkpoint plus the labels of the first run's MCAP that
     the checkpoint lacks, queries and episodes numbered on from the first run. A run whose HF
     phase ended starts in the RL phase from its checkpoints (F-hat's for the guided steps left)."""
-    import torch
     from bci_learning.run_summary import read_topics
     old = pathlib.Path(args.resume).resolve()
     if not (old / "config.yaml").is_file():
@@ -295,7 +304,7 @@ def resumed_config(args) -> dict:
     if config["run"]["hf_phase"] and not hf_over:
         queried = [q.query_id for _, q in topics.get("query", [])]
         if hf.is_file():
-            queried += torch.load(hf, weights_only=True)["query_ids"].tolist()
+            queried += load_checkpoint(hf)["query_ids"].tolist()
         config["hf_learner"]["resume_log"] = str(old / "run.mcap") if topics else ""
         config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
         config["sim"]["first_episode"] = max((m.episode for _, m in topics.get("state", [])), default=-1) + 1
@@ -304,7 +313,7 @@ def resumed_config(args) -> dict:
         raise ConfigError(f"--resume {args.resume}: its HF phase ended and it had no RL phase: nothing to resume")
     if config["run"]["hf_phase"] and not hf.is_file():
         raise ConfigError(f"--resume {args.resume}: no hf_checkpoint.pt, its HF phase never ended; start it again")
-    start = int(torch.load(rl, weights_only=True)["steps"]) if rl.is_file() else 0
+    start = int(load_checkpoint(rl)["steps"]) if rl.is_file() else 0
     if start >= config["run"]["rl_steps"]:
         raise ConfigError(f"--resume {args.resume}: its RL phase ended ({start} of t_RL = "
                           f"{config['run']['rl_steps']} steps): nothing to resume")
