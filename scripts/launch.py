@@ -528,6 +528,7 @@ def main(argv=None) -> int:
     (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
     os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if args.network or args.peers else "LOCALHOST"
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "scripts" / "fastdds.xml"))
     if args.peers:
         os.environ["ROS_STATIC_PEERS"] = args.peers.replace(",", ";")
     home = any(key == "recorder" for key, *_ in specs)  # the part that records the run also starts its phases

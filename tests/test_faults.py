@@ -2,6 +2,7 @@
 resumed runs, each checked from the run's MCAP (read by our reader and by rosbags)."""
 import json
 import os
+import pathlib
 import re
 import signal
 import subprocess
@@ -35,6 +36,9 @@ def test_a_killed_node_stops_the_run_by_name_within_a_second_and_the_log_stays_a
                   "--feedback-timeout", "0.5", "--rl-steps", "100000", "--seed", "2")
     lines, pids, _ = read_start(proc)
     assert set(pids) == EVERY_NODE  # each started, and so watched, by the launcher
+    environ = (pathlib.Path("/proc") / str(pids[node]) / "environ").read_bytes().split(b"\0")
+    profile = f"FASTRTPS_DEFAULT_PROFILES_FILE={ROOT / 'scripts' / 'fastdds.xml'}".encode()
+    assert profile in environ  # the heartbeat period that lets a node stop without waiting 3 s for acks
     if rl:
         read_until(proc, "phase RL started", lines)
     time.sleep(1.5)
