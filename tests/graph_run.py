@@ -43,10 +43,14 @@ def stamp(msg) -> float:
     return seconds(msg.header.stamp)
 
 
+def status_counters(status) -> dict:
+    """A node's counters as one DiagnosticStatus carries them."""
+    return {kv.key: int(kv.value) for kv in status.values}
+
+
 def last_counters(topics, node, topic="diagnostics") -> dict:
     """The last counters a node published on a run's diagnostics topic (an RL actor's are on actor_k/diagnostics)."""
-    status = [s for _, m in topics[topic] for s in m.status if s.name.endswith("/" + node)][-1]
-    return {kv.key: int(kv.value) for kv in status.values}
+    return status_counters([s for _, m in topics[topic] for s in m.status if s.name.endswith("/" + node)][-1])
 
 
 def read_bag(run_dir) -> list:

@@ -17,7 +17,8 @@ from bci_learning.hf_learning import HFConfig, HFLearner
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.tasks import make_env
-from graph_run import LAUNCH, ROOT, bag_up_to, kill_mid_run, last_counters, launch, read_start, read_until
+from graph_run import (LAUNCH, ROOT, bag_up_to, kill_mid_run, last_counters, launch, read_start, read_until,
+                       status_counters)
 from mcap.reader import make_reader
 
 # One node of each kind: the recorder (its MCAP recovered), the sim, the feedback source, and
@@ -84,7 +85,7 @@ def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     counters = {}
     for _, msg in topics["diagnostics"]:
         for status in msg.status:
-            counters[status.name.split("/")[-1]] = {kv.key: int(kv.value) for kv in status.values}
+            counters[status.name.split("/")[-1]] = status_counters(status)
     assert counters["actor"]["bad_state"] >= 2
     assert counters["arbiter"]["bad_state"] >= 1 and counters["arbiter"]["unknown_query"] >= 1
     assert counters["sim"]["bad_action"] >= 1

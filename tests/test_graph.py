@@ -15,7 +15,7 @@ from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
-from graph_run import LAUNCH, ROOT, last_counters, launch, read_bag, replay_matches, stamp
+from graph_run import LAUNCH, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +111,7 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
                 if s.name.endswith("/sim")}
         assert len(last) == {"queries": 1, "fast": 1, "rl": 3, "actors4": 4}[name], (name, sorted(last))
         for sim, status in last.items():
-            counters = {kv.key: int(kv.value) for kv in status.values}
+            counters = status_counters(status)
             assert counters["bad_action"] == counters["stale_action"] == counters["busy"] == 0, (name, sim, counters)
 
 
