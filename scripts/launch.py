@@ -271,14 +271,13 @@ def resolve_config(args) -> dict:
     }
 
 
-def load_checkpoint(path: pathlib.Path) -> dict:
-    """A run's checkpoint, tensors and plain values only; anything else is refused, never unpickled."""
-    import torch
+def load_checkpoint(path: pathlib.Path, key: str) -> dict:
+    """A run's checkpoint holding `key`, read as its learner will read it; anything else is refused."""
+    from bci_learning.nets import load_checkpoint as load
     try:
-        return torch.load(path, weights_only=True)
-    except Exception as err:
-        raise ConfigError(f"--resume: {path} is not a checkpoint of a run (torch.load with weights_only=True "
-                          f"refused it: {type(err).__name__})") from None
+        return load(path, key)
+    except ValueError as err:
+        raise ConfigError(f"--resume: {err}") from None
 
 
 def resumed_config(args) -> dict:
@@ -304,7 +303,7 @@ def resumed_config(args) -> dict:
     if config["run"]["hf_phase"] and not hf_over:
         queried = [q.query_id for _, q in topics.get("query", [])]
         if hf.is_file():
-            queried += load_checkpoint(hf)["query_ids"].tolist()
+            queried += load_checkpoint(hf, "query_ids")["query_ids"].tolist()
         config["hf_learner"]["resume_log"] = str(old / "run.mcap") if topics else ""
         config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
         config["sim"]["first_episode"] = max((m.episode for _, m in topics.get("state", [])), default=-1) + 1
@@ -313,7 +312,7 @@ def resumed_config(args) -> dict:
         raise ConfigError(f"--resume {args.resume}: its HF phase ended and it had no RL phase: nothing to resume")
     if config["run"]["hf_phase"] and not hf.is_file():
         raise ConfigError(f"--resume {args.resume}: no hf_checkpoint.pt, its HF phase never ended; start it again")
-    start = int(load_checkpoint(rl)["steps"]) if rl.is_file() else 0
+    start = int(load_checkpoint(rl, "steps")["steps"]) if rl.is_file() else 0
     if start >= config["run"]["rl_steps"]:
         raise ConfigError(f"--resume {args.resume}: its RL phase ended ({start} of t_RL = "
                           f"{config['run']['rl_steps']} steps): nothing to resume")

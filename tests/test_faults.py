@@ -227,5 +227,5 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
     (tmp_path / "first" / "rl_checkpoint.pt").write_bytes(b"\x80\x02junk")  # a torn or foreign checkpoint
     torn = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--quiet", "--resume", str(tmp_path / "first")],
                           capture_output=True, text=True, timeout=60)
-    assert torn.returncode == 2 and "rl_checkpoint.pt is not a checkpoint of a run" in torn.stderr, torn.stderr
+    assert torn.returncode == 2 and "rl_checkpoint.pt is not a checkpoint (" in torn.stderr, torn.stderr
     assert sorted(tmp_path.iterdir()) == runs

@@ -4,26 +4,15 @@ the HF phase at K labels. All learning is hf_learning.HFLearner; this node conve
 Resumed after a crash, it restores its last checkpoint and then re-applies, in their order,
 the labels of the first run's MCAP that the checkpoint does not hold: every label the
 arbiter passed on counts once, whatever the moment the learner died."""
-import pathlib
-
 import torch
 from bci_msgs.msg import Feedback, LearnerStats, Phase, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 
 from .hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback
+from .nets import load_checkpoint, save_checkpoint
 from .run_summary import read_topics
 from .weights import message_fields
-
-
-def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
-    """Written to a temporary file and renamed: a killed learner never leaves half a checkpoint."""
-    if not run_dir:
-        return
-    path = pathlib.Path(run_dir, name)
-    tmp = path.with_suffix(".tmp")
-    torch.save(checkpoint, tmp)
-    tmp.replace(path)
 
 
 def weights_message(policy_id: str, version: int, weights) -> Weights:
@@ -54,7 +43,7 @@ class HFLearnerNode(BciNode):
         self.stats_pub = self.create_publisher(LearnerStats, "hf/stats", LATCHED_QOS)
         self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)
         if self.get_parameter("resume").value:
-            checkpoint = torch.load(self.get_parameter("resume").value, weights_only=True)
+            checkpoint = load_checkpoint(self.get_parameter("resume").value, "query_ids")
             self.learner.restore(checkpoint)
             self.seen_queries = set(checkpoint["query_ids"].tolist())
         if self.get_parameter("resume_log").value:

@@ -11,7 +11,7 @@ from bci_sim.seeding import keyed_rng
 
 from . import edl
 from .hf_config import HFConfig
-from .nets import flatten
+from .nets import flatten, restoring
 
 
 class RejectedFeedback(ValueError):
@@ -151,12 +151,14 @@ class HFLearner:
                 "purified": torch.from_numpy(self.purified)}
 
     def restore(self, checkpoint: dict) -> None:
-        """Continue from checkpoint() (loaded with torch.load(weights_only=True))."""
-        self.net.load_state_dict(checkpoint["net"])
-        self.optimizer.load_state_dict(checkpoint["optimizer"])
-        self.version = int(checkpoint["version"])
-        for obs, action, label, state_id in zip(checkpoint["buffer_obs"].numpy(), checkpoint["buffer_actions"].tolist(),
-                                                checkpoint["buffer_labels"].tolist(),
-                                                checkpoint["buffer_state_ids"].tolist()):
-            self.buffer.add(obs, action, label, state_id)
-        self.purified = checkpoint["purified"].numpy()
+        """Continue from checkpoint() (nets.load_checkpoint reads the file)."""
+        with restoring("the HF learner"):
+            self.net.load_state_dict(checkpoint["net"])
+            self.optimizer.load_state_dict(checkpoint["optimizer"])
+            self.version = int(checkpoint["version"])
+            for obs, action, label, state_id in zip(checkpoint["buffer_obs"].numpy(),
+                                                    checkpoint["buffer_actions"].tolist(),
+                                                    checkpoint["buffer_labels"].tolist(),
+                                                    checkpoint["buffer_state_ids"].tolist()):
+                self.buffer.add(obs, action, label, state_id)
+            self.purified = checkpoint["purified"].numpy()

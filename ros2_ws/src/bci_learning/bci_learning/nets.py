@@ -1,5 +1,9 @@
-"""The torch side of the networks' weights: input scaling kept as buffers, and a module's
-state_dict as the named numpy arrays that weights.py puts on the wire."""
+"""The torch side of the networks' weights: input scaling kept as buffers, a module's
+state_dict as the named numpy arrays that weights.py puts on the wire, and the learners'
+checkpoint files (tensors and plain values, loaded with weights_only=True)."""
+import contextlib
+import pathlib
+
 import torch
 
 from .weights import flat
@@ -30,3 +34,38 @@ def flatten(module: torch.nn.Module) -> tuple:
 def layout_of(module: torch.nn.Module) -> dict:
     """{name: shape} of the state_dict, in order: what weights.unflatten checks a message against."""
     return {k: tuple(v.shape) for k, v in module.state_dict().items()}
+
+
+def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
+    """Written to a temporary file and renamed: a killed learner never leaves half a checkpoint."""
+    if not run_dir:
+        return
+    path = pathlib.Path(run_dir, name)
+    tmp = path.with_suffix(".tmp")
+    torch.save(checkpoint, tmp)
+    tmp.replace(path)
+
+
+def load_checkpoint(path, *keys: str) -> dict:
+    """A checkpoint holding `keys`; a file that is anything else raises ValueError naming it,
+    and nothing in it is unpickled."""
+    try:
+        checkpoint = torch.load(path, weights_only=True)
+    except Exception as err:
+        # torch's own message advises weights_only=False, which would run whatever the file holds
+        raise ValueError(f"{path} is not a checkpoint (torch.load with weights_only=True refused it: "
+                         f"{type(err).__name__})") from None
+    missing = [k for k in keys if not isinstance(checkpoint, dict) or k not in checkpoint]
+    if missing:
+        raise ValueError(f"{path} is not a checkpoint of this kind (it lacks {', '.join(missing)})")
+    return checkpoint
+
+
+@contextlib.contextmanager
+def restoring(what: str):
+    """A checkpoint of another learner or another network size fails as one ValueError, not as
+    whichever KeyError or size mismatch torch meets first."""
+    try:
+        yield
+    except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as err:
+        raise ValueError(f"not a checkpoint of {what} with this configuration ({type(err).__name__}: {err})") from None

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .nets import flatten, register_input_scaling, scale_input
+from .nets import flatten, register_input_scaling, restoring, scale_input
 from .ppo_config import PPOConfig
 from .rollouts import Segment, SegmentError, check_segment
 
@@ -289,12 +289,15 @@ class PPOLearner:
                 "sil_cursor": sil.cursor, "sil_episodes": sil.episodes, "sil_timeouts": sil.timeouts}
 
     def restore(self, checkpoint: dict) -> None:
-        self.net.load_state_dict(checkpoint["net"])
-        self.optimizer.load_state_dict(checkpoint["optimizer"])
-        self.version, self.steps = int(checkpoint["version"]), int(checkpoint["steps"])
-        n = len(checkpoint["sil_actions"])
-        self.sil.obs[:n] = checkpoint["sil_obs"].numpy()
-        self.sil.actions[:n] = checkpoint["sil_actions"].numpy()
-        self.sil.returns[:n] = checkpoint["sil_returns"].numpy()
-        self.sil.size, self.sil.cursor, self.sil.episodes = n, int(checkpoint["sil_cursor"]), int(checkpoint["sil_episodes"])
-        self.sil.timeouts = int(checkpoint.get("sil_timeouts", 0))  # absent from checkpoints written before it
+        """Continue from checkpoint() (nets.load_checkpoint reads the file)."""
+        with restoring("the PPO learner"):
+            self.net.load_state_dict(checkpoint["net"])
+            self.optimizer.load_state_dict(checkpoint["optimizer"])
+            self.version, self.steps = int(checkpoint["version"]), int(checkpoint["steps"])
+            n = len(checkpoint["sil_actions"])
+            self.sil.obs[:n] = checkpoint["sil_obs"].numpy()
+            self.sil.actions[:n] = checkpoint["sil_actions"].numpy()
+            self.sil.returns[:n] = checkpoint["sil_returns"].numpy()
+            self.sil.size, self.sil.cursor = n, int(checkpoint["sil_cursor"])
+            self.sil.episodes = int(checkpoint["sil_episodes"])
+            self.sil.timeouts = int(checkpoint.get("sil_timeouts", 0))  # absent from checkpoints written before it

@@ -6,7 +6,8 @@ from bci_msgs.msg import LearnerStats, Phase, Rollout, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 
-from .hf_learner_node import save_checkpoint, weights_message
+from .hf_learner_node import weights_message
+from .nets import load_checkpoint, save_checkpoint
 from .ppo import PPOConfig, PPOLearner
 from .rollouts import Segment, SegmentError
 
@@ -40,7 +41,7 @@ class PPOLearnerNode(BciNode):
         env = make_env(self.get_parameter("task").value)
         self.learner = PPOLearner(config, *env.observation_bounds(), env.action_space.n, self.get_parameter("seed").value)
         if self.get_parameter("resume").value:
-            self.learner.restore(torch.load(self.get_parameter("resume").value, weights_only=True))
+            self.learner.restore(load_checkpoint(self.get_parameter("resume").value))
             self.get_logger().info(f"resumed at version {self.learner.version}, {self.learner.steps} steps")
         self.run_dir = self.get_parameter("run_dir").value
         self.checkpoint_every = self.get_parameter("checkpoint_every").value
