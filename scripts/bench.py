@@ -276,6 +276,9 @@ def decode_latency_ms(topics, epoch_s: float) -> tuple:
     return float(np.percentile(latency, 50) * 1e3), float(np.percentile(latency, 99) * 1e3), len(latency)
 
 
+LSL_BACKLOG_S = 3.0  # what the amplifier pushed while the graph started arrives in its first seconds
+
+
 def lsl_figures(out: str, model: pathlib.Path, epoch_s: float, labels: int) -> dict:
     """The same decoding with the amplifier on Lab Streaming Layer: scripts/lsl_stream.py plays
     a session, eeg_source reads it as --eeg-lsl; and each chunk's delay from the capture of its
@@ -294,10 +297,13 @@ def lsl_figures(out: str, model: pathlib.Path, epoch_s: float, labels: int) -> d
         amp.terminate()
         amp.wait()
     p50, p99, n = decode_latency_ms(topics, epoch_s)
-    delay = [t * 1e-9 - (stamp(m) + (m.n_samples - 1) / m.sfreq) for t, m in topics["eeg/raw"]]
+    logged = np.array([t * 1e-9 for t, _ in topics["eeg/raw"]])
+    delay = logged - np.array([stamp(m) + (m.n_samples - 1) / m.sfreq for _, m in topics["eeg/raw"]])
+    settled = delay[logged >= logged[0] + LSL_BACKLOG_S]
     return {"lsl_decode_latency_p50_ms": p50, "lsl_decode_latency_p99_ms": p99, "lsl_decoded": n,
             "lsl_chunk_delay_p50_ms": float(np.percentile(delay, 50) * 1e3),
-            "lsl_chunk_delay_p99_ms": float(np.percentile(delay, 99) * 1e3)}
+            "lsl_chunk_delay_p99_ms": float(np.percentile(delay, 99) * 1e3),
+            "lsl_settled_chunk_delay_p99_ms": float(np.percentile(settled, 99) * 1e3)}
 
 
 def eeg_stream(seconds: float) -> dict:
@@ -504,6 +510,8 @@ def main() -> int:
          f"{figures['lsl_decode_latency_p50_ms']:.1f} / {figures['lsl_decode_latency_p99_ms']:.1f} ms", "-", None),
         ("LSL amplifier -> eeg/raw, last sample of a chunk, p50 / p99",
          f"{figures['lsl_chunk_delay_p50_ms']:.1f} / {figures['lsl_chunk_delay_p99_ms']:.1f} ms", "-", None),
+        (f"... p99 of the chunks logged after the first {LSL_BACKLOG_S:.0f} s",
+         f"{figures['lsl_settled_chunk_delay_p99_ms']:.1f} ms", "-", None),
         (f"64 x 2048 Hz through DDS for {figures['eeg_stream_s']:.0f} s",
          f"{figures['eeg_stream_chunks']:,} chunks, {figures['eeg_stream_lost']} lost, "
          f"{figures['eeg_stream_out_of_order']} out of order", "0 lost", met["eeg_stream_lost"]),
@@ -568,10 +576,10 @@ Machine: {machine()}.
   with LSL: the same run with `--eeg-lsl`, a simulated session played onto LSL in 32-sample
   pushes by `scripts/lsl_stream.py` (another process, this machine, stamping each sample when
   it was taken), and the delay of each `eeg/raw` chunk from its last sample's LSL timestamp to
-  its log time (its p99 comes from the start: in a 15 s scratch run of `lsl_figures` alone,
-  10 queries and an xDAWN decoder, while lsl_stream.py still let LSL stamp each push, the
-  chunks logged after the first 3 s came within 13 ms, the first block, what queued while the
-  graph started, up to 846 ms late);
+  its log time, over the whole run and over the chunks logged 3 s or more after the first
+  (what the amplifier pushed while the graph started comes as a block in those first seconds:
+  up to 756 ms late in a scratch run of the same launch with an xDAWN decoder, whose later
+  chunks had a p99 of 19.1 ms);
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
 - Onsets: `launch.py --gui --no-aq --human-pace 0.5` on a virtual X screen (Xvfb, Mesa's
