@@ -34,9 +34,11 @@ def fmt(v) -> str:
     return "-" if v is None else str(v)
 
 
+TRUNCATED = "   (TRUNCATED: the run is still going, or its recorder did not finish; read what is there)"
+
+
 def report(s: dict) -> str:
-    lines = [f"run: {s['mcap']}" + ("   (TRUNCATED: the recorder did not finish; read what is there)"
-                                     if s["truncated"] else "")]
+    lines = [f"run: {s['mcap']}" + (TRUNCATED if s["truncated"] else "")]
     lines += [f"  {k:<18} {fmt(s[k])}" for k in SCALARS]
     lines.append("phases:")
     lines += [f"  {p['t_s']:8.2f} s  {p['phase']:<8} {p['reason']}" for p in s["phases"]] or ["  -"]

@@ -30,7 +30,7 @@ class Run:
     topics: dict = field(default_factory=dict)    # relative topic -> [(log_time_ns, message)]
     types: dict = field(default_factory=dict)     # relative topic -> schema name
     metadata: dict = field(default_factory=dict)  # MCAP metadata records by name
-    truncated: bool = False                       # no summary section: the recorder did not finish
+    truncated: bool = False                       # no summary section: still going, or the recorder died
 
 
 def mcap_path(run) -> pathlib.Path:
