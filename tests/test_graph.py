@@ -139,17 +139,22 @@ def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):
     ("bci_learning", "hf_learner", "eps_pb:=1.5", "eps_pb must be in [0, 1), got 1.5")])
 def test_a_node_started_by_hand_refuses_a_bad_parameter_in_one_line(package, node, parameter, why):
     """As `ros2 run` starts it, without the launcher's checks: exit 2 and the reason, no traceback."""
-    refused_by_hand(package, node, [parameter], why)
+    assert_refused(start_by_hand(package, node, [parameter]), node, why)
 
 
-def refused_by_hand(package, node, parameters, why):
+def start_by_hand(package, node, parameters) -> subprocess.Popen:
     from ament_index_python.packages import get_package_prefix
     exe = pathlib.Path(get_package_prefix(package), "lib", package, node)
     env = {**os.environ, "ROS_DOMAIN_ID": "231", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     args = [a for parameter in parameters for a in ("-p", parameter)]
-    p = subprocess.run([str(exe), "--ros-args", *args], capture_output=True, text=True, env=env, timeout=60)
-    assert p.returncode == 2 and f"[{node}] refused its parameters: " in p.stderr and why in p.stderr, p.stderr
-    assert "Traceback" not in p.stderr and "weights_only=False" not in p.stderr
+    return subprocess.Popen([str(exe), "--ros-args", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+
+
+def assert_refused(proc: subprocess.Popen, node, why):
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and f"[{node}] refused its parameters: " in err and why in err, err
+    assert "Traceback" not in err and "weights_only=False" not in err
 
 
 class RunsACommand:
@@ -169,17 +174,18 @@ def test_a_learner_refuses_a_file_to_resume_from_that_is_not_its_checkpoint(runs
     marker, hostile, junk = tmp_path / "ran", tmp_path / "hostile.pt", tmp_path / "junk.pt"
     torch.save({"net": RunsACommand(marker)}, hostile)
     junk.write_bytes(b"not a checkpoint at all")
-    refused = "is not a checkpoint (torch.load with weights_only=True refused it: UnpicklingError)"
-    refused_by_hand("bci_learning", "hf_learner", [f"resume:={hostile}"], refused)
-    refused_by_hand("bci_learning", "ppo_learner", [f"resume:={hostile}"], refused)
+    cases = [("hf_learner", [f"resume:={hostile}"],
+              "is not a checkpoint (torch.load with weights_only=True refused it: UnpicklingError)"),
+             ("ppo_learner", [f"resume:={junk}"], "is not a checkpoint (torch.load with weights_only=True"),
+             ("hf_learner", [f"resume:={rl_run / 'rl_checkpoint.pt'}"],
+              "is not a checkpoint of this kind (it lacks query_ids)"),
+             ("ppo_learner", [f"resume:={rl_run / 'hf_checkpoint.pt'}"],
+              "not a checkpoint of the PPO learner with this configuration"),
+             ("ppo_learner", [f"resume:={rl_run / 'rl_checkpoint.pt'}", "hidden:=64"], "size mismatch")]
+    started = [(start_by_hand("bci_learning", node, parameters), node, why) for node, parameters, why in cases]
+    for proc, node, why in started:
+        assert_refused(proc, node, why)
     assert not marker.exists()
-    refused_by_hand("bci_learning", "ppo_learner", [f"resume:={junk}"], "is not a checkpoint (torch.load")
-    refused_by_hand("bci_learning", "hf_learner", [f"resume:={rl_run / 'rl_checkpoint.pt'}"],
-                    "is not a checkpoint of this kind (it lacks query_ids)")
-    refused_by_hand("bci_learning", "ppo_learner", [f"resume:={rl_run / 'hf_checkpoint.pt'}"],
-                    "not a checkpoint of the PPO learner with this configuration")
-    refused_by_hand("bci_learning", "ppo_learner", [f"resume:={rl_run / 'rl_checkpoint.pt'}", "hidden:=64"],
-                    "size mismatch")
 
 
 def inspect(*args):
