@@ -139,6 +139,9 @@ def parse_args(argv):
     p.add_argument("--foxglove", type=int, default=0, metavar="PORT",
                    help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
+    p.add_argument("--hung-after", type=float, default=20.0, metavar="S",
+                   help="a node that has sent no status for S seconds while alive is taken as hung and stops "
+                        "the run (each node reports every second; 0: never)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="continue a stopped or crashed run, with its configuration, in a new run directory: "
                         "its HF phase from F-hat's checkpoint and the labels in its MCAP, or its RL phase "
@@ -192,7 +195,8 @@ def resolve_config(args) -> dict:
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
     negative = [f"{flag} {value:g}" for flag, value in (("--labels", args.labels), ("--steps", args.steps),
-                ("--rl-steps", args.rl_steps), ("--timeout", args.timeout), ("--seed", args.seed)) if value < 0]
+                ("--rl-steps", args.rl_steps), ("--timeout", args.timeout), ("--hung-after", args.hung_after),
+                ("--seed", args.seed)) if value < 0]
     if negative:
         raise ConfigError(f"{', '.join(negative)}: must be >= 0")
     if not args.no_hf and args.labels == 0 and args.steps == 0 and args.timeout == 0:
@@ -436,6 +440,7 @@ class Monitor:
         self.node.create_subscription(LearnerStats, "rl/stats", lambda m: setattr(self, "rl", m), LATCHED_QOS)
         self.node.create_subscription(Evaluation, "eval", self.on_eval, STREAM_QOS)
         self.OK, self.status = DiagnosticStatus.OK, {}  # node path -> its last (level, message)
+        self.reported = {}  # node path -> time.monotonic() of its last status (suspend does not count)
         for ns in namespaces:
             self.node.create_subscription(DiagnosticArray, f"{ns}/diagnostics", self.on_diagnostics, LATCHED_QOS)
         self.executor = SingleThreadedExecutor()
@@ -444,8 +449,21 @@ class Monitor:
         self.thread.start()
 
     def on_diagnostics(self, msg):
+        now = time.monotonic()
         for status in msg.status:
             self.status[status.name] = (status.level, status.message)
+            self.reported[status.name] = now
+
+    def hung(self, paths, limit: float) -> list:
+        """The nodes of `paths` whose last status is more than `limit` seconds old."""
+        now = time.monotonic()
+        return [p for p in paths if now - self.reported.get(p, now) > limit]
+
+    def excuse_silence(self):
+        """The launcher itself was stopped (Ctrl-Z) or starved: the gap in what it heard is its own."""
+        now = time.monotonic()
+        for p in list(self.reported):
+            self.reported[p] = now
 
     def not_ready(self, paths) -> list:
         """'node: why' for each node of `paths` that has not reported, or not reported OK."""
@@ -540,7 +558,7 @@ def main(argv=None) -> int:
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
-    failed, reason = None, None
+    failed, hung, reason = None, [], None
     try:
         for spec in specs:
             graph.start(*spec)
@@ -565,13 +583,22 @@ def main(argv=None) -> int:
             else:
                 print(f"[launch] {len(specs)} nodes up in {time.time() - t0:.1f} s; joined the run in "
                       f"ROS_DOMAIN_ID={lease.domain}", flush=True)
-            t_start, last_print = time.time(), 0.0
+            t_start, last_print, last_look = time.time(), 0.0, time.monotonic()
+            node_of_path = {f"{ns}/{name}": key for key, ns, name, _, _ in specs}
             while True:
                 if monitor.done_reason:
                     reason = monitor.done_reason
                     break
                 failed = graph.dead()[:1] or None
                 if failed:
+                    break
+                if time.monotonic() - last_look > 1.0:
+                    monitor.excuse_silence()
+                last_look = time.monotonic()
+                hung = [node_of_path[p] for p in monitor.hung(paths, args.hung_after)] if args.hung_after else []
+                if hung:
+                    reason = f"{hung[0]} sent no status for {args.hung_after:g} s (hung)"
+                    graph.procs[hung[0]][0].kill()  # it would not act on a polite stop either
                     break
                 if interrupted.is_set():
                     reason = "interrupted"
@@ -596,9 +623,12 @@ def main(argv=None) -> int:
         code = graph.procs[failed[0]][0].returncode
         print(f"[launch] node '{failed[0]}' exited with code {code}; last lines of its log:\n{graph.tail(failed[0])}",
               file=sys.stderr)
+    if hung:
+        print(f"[launch] node '{hung[0]}' hung and was killed; last lines of its log:\n{graph.tail(hung[0])}",
+              file=sys.stderr)
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
-        return 1 if failed or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
+        return 1 if failed or hung or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
     from bci_learning.mcap_log import is_finished, recover
     from bci_learning.run_summary import summarize, to_json
     mcap = run_dir / "run.mcap"
@@ -617,7 +647,7 @@ def main(argv=None) -> int:
     (run_dir / "summary.json").write_text(to_json(summary, indent=2))
     print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
-    if failed or (reason and reason.startswith("the graph")):
+    if failed or hung or (reason and reason.startswith("the graph")):
         return 1
     return 130 if reason == "interrupted" else 0
 

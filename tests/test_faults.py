@@ -55,6 +55,26 @@ def test_a_killed_node_stops_the_run_by_name_within_a_second_and_the_log_stays_a
     assert np.diff(reports).max() < 1.5e9
 
 
+def test_a_hung_node_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path):
+    """Alive but silent (SIGSTOP stands for a deadlock or a driver call that never returns): a node
+    that sends no status for --hung-after seconds is killed and the run stops, naming it."""
+    proc = launch(tmp_path, "hung", "--labels", "1000", "--no-aq", "--human-pace", "0.2", "--rl-steps", "0",
+                  "--hung-after", "3", "--seed", "2")
+    _, pids, _ = read_start(proc)
+    time.sleep(1.5)
+    stopped_at = time.time_ns()
+    os.kill(pids["sim"], signal.SIGSTOP)
+    notice = read_until(proc, "stopping:")[-1]
+    noticed_in = (time.time_ns() - stopped_at) * 1e-9
+    rest = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 1, rest
+    assert "stopping: sim sent no status for 3 s (hung)" in notice and 2.0 < noticed_in < 6.0, (notice, noticed_in)
+    assert "node 'sim' hung and was killed" in rest
+    summary = json.loads((tmp_path / "hung" / "summary.json").read_text())
+    assert summary["stop_reason"] == "sim sent no status for 3 s (hung)" and not summary["recovered"]
+    bag_up_to(tmp_path / "hung", stopped_at)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")
