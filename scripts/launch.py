@@ -565,7 +565,8 @@ def main(argv=None) -> int:
             print(f"[launch] started {spec[0]} (pid {graph.procs[spec[0]][0].pid})")
         t0 = time.time()
         learners = [LEARNER_STATS[key] for key, *_ in specs if key in LEARNER_STATS]
-        paths = [f"{ns}/{name}" for _, ns, name, _, _ in specs]
+        node_of_path = {f"{ns}/{name}": key for key, ns, name, _, _ in specs}
+        paths = list(node_of_path)
         while not monitor.graph_ready(paths, home, learners):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
@@ -584,7 +585,6 @@ def main(argv=None) -> int:
                 print(f"[launch] {len(specs)} nodes up in {time.time() - t0:.1f} s; joined the run in "
                       f"ROS_DOMAIN_ID={lease.domain}", flush=True)
             t_start, last_print, last_look = time.time(), 0.0, time.monotonic()
-            node_of_path = {f"{ns}/{name}": key for key, ns, name, _, _ in specs}
             while True:
                 if monitor.done_reason:
                     reason = monitor.done_reason
