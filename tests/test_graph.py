@@ -188,6 +188,15 @@ def test_a_learner_refuses_a_file_to_resume_from_that_is_not_its_checkpoint(runs
     assert not marker.exists()
 
 
+def test_a_recorder_started_by_hand_on_a_finished_run_keeps_that_runs_log(runs):
+    """A recorder given a run's directory (as by its params.yaml) would have truncated run.mcap."""
+    run_dir = runs["queries"][0]
+    kept = {name: (run_dir / name).read_bytes() for name in ("run.mcap", "metadata.yaml")}
+    assert_refused(start_by_hand("bci_learning", "recorder", [f"run_dir:={run_dir}"]), "recorder",
+                   f"run_dir {run_dir} already holds a run.mcap, which a recorder never writes over")
+    assert {name: (run_dir / name).read_bytes() for name in kept} == kept
+
+
 def inspect(*args):
     """scripts/inspect_log.py with no ROS environment at all: only the venv's Python."""
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}

@@ -96,13 +96,14 @@ def type_hash(type_name: str) -> str:
 
 
 class RunLog:
-    """Writes run.mcap (and, on close, metadata.yaml) into a run directory."""
+    """Writes run.mcap (and, on close, metadata.yaml) into a run directory. It never writes
+    over a log: a run directory that holds one raises FileExistsError."""
 
     def __init__(self, run_dir, name: str = "run.mcap"):
         self.dir = pathlib.Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.path = self.dir / name
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "xb")
         self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="bci_learning recorder")
         self._schemas, self._channels, self.topics, self.definitions = {}, {}, {}, {}

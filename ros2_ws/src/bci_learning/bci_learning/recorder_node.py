@@ -48,7 +48,12 @@ class RecorderNode(BciNode):
         self.declare_parameter("foxglove_port", 0)          # 0: no live view
         self.declare_parameter("foxglove_host", "127.0.0.1")
         self.declare_parameter("urdf", ReachingConfig.urdf)  # the run's robot: the live view serves its meshes
-        self.log = RunLog(self.get_parameter("run_dir").value)
+        run_dir = self.get_parameter("run_dir").value
+        try:
+            self.log = RunLog(run_dir)
+        except FileExistsError:  # a recorder started by hand on a run's params: that run's log stays
+            raise ValueError(f"run_dir {run_dir} already holds a run.mcap, which a recorder never writes over; "
+                             f"give it a new run_dir") from None
         config = self.log.dir / "config.yaml"  # written by the launcher: the log carries its own config
         if config.exists():
             self.log.add_metadata("bci_run", {"config_yaml": config.read_text()})
