@@ -188,13 +188,22 @@ def test_a_learner_refuses_a_file_to_resume_from_that_is_not_its_checkpoint(runs
     assert not marker.exists()
 
 
-def test_a_recorder_started_by_hand_on_a_finished_run_keeps_that_runs_log(runs):
-    """A recorder given a run's directory (as by its params.yaml) would have truncated run.mcap."""
-    run_dir = runs["queries"][0]
-    kept = {name: (run_dir / name).read_bytes() for name in ("run.mcap", "metadata.yaml")}
-    assert_refused(start_by_hand("bci_learning", "recorder", [f"run_dir:={run_dir}"]), "recorder",
-                   f"run_dir {run_dir} already holds a run.mcap, which a recorder never writes over")
-    assert {name: (run_dir / name).read_bytes() for name in kept} == kept
+def test_nodes_started_by_hand_on_a_finished_run_keep_its_log_and_checkpoints(runs):
+    """Given a run's directory (as by its params.yaml), the recorder would have truncated run.mcap
+    and the learners written an untrained checkpoint over the run's when they stopped."""
+    run_dir = runs["rl"][0]
+    names = ("run.mcap", "metadata.yaml", "hf_checkpoint.pt", "rl_checkpoint.pt")
+    kept = {name: (run_dir / name).read_bytes() for name in names}
+    cases = [("recorder", [], f"run_dir {run_dir} already holds a run.mcap, which a recorder never writes over"),
+             ("hf_learner", [], f"run_dir {run_dir} already holds hf_checkpoint.pt, which this learner would "
+                                f"write over; give it a new run_dir, or resume:={run_dir / 'hf_checkpoint.pt'}"),
+             ("ppo_learner", [f"resume:={run_dir / 'hf_checkpoint.pt'}"],
+              f"run_dir {run_dir} already holds rl_checkpoint.pt")]
+    started = [(start_by_hand("bci_learning", node, [f"run_dir:={run_dir}", *more]), node, why)
+               for node, more, why in cases]
+    for proc, node, why in started:
+        assert_refused(proc, node, why)
+    assert {name: (run_dir / name).read_bytes() for name in names} == kept
 
 
 def inspect(*args):

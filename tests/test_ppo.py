@@ -5,7 +5,7 @@ import pytest
 import torch
 from bci_learning import ppo, rollouts
 from bci_learning.driver import RLRunConfig, run_rl
-from bci_learning.nets import flatten, layout_of, numpy_params
+from bci_learning.nets import claim_checkpoint, flatten, layout_of, numpy_params, save_checkpoint
 from bci_learning.policies import RLPolicy, UniformPolicy, action_probs, actor_critic_layout
 from bci_learning.rollouts import GuidedActor, acknowledgement
 from bci_learning.weights import message_fields
@@ -274,3 +274,15 @@ def test_an_actor_reads_its_acknowledgement_from_the_learners_stats_and_refuses_
     assert acknowledgement("2", ["0", "1"], [4, 7]) is None  # nothing received from actor 2 yet
     with pytest.raises(ValueError, match="2 actor ids for 1 acknowledgements"):
         acknowledgement("0", ["0", "1"], [4])
+
+
+def test_a_learner_claims_a_run_directory_only_without_a_checkpoint_of_before_or_to_resume_it(tmp_path):
+    claim_checkpoint("", "rl_checkpoint.pt", "")  # no run directory: nothing is ever written
+    claim_checkpoint(str(tmp_path), "rl_checkpoint.pt", "")
+    save_checkpoint(str(tmp_path), "rl_checkpoint.pt", {"version": 3})
+    with pytest.raises(ValueError, match="already holds rl_checkpoint.pt"):
+        claim_checkpoint(str(tmp_path), "rl_checkpoint.pt", "")
+    with pytest.raises(ValueError, match="already holds rl_checkpoint.pt"):
+        claim_checkpoint(str(tmp_path), "rl_checkpoint.pt", str(tmp_path / "other" / "rl_checkpoint.pt"))
+    claim_checkpoint(str(tmp_path), "rl_checkpoint.pt", str(tmp_path / "." / "rl_checkpoint.pt"))  # going on from it
+    claim_checkpoint(str(tmp_path), "hf_checkpoint.pt", "")

@@ -10,7 +10,7 @@ from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 
 from .hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback
-from .nets import load_checkpoint, save_checkpoint
+from .nets import claim_checkpoint, load_checkpoint, save_checkpoint
 from .run_summary import read_topics
 from .weights import message_fields
 
@@ -31,6 +31,7 @@ class HFLearnerNode(BciNode):
         self.declare_parameter("resume", "")      # an hf_checkpoint.pt to continue from
         self.declare_parameter("resume_log", "")  # the interrupted run's MCAP: its HF phase goes on here
         config = self.declare_config(HFConfig)
+        claim_checkpoint(self.get_parameter("run_dir").value, "hf_checkpoint.pt", self.get_parameter("resume").value)
         env = make_env(self.get_parameter("task").value)
         low, high = env.observation_bounds()
         self.obs_low, self.obs_high, self.n_actions = low, high, env.action_space.n

@@ -46,6 +46,15 @@ def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
     tmp.replace(path)
 
 
+def claim_checkpoint(run_dir: str, name: str, resume: str) -> None:
+    """Raise ValueError if run_dir holds a checkpoint `name` from before that the learner would
+    write over (started by hand on a finished run's parameters), unless it resumes from that file."""
+    path = pathlib.Path(run_dir, name)
+    if run_dir and path.exists() and not (resume and pathlib.Path(resume).resolve() == path.resolve()):
+        raise ValueError(f"run_dir {run_dir} already holds {name}, which this learner would write over; "
+                         f"give it a new run_dir, or resume:={path} to go on from it")
+
+
 def load_checkpoint(path, *keys: str) -> dict:
     """A checkpoint holding `keys`; a file that is anything else raises ValueError naming it,
     and nothing in it is unpickled."""

@@ -7,7 +7,7 @@ from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
 
 from .hf_learner_node import weights_message
-from .nets import load_checkpoint, save_checkpoint
+from .nets import claim_checkpoint, load_checkpoint, save_checkpoint
 from .ppo import PPOConfig, PPOLearner
 from .rollouts import Segment, SegmentError
 
@@ -38,6 +38,7 @@ class PPOLearnerNode(BciNode):
         self.declare_parameter("checkpoint_every", 20)  # updates
         self.declare_parameter("resume", "")            # an rl_checkpoint.pt to continue from
         config = self.declare_config(PPOConfig)
+        claim_checkpoint(self.get_parameter("run_dir").value, "rl_checkpoint.pt", self.get_parameter("resume").value)
         env = make_env(self.get_parameter("task").value)
         self.learner = PPOLearner(config, *env.observation_bounds(), env.action_space.n, self.get_parameter("seed").value)
         if self.get_parameter("resume").value:
