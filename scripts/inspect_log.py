@@ -146,12 +146,13 @@ def export_csv(s: dict, out: pathlib.Path) -> None:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     compare = bool(argv) and argv[0] == "compare"
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN")
-    p.add_argument("--plot", metavar="FILE.png")
+    p = argparse.ArgumentParser(prog="inspect_log.py" + (" compare" if compare else ""), description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN", help="a run directory or a .mcap file")
+    p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and purified-buffer accuracy, every run in one figure")
     p.add_argument("--view", metavar="FILE.png", help="the arm's path and the queries (one run)")
-    p.add_argument("--csv", metavar="DIR")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
+    p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")
     args = p.parse_args(argv[1:] if compare else argv)
     try:
         paths = [pathlib.Path(r).resolve() for r in args.runs]
