@@ -141,7 +141,8 @@ def parse_args(argv):
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
     p.add_argument("--hung-after", type=float, default=20.0, metavar="S",
                    help="a node that has sent no status for S seconds while alive is taken as hung and stops "
-                        "the run (each node reports every second; 0: never)")
+                        "the run (each node reports every second; 0: never); with --only and no recorder, "
+                        "the run's nodes on the machine that records it, all silent this long, stop this part")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="continue a stopped or crashed run, with its configuration, in a new run directory: "
                         "its HF phase from F-hat's checkpoint and the labels in its MCAP, or its RL phase "
@@ -459,6 +460,14 @@ class Monitor:
         now = time.monotonic()
         return [p for p in paths if now - self.reported.get(p, now) > limit]
 
+    def home_gone(self, ours, limit: float) -> list:
+        """The run's nodes in NAMESPACE that another launcher started (on the machine that records
+        the run) when every one heard from has been silent for `limit` seconds: that machine is gone
+        or cut off."""
+        now = time.monotonic()
+        home = sorted(p for p in self.reported if p.rsplit("/", 1)[0] == NAMESPACE and p not in ours)
+        return home if home and all(now - self.reported[p] > limit for p in home) else []
+
     def excuse_silence(self):
         """The launcher itself was stopped (Ctrl-Z) or starved: the gap in what it heard is its own."""
         now = time.monotonic()
@@ -554,11 +563,11 @@ def main(argv=None) -> int:
     from bci_sim.tasks import make_env
     make_env(args.task, urdf=args.urdf).close()  # build the task's pybullet table once, before the nodes
     graph = Graph(config, dict(os.environ))
-    monitor = Monitor(sorted({ns for _, ns, *_ in specs}))
+    monitor = Monitor(sorted({ns for _, ns, *_ in specs} | ({NAMESPACE} if not home else set())))
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
-    failed, hung, reason = None, [], None
+    failed, hung, home_gone, reason = None, [], [], None
     try:
         for spec in specs:
             graph.start(*spec)
@@ -600,6 +609,12 @@ def main(argv=None) -> int:
                     reason = f"{hung[0]} sent no status for {args.hung_after:g} s (hung)"
                     graph.procs[hung[0]][0].kill()  # it would not act on a polite stop either
                     break
+                home_gone = monitor.home_gone(paths, args.hung_after) if args.hung_after and not home else []
+                if home_gone:
+                    names = ", ".join(p.rsplit("/", 1)[1] for p in home_gone)
+                    reason = (f"the run's {names} sent no status for {args.hung_after:g} s: the machine that "
+                              f"records the run is gone or cut off")
+                    break
                 if interrupted.is_set():
                     reason = "interrupted"
                     break
@@ -628,7 +643,8 @@ def main(argv=None) -> int:
               file=sys.stderr)
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
-        return 1 if failed or hung or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
+        lost = failed or hung or home_gone or (reason and reason.startswith("the graph"))
+        return 1 if lost else 130 if reason == "interrupted" else 0
     from bci_learning.mcap_log import is_finished, recover
     from bci_learning.run_summary import summarize, to_json
     mcap = run_dir / "run.mcap"

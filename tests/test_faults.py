@@ -75,6 +75,30 @@ def test_a_hung_node_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path):
     bag_up_to(tmp_path / "hung", stopped_at)
 
 
+def test_actors_elsewhere_stop_by_themselves_when_the_machine_that_records_the_run_dies(tmp_path):
+    """Two launchers in one ROS domain, as on two machines (test_hosts.py puts them on two network
+    hosts). SIGKILL on the learners' launcher and its nodes at once stands for that machine losing
+    power: no DONE phase ever comes, and the actors' launcher used to run on for ever."""
+    common = ["--no-hf", "--actors", "2", "--domain-id", "143", "--rl-steps", "1000000", "--hung-after", "3"]
+    learners = launch(tmp_path, "learners", *common, "--only", "learners")
+    started = "".join(read_until(learners, "graph up"))
+    home_pids = [learners.pid, *map(int, re.findall(r"started \w+ \(pid (\d+)\)", started))]
+    actors = launch(tmp_path, "actors", *common, "--only", "actors", "--timeout", "40")  # before: --timeout stopped it
+    read_until(actors, "phase RL started")
+    time.sleep(1.0)
+    died_at = time.time()
+    for pid in home_pids:
+        os.kill(pid, signal.SIGKILL)
+    learners.wait(timeout=10)
+    notice = read_until(actors, "stopping:")[-1]
+    noticed_in = time.time() - died_at
+    rest = actors.communicate(timeout=60)[0]
+    assert actors.returncode == 1, rest
+    assert ("stopping: the run's evaluator, ppo_learner, recorder sent no status for 3 s: the machine that "
+            "records the run is gone or cut off") in notice and 2.0 < noticed_in < 8.0, (notice, noticed_in)
+    assert len(home_pids) == 4 and "Traceback" not in rest
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")
