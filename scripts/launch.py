@@ -141,8 +141,8 @@ def parse_args(argv):
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
     p.add_argument("--hung-after", type=float, default=20.0, metavar="S",
                    help="a node that has sent no status for S seconds while alive is taken as hung and stops "
-                        "the run (each node reports every second; 0: never); with --only and no recorder, "
-                        "the run's nodes on the machine that records it, all silent this long, stop this part")
+                        "the run (each node reports every second; 0: never); with --only, so do the nodes elsewhere "
+                        "that this part needs (actors: the recording machine's; it: the actors), all silent")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="continue a stopped or crashed run, with its configuration, in a new run directory: "
                         "its HF phase from F-hat's checkpoint and the labels in its MCAP, or its RL phase "
@@ -460,13 +460,12 @@ class Monitor:
         now = time.monotonic()
         return [p for p in paths if now - self.reported.get(p, now) > limit]
 
-    def home_gone(self, ours, limit: float) -> list:
-        """The run's nodes in NAMESPACE that another launcher started (on the machine that records
-        the run) when every one heard from has been silent for `limit` seconds: that machine is gone
-        or cut off."""
+    def all_silent(self, paths, limit: float) -> list:
+        """The nodes of `paths` heard from, when there are any and every one of them has sent no
+        status for `limit` seconds: started by another launcher, their machine is gone or cut off."""
         now = time.monotonic()
-        home = sorted(p for p in self.reported if p.rsplit("/", 1)[0] == NAMESPACE and p not in ours)
-        return home if home and all(now - self.reported[p] > limit for p in home) else []
+        heard = [p for p in paths if p in self.reported]
+        return heard if heard and all(now - self.reported[p] > limit for p in heard) else []
 
     def excuse_silence(self):
         """The launcher itself was stopped (Ctrl-Z) or starved: the gap in what it heard is its own."""
@@ -563,11 +562,11 @@ def main(argv=None) -> int:
     from bci_sim.tasks import make_env
     make_env(args.task, urdf=args.urdf).close()  # build the task's pybullet table once, before the nodes
     graph = Graph(config, dict(os.environ))
-    monitor = Monitor(sorted({ns for _, ns, *_ in specs} | ({NAMESPACE} if not home else set())))
+    monitor = Monitor(sorted({ns for _, ns, *_ in node_specs(config)}))  # every part's status, wherever it runs
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
-    failed, hung, home_gone, reason = None, [], [], None
+    failed, hung, gone, reason = None, [], [], None
     try:
         for spec in specs:
             graph.start(*spec)
@@ -576,6 +575,15 @@ def main(argv=None) -> int:
         learners = [LEARNER_STATS[key] for key, *_ in specs if key in LEARNER_STATS]
         node_of_path = {f"{ns}/{name}": key for key, ns, name, _, _ in specs}
         paths = list(node_of_path)
+        # with --only, the nodes elsewhere that this part cannot go on without: actors need the machine
+        # that records the run, and that machine, running no actors itself, needs the actors' machines
+        run_nodes = {f"{ns}/{name}": key for key, ns, name, _, _ in node_specs(config)}
+        elsewhere = {p: key.startswith("actor_") for p, key in run_nodes.items() if p not in node_of_path}
+        if home:
+            local_actors = any(key.startswith("actor_") for key in node_of_path.values())
+            needed = [] if local_actors else [p for p, is_actor in elsewhere.items() if is_actor]
+        else:
+            needed = [p for p, is_actor in elsewhere.items() if not is_actor]
         while not monitor.graph_ready(paths, home, learners):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
@@ -609,11 +617,12 @@ def main(argv=None) -> int:
                     reason = f"{hung[0]} sent no status for {args.hung_after:g} s (hung)"
                     graph.procs[hung[0]][0].kill()  # it would not act on a polite stop either
                     break
-                home_gone = monitor.home_gone(paths, args.hung_after) if args.hung_after and not home else []
-                if home_gone:
-                    names = ", ".join(p.rsplit("/", 1)[1] for p in home_gone)
-                    reason = (f"the run's {names} sent no status for {args.hung_after:g} s: the machine that "
-                              f"records the run is gone or cut off")
+                watch = args.hung_after and (monitor.rl_started or not home)  # the HF phase needs no actors
+                gone = monitor.all_silent(needed, args.hung_after) if watch else []
+                if gone:
+                    where = "the machines of its RL actors are" if home else "the machine that records the run is"
+                    reason = (f"the run's {', '.join(run_nodes[p] for p in gone)} sent no status for "
+                              f"{args.hung_after:g} s: {where} gone or cut off")
                     break
                 if interrupted.is_set():
                     reason = "interrupted"
@@ -643,8 +652,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
-        lost = failed or hung or home_gone or (reason and reason.startswith("the graph"))
-        return 1 if lost else 130 if reason == "interrupted" else 0
+        return 1 if failed or hung or gone or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
     from bci_learning.mcap_log import is_finished, recover
     from bci_learning.run_summary import summarize, to_json
     mcap = run_dir / "run.mcap"
@@ -663,7 +671,7 @@ def main(argv=None) -> int:
     (run_dir / "summary.json").write_text(to_json(summary, indent=2))
     print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
-    if failed or hung or (reason and reason.startswith("the graph")):
+    if failed or hung or gone or (reason and reason.startswith("the graph")):
         return 1
     return 130 if reason == "interrupted" else 0
 
