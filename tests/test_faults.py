@@ -75,41 +75,6 @@ def test_a_hung_node_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path):
     bag_up_to(tmp_path / "hung", stopped_at)
 
 
-@pytest.mark.parametrize("dies", ["learners", "actors"])
-def test_a_part_of_a_run_stops_by_itself_when_the_machine_it_needs_dies(tmp_path, dies):
-    """Two launchers in one ROS domain, as on two machines (test_hosts.py puts them on two network
-    hosts). SIGKILL on one part's launcher and nodes at once stands for its machine losing power:
-    the other part used to run on for ever (no DONE phase, no rollouts), and now stops, naming what
-    it lost. Without the actors the learner side ends as any failed run does: a bag, checkpoints."""
-    common = ["--no-hf", "--actors", "2", "--domain-id", "143", "--rl-steps", "1000000", "--hung-after", "3",
-              "--timeout", "40"]  # before: --timeout stopped the part that was left
-    procs = {"learners": launch(tmp_path, "learners", *common, "--only", "learners")}
-    started = {"learners": "".join(read_until(procs["learners"], "graph up"))}
-    procs["actors"] = launch(tmp_path, "actors", *common, "--only", "actors")
-    started["actors"] = "".join(read_until(procs["actors"], "joined the run"))  # its nodes up
-    time.sleep(2.0)  # each side hears the other's statuses
-    died_at = time.time()
-    for pid in [procs[dies].pid, *map(int, re.findall(r"started [\w.]+ \(pid (\d+)\)", started[dies]))]:
-        os.kill(pid, signal.SIGKILL)
-    procs[dies].wait(timeout=10)
-    left = procs["actors" if dies == "learners" else "learners"]
-    notice = read_until(left, "stopping:")[-1]
-    noticed_in = time.time() - died_at
-    rest = left.communicate(timeout=60)[0]
-    assert left.returncode == 1 and "Traceback" not in rest, rest
-    nodes, where = {"learners": ({"recorder", "evaluator", "ppo_learner"}, "the machine that records the run is"),
-                    "actors": ({"actor_0.sim", "actor_0.actor", "actor_1.sim", "actor_1.actor"},
-                               "the machines of its RL actors are")}[dies]
-    said = re.search(r"stopping: (the run's (.+) sent no status for 3 s: (.+) gone or cut off)$", notice)
-    assert said and where == said[3] and 2.0 < noticed_in < 8.0, (notice, noticed_in)
-    assert set(said[2].split(", ")) <= nodes  # those it had heard from (discovery may not have found all)
-    if dies == "actors":
-        summary = json.loads((tmp_path / "learners" / "summary.json").read_text())
-        assert summary["stop_reason"] == said[1] and not summary["recovered"]
-        assert (tmp_path / "learners" / "rl_checkpoint.pt").is_file()
-        bag_up_to(tmp_path / "learners", int(died_at * 1e9))
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")

@@ -1,7 +1,9 @@
 """One run over two machines: the learner side and the RL actors on test hosts of their own
 (network namespaces on a bridge, scripts/netns_hosts.py), talking Fast DDS over UDP only."""
+import json
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -78,3 +80,40 @@ def test_a_cut_link_stalls_the_run_and_it_carries_on_counting_what_was_lost(host
         assert len(seq) == len(set(seq)) and seq == sorted(seq), actor  # none duplicated, in order
         gaps += seq[-1] + 1 - len(seq)
     assert stats.values[stats.names.index("rollouts_lost")] == gaps  # what the learner counts lost, the log misses
+
+
+def test_each_side_of_a_link_that_stays_cut_stops_by_itself_naming_what_it_lost(hosts, tmp_path):
+    """The actor host's cable pulled for good, as when its machine dies: before, neither side ever
+    stopped (no DONE phase reaches the actors, no rollout reaches the learner). Now each stops
+    after --hung-after seconds without the other's statuses, and the learner side ends as any
+    failed run does: a finished bag and the checkpoints that --resume goes on from."""
+    args = ["--rl-steps", "1000000", "--hung-after", "5", "--timeout", "60"]  # before: --timeout stopped both
+    learners = start(hosts, 0, tmp_path, "learners", *args, "--only", "learners", quiet=False)
+    actors = start(hosts, 1, tmp_path, "actors", *args, "--only", "actors")
+    read_until(learners, "RL steps ")  # the remote actors' rollouts are arriving
+    hosts.link(1, up=False)
+    cut = time.time()
+    outs = {}
+
+    def notice(side, proc):  # both sides at once: when each says it stops
+        line = read_until(proc, "stopping:")[-1]
+        outs[side] = (line, time.time() - cut)
+
+    readers = [threading.Thread(target=notice, args=item) for item in (("learners", learners), ("actors", actors))]
+    for r in readers:
+        r.start()
+    for r in readers:
+        r.join(timeout=90)
+    for proc in (learners, actors):
+        rest = proc.communicate(timeout=60)[0]
+        assert proc.returncode == 1, (outs, rest)
+    notice, noticed_in = outs["learners"]
+    assert ("stopping: the run's actor_0.sim, actor_0.actor, actor_1.sim, actor_1.actor sent no status for 5 s: "
+            "the machines of its RL actors are gone or cut off") in notice and 4.0 < noticed_in < 10.0, outs
+    notice, noticed_in = outs["actors"]
+    assert ("stopping: the run's recorder, evaluator, ppo_learner sent no status for 5 s: the machine that records "
+            "the run is gone or cut off") in notice and 4.0 < noticed_in < 10.0, outs
+    summary = json.loads((tmp_path / "learners" / "summary.json").read_text())
+    assert summary["stop_reason"].endswith("the machines of its RL actors are gone or cut off")
+    assert not summary["recovered"] and (tmp_path / "learners" / "rl_checkpoint.pt").is_file()
+    assert read_topics(tmp_path / "learners")["rollout"]  # the log holds what came before the cut
