@@ -428,7 +428,7 @@ def machine() -> str:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true", help="print the figures as JSON, write nothing")
     p.add_argument("--env-steps", type=int, default=200_000)
     p.add_argument("--pybullet-steps", type=int, default=2_000)

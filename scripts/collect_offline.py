@@ -20,7 +20,7 @@ reenter(__file__)
 def main(argv=None) -> int:
     from bci_eeg.recordings import simulate_session, write_bdf
     from bci_eeg.subjects import SUBJECTS
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--subject", default="S2", choices=sorted(SUBJECTS))
     p.add_argument("--sessions", type=int, default=20)
     p.add_argument("--duration", type=float, default=60.0, help="seconds per session")

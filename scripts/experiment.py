@@ -559,9 +559,9 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "ceiling", "offline", "paper",
-                                    "subjects", "random"])
+                                    "subjects", "random"], help="the experiment (above)")
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
                    help="hf, budget, paper, grid, coverage: the task")

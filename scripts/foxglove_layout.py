@@ -68,7 +68,7 @@ def layout() -> fl.Layout:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--check", action="store_true", help="compare with the file in the repo instead of writing it")
     args = p.parse_args()
     text = layout().to_json() + "\n"

@@ -76,7 +76,7 @@ def parse_args(argv):
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
     from bci_learning.rollouts import FlowControl
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
     p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")

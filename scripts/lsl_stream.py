@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     import pylsl
     from bci_eeg.lsl import stream_info
     from bci_eeg.recordings import RecordingError, read_recording
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", help="BDF/EDF/FIF file")
     p.add_argument("--name", default="BCI-EEG", help="LSL stream name")
     p.add_argument("--chunk", type=int, default=32, help="samples per push")

@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate
     from bci_eeg.eegnet import EEGNetConfig
     from bci_eeg.recordings import RecordingError, read_recording
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", help="recordings, or folders of them")
     p.add_argument("--out", required=True, help="model file to write (.pt)")
     p.add_argument("--classifier", default="eegnet", choices=CLASSIFIERS, help="the model the decoder runs")
