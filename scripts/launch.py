@@ -562,7 +562,8 @@ def main(argv=None) -> int:
     from bci_sim.tasks import make_env
     make_env(args.task, urdf=args.urdf).close()  # build the task's pybullet table once, before the nodes
     graph = Graph(config, dict(os.environ))
-    monitor = Monitor(sorted({ns for _, ns, *_ in node_specs(config)}))  # every part's status, wherever it runs
+    run_nodes = {f"{ns}/{name}": key for key, ns, name, _, _ in node_specs(config)}  # every part, wherever it runs
+    monitor = Monitor(sorted({path.rsplit("/", 1)[0] for path in run_nodes}))
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
@@ -573,11 +574,11 @@ def main(argv=None) -> int:
             print(f"[launch] started {spec[0]} (pid {graph.procs[spec[0]][0].pid})")
         t0 = time.time()
         learners = [LEARNER_STATS[key] for key, *_ in specs if key in LEARNER_STATS]
-        node_of_path = {f"{ns}/{name}": key for key, ns, name, _, _ in specs}
+        ours = {key for key, *_ in specs}
+        node_of_path = {path: key for path, key in run_nodes.items() if key in ours}
         paths = list(node_of_path)
         # with --only, the nodes elsewhere that this part cannot go on without: actors need the machine
         # that records the run, and that machine, running no actors itself, needs the actors' machines
-        run_nodes = {f"{ns}/{name}": key for key, ns, name, _, _ in node_specs(config)}
         elsewhere = {p: key.startswith("actor_") for p, key in run_nodes.items() if p not in node_of_path}
         if home:
             local_actors = any(key.startswith("actor_") for key in node_of_path.values())
@@ -650,9 +651,10 @@ def main(argv=None) -> int:
     if hung:
         print(f"[launch] node '{hung[0]}' hung and was killed; last lines of its log:\n{graph.tail(hung[0])}",
               file=sys.stderr)
+    exit_code = 1 if failed or hung or gone or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
-        return 1 if failed or hung or gone or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
+        return exit_code
     from bci_learning.mcap_log import is_finished, recover
     from bci_learning.run_summary import summarize, to_json
     mcap = run_dir / "run.mcap"
@@ -671,9 +673,7 @@ def main(argv=None) -> int:
     (run_dir / "summary.json").write_text(to_json(summary, indent=2))
     print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
-    if failed or hung or gone or (reason and reason.startswith("the graph")):
-        return 1
-    return 130 if reason == "interrupted" else 0
+    return exit_code
 
 
 if __name__ == "__main__":
