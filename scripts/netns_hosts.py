@@ -7,6 +7,7 @@ on the way in.
 """
 import contextlib
 import os
+import signal
 import subprocess
 
 PREFIX = "bcith-"
@@ -55,6 +56,12 @@ class Hosts:
     def link(self, k: int, up: bool) -> None:
         """Plug host k's cable in or out."""
         ip("-n", self.names[k], "link", "set", "eth0", "up" if up else "down")
+
+    def power_off(self, k: int) -> None:
+        """Host k loses power: every process in it is killed at once (SIGKILL), nothing shuts down."""
+        for pid in ip("netns", "pids", self.names[k]).stdout.split():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(int(pid), signal.SIGKILL)
 
     def received_bytes(self, k: int) -> int:
         return int(ip("-n", self.names[k], "-j", "-s", "link", "show", "eth0").stdout.split('"rx":{"bytes":')[1]

@@ -134,7 +134,8 @@ def test_ppo_learner_refuses_bad_rollouts_and_keeps_finite_weights(segments):
             learner.add(seg)
         except SegmentError as err:
             assert err.counter in {"bad_rollout", "repeated_rollout"}
-        if seg.sequence is not None and learner.sequences.get(seg.actor_id) == seg.sequence:
+        progress = learner.actors.get(seg.actor_id)
+        if seg.sequence is not None and progress is not None and progress.sequence == seg.sequence:
             received.setdefault(seg.actor_id, set()).add(seg.sequence)
     assert learner.lost == sum(max(s) + 1 - len(s) for s in received.values())
     assert np.isfinite(learner.sil.obs[:len(learner.sil)]).all() and np.isfinite(learner.sil.returns[:len(learner.sil)]).all()

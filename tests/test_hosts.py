@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
-from graph_run import LAUNCH, ROOT, read_until
+from graph_run import LAUNCH, ROOT, last_counters, read_until
 
 sys.path.insert(0, str(ROOT / "scripts"))
 from netns_hosts import network_hosts  # noqa: E402
@@ -117,3 +117,36 @@ def test_each_side_of_a_link_that_stays_cut_stops_by_itself_naming_what_it_lost(
     assert summary["stop_reason"].endswith("the machines of its RL actors are gone or cut off")
     assert not summary["recovered"] and (tmp_path / "learners" / "rl_checkpoint.pt").is_file()
     assert read_topics(tmp_path / "learners")["rollout"]  # the log holds what came before the cut
+
+
+def test_an_actor_host_that_loses_power_and_starts_again_goes_on_with_the_run(hosts, tmp_path):
+    """The actors' machine dies and the same command is run on it again. Before sessions
+    (rollouts.py) the learner refused the restarted actors' rollouts as repeats, numbered from 0
+    again, until their count passed the old one's: the run stalled where it was."""
+    args = ["--rl-steps", "16000", "--only"]
+    learners = start(hosts, 0, tmp_path, "learners", *args, "learners", quiet=False)
+    actors = start(hosts, 1, tmp_path, "actors", *args, "actors")
+    read_until(learners, "RL steps ")  # the remote actors' rollouts are arriving
+    hosts.power_off(1)
+    actors.communicate(timeout=30)
+    again = start(hosts, 1, tmp_path, "actors-again", *args, "actors")
+    out_learners = learners.communicate(timeout=300)[0]
+    out_again = again.communicate(timeout=60)[0]
+    assert learners.returncode == 0, out_learners
+    assert again.returncode == 0 and "stopped: t_RL of 16000 steps reached" in out_again, out_again
+
+    topics = read_topics(tmp_path / "learners")
+    stats = topics["rl/stats"][-1][1]
+    assert stats.steps >= 16000 and stats.values[stats.names.index("actor_restarts")] == 2
+    assert last_counters(topics, "ppo_learner").get("repeated_rollout", 0) == 0
+    for actor in ("0", "1"):
+        sessions = {}
+        for _, m in topics["rollout"]:
+            if m.actor_id == actor:
+                sessions.setdefault(m.session, []).append(m.sequence)
+        assert len(sessions) == 2, (actor, sessions.keys())
+        for seq in sessions.values():  # each numbered from 0, in order
+            assert seq[0] == 0 and seq == sorted(set(seq)), actor
+    k = list(stats.actor_ids).index("0")
+    assert stats.sessions[k] == max(m.session for _, m in topics["rollout"] if m.actor_id == "0")
+    assert stats.actor_steps[k] + stats.actor_steps[1 - k] == stats.steps  # each actor's steps, both sessions

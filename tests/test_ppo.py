@@ -7,7 +7,7 @@ from bci_learning import ppo, rollouts
 from bci_learning.driver import RLRunConfig, run_rl
 from bci_learning.nets import claim_checkpoint, flatten, layout_of, numpy_params, save_checkpoint
 from bci_learning.policies import RLPolicy, UniformPolicy, action_probs, actor_critic_layout
-from bci_learning.rollouts import GuidedActor, acknowledgement
+from bci_learning.rollouts import ActorProgress, GuidedActor, progress_from_stats
 from bci_learning.weights import message_fields
 
 LOW, HIGH = np.zeros(3, np.float32), np.ones(3, np.float32)
@@ -136,7 +136,24 @@ def test_lost_and_repeated_rollouts_are_counted_per_actor_and_a_hole_drops_the_o
     learner.add(segment(2, actor="a", sequence=3, dones=[False, True]))  # 1 and 2 never came
     assert learner.lost == 2 and learner.sil.episodes == 1 and len(learner.sil) == 2  # not 3 + 2 steps glued
     learner.add(segment(3, actor="b", sequence=1))
-    assert learner.lost == 2 and learner.sequences == {"a": 3, "b": 1}
+    assert learner.lost == 2 and {k: p.sequence for k, p in learner.actors.items()} == {"a": 3, "b": 1}
+
+
+def test_a_restarted_actor_numbers_from_0_again_in_a_later_session_and_its_earlier_one_is_over():
+    """Its machine rebooted: the same actor id, a later session. Before sessions its segments were
+    refused as repeats until their count passed the old one's (found by restarting `--only actors`)."""
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=100), LOW, HIGH, 2, seed=0)
+    learner.add(segment(3, actor="a", sequence=0, session=10))
+    learner.add(segment(3, actor="a", sequence=1, session=10))  # an episode open at the crash
+    learner.add(segment(2, actor="a", sequence=0, session=20, dones=[False, True]))
+    assert learner.restarts == 1 and learner.lost == 0 and learner.steps == 8
+    assert learner.sil.episodes == 1 and len(learner.sil) == 2  # the crashed actor's 6 steps not glued on
+    assert learner.actors["a"] == ActorProgress(session=20, sequence=0, steps=8)
+    with pytest.raises(rollouts.SegmentError, match="which its restart") as late:
+        learner.add(segment(3, actor="a", sequence=2, session=10))  # still on its way from before the crash
+    assert late.value.counter == "repeated_rollout" and learner.steps == 8
+    learner.add(segment(3, actor="a", sequence=2, session=20))  # 1 of the new session never came
+    assert learner.lost == 1 and learner.restarts == 1 and learner.actors["a"].steps == 11
 
 
 def test_episodes_are_assembled_across_segments_per_actor():
@@ -239,9 +256,10 @@ def test_rollout_messages_round_trip_and_bad_ones_are_refused():
     from bci_learning.ppo_learner_node import segment_from_message
     from bci_learning.rl_actor_node import rollout_message
     seg = segment(5, dones=[False, False, True, False, False], timeouts=np.array([False, False, True, False, False]),
-                  timeout_observations=np.array([[0.1, 0.2, 0.3]], np.float32), sequence=7)
+                  timeout_observations=np.array([[0.1, 0.2, 0.3]], np.float32), sequence=7,
+                  session=1_797_615_746_269_198_818)  # a start time in ns: over 32 bits
     back = segment_from_message(rollout_message(seg))
-    for name in ("observations", "actions", "rewards", "dones", "timeouts", "timeout_observations", "log_probs", "from_rl", "last_observation", "sequence"):
+    for name in ("observations", "actions", "rewards", "dones", "timeouts", "timeout_observations", "log_probs", "from_rl", "last_observation", "sequence", "session"):
         assert np.array_equal(getattr(back, name), getattr(seg, name)), name
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=64), LOW, HIGH, 2, seed=0)
     short = rollout_message(seg)
@@ -269,11 +287,41 @@ def test_an_actor_counts_its_segments_the_learner_has_not_acknowledged():
     assert actor.unacknowledged == 0 and actor.acknowledged == 2
 
 
-def test_an_actor_reads_its_acknowledgement_from_the_learners_stats_and_refuses_a_garbled_one():
-    assert acknowledgement("1", ["0", "1"], [4, 7]) == 7
-    assert acknowledgement("2", ["0", "1"], [4, 7]) is None  # nothing received from actor 2 yet
-    with pytest.raises(ValueError, match="2 actor ids for 1 acknowledgements"):
-        acknowledgement("0", ["0", "1"], [4])
+def test_an_actor_reads_its_progress_from_the_learners_stats_and_refuses_a_garbled_one():
+    assert progress_from_stats("1", ["0", "1"], [4, 7], [5, 5], [80, 96]) == ActorProgress(5, 7, 96)
+    assert progress_from_stats("2", ["0", "1"], [4, 7], [5, 5], [80, 96]) is None  # nothing from actor 2 yet
+    with pytest.raises(ValueError, match="2 actor ids for 1 acknowledgements, 2 sessions and 2 step counts"):
+        progress_from_stats("0", ["0", "1"], [4], [5, 5], [80, 96])
+
+
+def test_an_actor_takes_acknowledgements_of_its_own_session_only():
+    actor = GuidedActor(0, seed=0, hf_policy=UniformPolicy(len(LOW), 2), rl_policy=rl_policy(2, hidden=8, seed=0),
+                        guided_steps=0, segment_steps=2, session=20)
+    obs = np.full(3, 0.5, np.float32)
+    for step in range(5):
+        actor.on_state(obs, -0.05, False, False, 0, step)
+    assert actor.unacknowledged == 2
+    actor.on_progress(ActorProgress(session=10, sequence=57, steps=900))  # its predecessor's: acknowledges nothing
+    assert actor.unacknowledged == 2
+    actor.on_progress(ActorProgress(session=20, sequence=0, steps=2))
+    assert actor.unacknowledged == 1
+
+
+def test_a_restarted_actor_goes_on_from_its_predecessors_steps_and_pi_hf_does_not_act_for_them_again():
+    def actor():
+        return GuidedActor(0, seed=0, hf_policy=UniformPolicy(len(LOW), 2), rl_policy=rl_policy(2, hidden=8, seed=0),
+                           guided_steps=5, segment_steps=4, session=20)
+    restarted, first = actor(), actor()
+    assert not first.resume(None)  # nothing received from actor 0 yet: its first session
+    assert not restarted.resume(ActorProgress(session=20, sequence=3, steps=4))  # its own session: nothing to take up
+    assert restarted.resume(ActorProgress(session=10, sequence=0, steps=3))
+    assert restarted.resume(ActorProgress(session=10, sequence=1, steps=4))  # a later stats message: a later count
+    assert not restarted.resume(ActorProgress(session=10, sequence=0, steps=3))  # an older one takes nothing back
+    obs = np.full(3, 0.5, np.float32)
+    _, seg = zip(*(restarted.on_state(obs, -0.05, False, False, 0, step) for step in range(5)))
+    assert list(seg[4].from_rl) == [False, True, True, True] and seg[4].session == 20 and seg[4].sequence == 0
+    assert not restarted.resume(ActorProgress(session=10, sequence=2, steps=8))  # it has acted: too late
+    assert restarted.steps == 9
 
 
 def test_a_learner_claims_a_run_directory_only_without_a_checkpoint_of_before_or_to_resume_it(tmp_path):

@@ -24,7 +24,7 @@ from torch import nn
 
 from .nets import flatten, register_input_scaling, restoring, scale_input
 from .ppo_config import PPOConfig
-from .rollouts import Segment, SegmentError, check_segment
+from .rollouts import ActorProgress, Segment, SegmentError, check_segment
 
 
 class ActorCritic(nn.Module):
@@ -167,8 +167,9 @@ class PPOLearner:
         self.version = 0
         self.steps = 0
         self.stats = {}
-        self.sequences = {}  # actor_id -> sequence of its last segment received
+        self.actors = {}     # actor_id -> ActorProgress: what has arrived from it (rollouts.py, "Sessions")
         self.lost = 0        # segments that never arrived (gaps in an actor's sequence)
+        self.restarts = 0    # actors heard from again in a later session
         self.stale = 0       # segments kept out of the PPO batch for their old pi_RL weights (add)
 
     def add(self, seg: Segment) -> bool:
@@ -180,13 +181,15 @@ class PPOLearner:
         imitation (eqs. 5-7) learns from any policy's past episodes. pi_HF's guided steps are
         never PPO's, so a segment of them is never stale, however far behind its actor runs."""
         check_segment(seg, self.obs_dim, self.n_actions)
-        self._count_sequence(seg)
+        progress = self._count_sequence(seg)
         if seg.policy_version > self.version:
             self.sil.open.pop(seg.actor_id, None)  # refused: its actor's open episode now has a hole in it
             raise SegmentError(f"rollout from version {seg.policy_version}, which this learner has not published "
                                f"(latest {self.version})")
         self.sil.add(seg)
         self.steps += len(seg.actions)
+        if progress is not None:
+            progress.steps += len(seg.actions)
         if seg.from_rl.any() and self.version - seg.policy_version > self.config.max_staleness:
             self.stale += 1
             return False
@@ -196,17 +199,27 @@ class PPOLearner:
         self.update()
         return True
 
-    def _count_sequence(self, seg: Segment) -> None:
+    def _count_sequence(self, seg: Segment) -> ActorProgress | None:
         if seg.sequence is None:
-            return
-        last = self.sequences.get(seg.actor_id, -1)
+            return None
+        progress = self.actors.get(seg.actor_id)
+        if progress is not None and seg.session < progress.session:
+            raise SegmentError(f"rollout {seg.sequence} of actor {seg.actor_id} comes from session {seg.session}, "
+                               f"which its restart (session {progress.session}) ended", "repeated_rollout")
+        if progress is None or seg.session > progress.session:  # first heard of, or restarted: numbered from 0 again
+            if progress is not None:
+                self.restarts += 1
+                self.sil.open.pop(seg.actor_id, None)  # its open episode ended with the actor
+            progress = self.actors[seg.actor_id] = ActorProgress(seg.session, -1, progress.steps if progress else 0)
+        last = progress.sequence
         if seg.sequence <= last:
             raise SegmentError(f"rollout {seg.sequence} of actor {seg.actor_id} repeats one already received "
                                f"(last {last})", "repeated_rollout")
-        self.sequences[seg.actor_id] = seg.sequence
+        progress.sequence = seg.sequence
         if seg.sequence > last + 1:  # lost on the way: the actor's open episode now has a hole in it
             self.lost += seg.sequence - last - 1
             self.sil.open.pop(seg.actor_id, None)
+        return progress
 
     def _advantages(self) -> tuple:
         obs, actions, logp, adv, ret, rl = [], [], [], [], [], []
@@ -230,7 +243,7 @@ class PPOLearner:
         self.pending = []
         stats = {"ppo_samples": len(actions), "sil_size": len(self.sil), "sil_episodes": self.sil.episodes,
                  "sil_timeouts": self.sil.timeouts,
-                 "rollouts_lost": self.lost, "rollouts_stale": self.stale}
+                 "rollouts_lost": self.lost, "rollouts_stale": self.stale, "actor_restarts": self.restarts}
         if len(actions) >= cfg.minibatches:
             stats.update(self._ppo_epochs(obs, actions.long(), old_logp, advantages, returns))
         if len(self.sil) and cfg.sil_updates:

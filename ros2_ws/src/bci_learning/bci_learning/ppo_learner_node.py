@@ -20,6 +20,7 @@ def segment_from_message(msg: Rollout) -> Segment:
     if dim == 0 or obs.size != n * dim or ends.size % dim:
         raise SegmentError(f"{obs.size} observation values for {n} steps of {dim}, {ends.size} final ones")
     return Segment(actor_id=msg.actor_id, policy_version=int(msg.policy_version), sequence=int(msg.sequence),
+                   session=int(msg.session),
                    observations=obs.reshape(n, dim),
                    actions=np.frombuffer(bytes(msg.actions), np.uint8).astype(np.int64),
                    rewards=np.asarray(msg.rewards, np.float32), dones=np.asarray(msg.dones, bool),
@@ -56,11 +57,15 @@ class PPOLearnerNode(BciNode):
     def on_rollout(self, msg: Rollout) -> None:
         if self.done:
             return
+        restarts = self.learner.restarts
         try:
             updated = self.learner.add(segment_from_message(msg))
         except SegmentError as err:
             self.counters.reject(err.counter, f"actor {msg.actor_id}: {err}")
-            return
+            updated = False
+        if self.learner.restarts > restarts:  # counted even when the restarted actor's first rollout is refused
+            self.get_logger().warning(f"actor {msg.actor_id} restarted (session {msg.session}): its rollouts "
+                                      f"are numbered from 0 again, its open episode is dropped")
         if not updated:
             return
         self.done = self.learner.steps >= self.learner.config.total_steps
@@ -75,10 +80,12 @@ class PPOLearnerNode(BciNode):
     def publish(self) -> None:
         stamp = self.get_clock().now().to_msg()
         names = sorted(self.learner.stats)
+        actors = self.learner.actors
         s = LearnerStats(learner="rl", version=self.learner.version, steps=self.learner.steps, done=self.done,
                          loss=float(self.learner.stats.get("policy_loss", float("nan"))),
                          names=names, values=[float(self.learner.stats[n]) for n in names],
-                         actor_ids=list(self.learner.sequences), received=list(self.learner.sequences.values()))
+                         actor_ids=list(actors), received=[p.sequence for p in actors.values()],
+                         sessions=[p.session for p in actors.values()], actor_steps=[p.steps for p in actors.values()])
         s.header.stamp = stamp
         self.stats_pub.publish(s)  # before the weights: the evaluator labels them with these steps
         w = weights_message("rl", self.learner.version, self.learner.weights())

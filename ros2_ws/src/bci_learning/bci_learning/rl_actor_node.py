@@ -4,7 +4,9 @@ Rollout segments. The acting and cutting are rollouts.GuidedActor; this node con
 It acts in numpy on the learners' weights, so it waits for their first versions; no torch here.
 It also waits while `rollout_window` of its segments are unacknowledged in the learner's
 stats (rollouts.py, "Flow control"); after `ack_timeout_s` without an acknowledgement it
-presumes the oldest lost (counted), so a cut link or a lost stats message cannot stall it."""
+presumes the oldest lost (counted), so a cut link or a lost stats message cannot stall it.
+Its session is its start time: started again mid-run, it goes on from the learner's count of
+its steps (rollouts.py, "Sessions"), so it also waits for the learner's first stats."""
 import time
 
 import numpy as np
@@ -14,7 +16,7 @@ from bci_sim.tasks import make_env
 
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo_config import PPOConfig
-from .rollouts import FlowControl, GuidedActor, acknowledgement
+from .rollouts import FlowControl, GuidedActor, progress_from_stats
 from .weights import WeightsLayoutError
 
 
@@ -42,9 +44,11 @@ class RLActorNode(BciNode):
         guided_steps = max(0, int(p["guided_fraction"] * p["total_steps"]) - p["start_steps"]) // p["actors"] \
             if p["guided"] else 0
         self.core = GuidedActor(p["actor_index"], p["seed"], hf, rl, guided_steps,
-                                max(1, p["rollout_steps"] // p["actors"]))
+                                max(1, p["rollout_steps"] // p["actors"]), session=time.time_ns())
         self.actor_id = str(p["actor_index"])
         self.active = False
+        self.heard_learner = False  # its stats say whether this actor replaces one of an earlier session
+        self.resumed = False        # ... and it did (logged once: the latched stats come in a burst)
         self.waiting = None  # a state that arrived before the RL phase began, before both policies had
                              # weights, or while the window of unacknowledged segments was full
         self.last_progress = time.monotonic()  # the last segment sent or acknowledgement received
@@ -63,8 +67,8 @@ class RLActorNode(BciNode):
 
     @property
     def acting(self) -> bool:
-        """The RL phase has begun, both policies hold weights and the window has room."""
-        return self.active and self.core.ready and not self.window_full
+        """The RL phase has begun, the learner was heard, both policies hold weights and the window has room."""
+        return self.active and self.heard_learner and self.core.ready and not self.window_full
 
     @property
     def window_full(self) -> bool:
@@ -87,14 +91,20 @@ class RLActorNode(BciNode):
 
     def on_learner_stats(self, msg: LearnerStats) -> None:
         try:
-            sequence = acknowledgement(self.actor_id, msg.actor_ids, msg.received)
+            progress = progress_from_stats(self.actor_id, msg.actor_ids, msg.received, msg.sessions, msg.actor_steps)
         except ValueError as err:
             self.counters.reject("bad_stats", f"rl/stats version {msg.version}: {err}")
             return
+        if self.core.resume(progress) and not self.resumed:
+            self.resumed = True
+            self.get_logger().warning(
+                f"restarted: going on from the learner's count of actor {self.actor_id}'s steps ({progress.steps} "
+                f"or more); pi_HF acts for {max(0, self.core.guided_steps - progress.steps)} more at most")
         before = self.core.acknowledged
-        if sequence is not None:
-            self.core.acknowledge(sequence)
-        if self.core.acknowledged > before:
+        if progress is not None:
+            self.core.on_progress(progress)
+        if self.core.acknowledged > before or not self.heard_learner:
+            self.heard_learner = True
             self.last_progress = time.monotonic()
             self.take_waiting()
 
@@ -133,7 +143,7 @@ class RLActorNode(BciNode):
 
 
 def rollout_message(seg) -> Rollout:
-    return Rollout(actor_id=seg.actor_id, policy_version=seg.policy_version, sequence=seg.sequence,
+    return Rollout(actor_id=seg.actor_id, policy_version=seg.policy_version, sequence=seg.sequence, session=seg.session,
                    obs_dim=seg.observations.shape[1],
                    observations=seg.observations.ravel().tolist(), actions=bytes(seg.actions.astype(np.uint8)),
                    rewards=seg.rewards.tolist(), dones=seg.dones.tolist(), timeouts=seg.timeouts.tolist(),

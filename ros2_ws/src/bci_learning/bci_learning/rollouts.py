@@ -10,6 +10,12 @@ Flow control. The learner acknowledges the last segment it has received from eac
 acknowledged waits. Actors that step faster than the learner trains would otherwise fill
 its queue with segments that are stale by the time it reads them: in a 10-minute soak of 4
 actors on 2 cores the learner had dropped 1,237 of 3,129 (docs/BENCHMARKS.md at 2df651b).
+
+Sessions. An actor numbers its segments from 0 within its session, the time its process
+started. One restarted mid-run (its machine rebooted) begins a later session: the learner
+takes its segments from 0 again instead of refusing them as repeats, and the new actor goes
+on from the steps the learner has received from its predecessors (`GuidedActor.resume`), so
+pi_HF does not act for its share twice.
 """
 from dataclasses import dataclass
 
@@ -30,7 +36,8 @@ class Segment:
     log_probs: np.ndarray            # (n,) behaviour log-probability of the action
     from_rl: np.ndarray              # (n,) bool: pi_RL chose the action (else pi_HF)
     last_observation: np.ndarray     # (obs_dim,) after the last step
-    sequence: int | None = None      # the actor's segment count from 0 (None: not tracked)
+    sequence: int | None = None      # the actor's segment count from 0 in its session (None: not tracked)
+    session: int = 0                 # when the actor started, ns (module docstring, "Sessions")
 
 
 @dataclass(frozen=True)
@@ -41,11 +48,23 @@ class FlowControl:
     ack_timeout_s: float = 5.0    # without an acknowledgement for this long, the oldest is presumed lost
 
 
-def acknowledgement(actor_id: str, actor_ids, received) -> int | None:
-    """The last sequence the learner's stats say it received from `actor_id` (None: nothing yet)."""
-    if len(actor_ids) != len(received):
-        raise ValueError(f"{len(actor_ids)} actor ids for {len(received)} acknowledgements")
-    return int(received[list(actor_ids).index(actor_id)]) if actor_id in actor_ids else None
+@dataclass
+class ActorProgress:
+    """What the learner has received from one actor (its stats carry it back to the actors)."""
+    session: int        # the actor's session of the last segment received
+    sequence: int       # that segment's sequence
+    steps: int = 0      # steps received from this actor, every session
+
+
+def progress_from_stats(actor_id: str, actor_ids, received, sessions, actor_steps) -> ActorProgress | None:
+    """What the learner's stats say it received from `actor_id` (None: nothing yet)."""
+    if not len(actor_ids) == len(received) == len(sessions) == len(actor_steps):
+        raise ValueError(f"{len(actor_ids)} actor ids for {len(received)} acknowledgements, {len(sessions)} sessions "
+                         f"and {len(actor_steps)} step counts")
+    if actor_id not in actor_ids:
+        return None
+    k = list(actor_ids).index(actor_id)
+    return ActorProgress(int(sessions[k]), int(received[k]), int(actor_steps[k]))
 
 
 class SegmentError(ValueError):
@@ -79,8 +98,9 @@ def check_segment(seg: Segment, obs_dim: int, n_actions: int) -> None:
 
 
 class GuidedActor:
-    def __init__(self, actor_index: int, seed: int, hf_policy, rl_policy, guided_steps: int, segment_steps: int):
-        self.actor_index, self.seed = actor_index, seed
+    def __init__(self, actor_index: int, seed: int, hf_policy, rl_policy, guided_steps: int, segment_steps: int,
+                 session: int = 0):
+        self.actor_index, self.seed, self.session = actor_index, seed, session
         self.hf_policy, self.rl_policy = hf_policy, rl_policy
         self.guided_steps, self.segment_steps = guided_steps, segment_steps
         self.steps = 0
@@ -104,6 +124,20 @@ class GuidedActor:
     def acknowledge(self, sequence: int) -> None:
         """The learner has received this actor's segments up to `sequence` (or gave up on them)."""
         self.acknowledged = max(self.acknowledged, min(sequence, self.segments - 1))
+
+    def on_progress(self, progress: ActorProgress) -> None:
+        """The learner's account of this actor: acknowledgements of this session's segments."""
+        if progress.session == self.session:
+            self.acknowledge(progress.sequence)
+
+    def resume(self, progress: ActorProgress | None) -> bool:
+        """Before the first action: take up from the actor this one replaces, if the learner has heard
+        from an earlier session of this id (module docstring, "Sessions"). True if it took a count."""
+        acted = self.pending is not None or self.rows or self.segments
+        if acted or progress is None or progress.session >= self.session or progress.steps <= self.steps:
+            return False
+        self.steps = progress.steps
+        return True
 
     @property
     def guided(self) -> bool:
@@ -141,7 +175,8 @@ class GuidedActor:
                       timeout_observations=np.asarray(self.timeout_observations, np.float32).reshape(
                           len(self.timeout_observations), len(last_observation)),
                       log_probs=np.asarray(logps, np.float32), from_rl=np.asarray(from_rl, bool),
-                      last_observation=np.asarray(last_observation, np.float32), sequence=self.segments)
+                      last_observation=np.asarray(last_observation, np.float32), sequence=self.segments,
+                      session=self.session)
         self.segments += 1
         self.rows, self.timeout_observations = [], []
         self.segment_version = self.rl_policy.version

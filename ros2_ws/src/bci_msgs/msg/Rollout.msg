@@ -2,7 +2,8 @@
 std_msgs/Header header
 string actor_id
 uint32 policy_version         # version of the weights the segment was collected with
-uint32 sequence               # this actor's segment count from 0: the learner counts gaps as lost rollouts
+uint64 session                # when this actor started (ns since the epoch): a restarted actor begins a later session
+uint32 sequence               # this actor's segment count from 0 in its session: the learner counts gaps as lost rollouts
 uint32 obs_dim
 float32[] observations        # n x obs_dim, row-major
 uint8[] actions               # n
