@@ -43,6 +43,7 @@ SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights", "rl/stats")
 # the learners publish their first weights at start, and their stats beside them: the actors act
 # on nothing else, so a phase starts once the stats of every learner of the run have arrived
 LEARNER_STATS = {"hf_learner": "hf", "ppo_learner": "rl"}
+UNHEARD_HINT_S = 10.0  # with --only: a part that has heard none of the nodes it needs elsewhere by then says so
 
 
 def node_specs(config: dict) -> list:
@@ -467,6 +468,9 @@ class Monitor:
         heard = [p for p in paths if p in self.reported]
         return heard if heard and all(now - self.reported[p] > limit for p in heard) else []
 
+    def heard_any(self, paths) -> bool:
+        return any(p in self.reported for p in paths)
+
     def excuse_silence(self):
         """The launcher itself was stopped (Ctrl-Z) or starved: the gap in what it heard is its own."""
         now = time.monotonic()
@@ -603,6 +607,7 @@ def main(argv=None) -> int:
                 print(f"[launch] {len(specs)} nodes up in {time.time() - t0:.1f} s; joined the run in "
                       f"ROS_DOMAIN_ID={lease.domain}", flush=True)
             t_start, last_print, last_look = time.time(), 0.0, time.monotonic()
+            expecting_since, hinted = None, False
             while True:
                 if monitor.done_reason:
                     reason = monitor.done_reason
@@ -618,12 +623,21 @@ def main(argv=None) -> int:
                     reason = f"{hung[0]} sent no status for {args.hung_after:g} s (hung)"
                     graph.procs[hung[0]][0].kill()  # it would not act on a polite stop either
                     break
-                watch = args.hung_after and (monitor.rl_started or not home)  # the HF phase needs no actors
-                gone = monitor.all_silent(needed, args.hung_after) if watch else []
+                expecting = needed and (monitor.rl_started or not home)  # the HF phase needs no actors
+                where = "the machines of its RL actors" if home else "the machine that records the run"
+                if expecting and not hinted:
+                    expecting_since = expecting_since or time.time()
+                    if time.time() - expecting_since > UNHEARD_HINT_S:
+                        hinted = True
+                        if not monitor.heard_any(needed):
+                            print(f"[launch] nothing heard in {UNHEARD_HINT_S:g} s from {where} (the run's "
+                                  f"{', '.join(run_nodes[p] for p in needed)}): start them with the same run "
+                                  f"options and --domain-id {lease.domain}; if they run, this machine cannot "
+                                  f"reach theirs (--network, or --peers HOST where there is no multicast)", flush=True)
+                gone = monitor.all_silent(needed, args.hung_after) if expecting and args.hung_after else []
                 if gone:
-                    where = "the machines of its RL actors are" if home else "the machine that records the run is"
                     reason = (f"the run's {', '.join(run_nodes[p] for p in gone)} sent no status for "
-                              f"{args.hung_after:g} s: {where} gone or cut off")
+                              f"{args.hung_after:g} s: {where} {'are' if home else 'is'} gone or cut off")
                     break
                 if interrupted.is_set():
                     reason = "interrupted"

@@ -44,6 +44,7 @@ def test_remote_actors_feed_the_learner_and_follow_its_weights(hosts, tmp_path):
     assert learners.returncode == 0, out_learners
     assert actors.returncode == 0 and "stopped: t_RL of 8000 steps reached" in out_actors, out_actors
     assert "started actor_" not in out_learners and "started ppo_learner" not in out_actors
+    assert "nothing heard" not in out_learners + out_actors  # each heard the other in time
 
     topics = read_topics(tmp_path / "learners")  # the recorder runs on the learner host
     stats = topics["rl/stats"][-1][1]
@@ -150,3 +151,18 @@ def test_an_actor_host_that_loses_power_and_starts_again_goes_on_with_the_run(ho
     k = list(stats.actor_ids).index("0")
     assert stats.sessions[k] == max(m.session for _, m in topics["rollout"] if m.actor_id == "0")
     assert stats.actor_steps[k] + stats.actor_steps[1 - k] == stats.steps  # each actor's steps, both sessions
+
+
+def test_each_part_says_so_when_it_hears_nothing_from_the_other_in_10_s(hosts, tmp_path):
+    """The actors started with another --domain-id, the commonest slip: before, each side only
+    printed 'waiting' (or nothing with --quiet) until --timeout."""
+    args = ["--rl-steps", "8000", "--timeout", "16", "--only"]
+    learners = start(hosts, 0, tmp_path, "learners", *args, "learners")
+    actors = start(hosts, 1, tmp_path, "actors", *args, "actors", "--domain-id", str(DOMAIN + 1))
+    out_learners = learners.communicate(timeout=90)[0]
+    out_actors = actors.communicate(timeout=30)[0]
+    assert ("nothing heard in 10 s from the machines of its RL actors (the run's actor_0.sim, actor_0.actor, "
+            "actor_1.sim, actor_1.actor): start them with the same run options and --domain-id 42") in out_learners
+    assert ("nothing heard in 10 s from the machine that records the run (the run's recorder, evaluator, "
+            "ppo_learner): start them with the same run options and --domain-id 43") in out_actors
+    assert "--timeout 16 s reached" in out_actors and "--timeout 16 s reached" in out_learners
