@@ -23,8 +23,8 @@ def hosts():
         yield h
 
 
-def start(hosts, k, out, run_id, *args, quiet=True):
-    argv = [*LAUNCH, "--out", str(out), "--run-id", run_id, *(["--quiet"] if quiet else []), "--no-hf",
+def start(hosts, k, out, run_id, *args, quiet=True, hf=False):
+    argv = [*LAUNCH, "--out", str(out), "--run-id", run_id, *(["--quiet"] if quiet else []), *([] if hf else ["--no-hf"]),
             "--actors", "2", "--domain-id", str(DOMAIN), "--network", *args]
     return subprocess.Popen(hosts.command(k, argv), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -166,3 +166,20 @@ def test_each_part_says_so_when_it_hears_nothing_from_the_other_in_10_s(hosts, t
     assert ("nothing heard in 10 s from the machine that records the run (the run's recorder, evaluator, "
             "ppo_learner): start them with the same run options and --domain-id 43") in out_actors
     assert "--timeout 16 s reached" in out_actors and "--timeout 16 s reached" in out_learners
+
+
+def test_actors_that_join_after_the_hf_phase_take_the_rl_phase_and_pi_hf_guides_them(hosts, tmp_path):
+    """Started once the HF phase is over, the actors' nodes get two latched phases from two
+    publishers, the launcher's HF and the hf_learner's RL, in no set order. Before, a node took
+    an HF after the RL as a step back and stopped: the run stalled (found restarting actors)."""
+    args = ["--labels", "10", "--accuracy", "1.0", "--human-pace", "0.02", "--rl-steps", "6000", "--only"]
+    learners = start(hosts, 0, tmp_path, "learners", *args, "learners", quiet=False, hf=True)
+    read_until(learners, "phase RL started")
+    actors = start(hosts, 1, tmp_path, "actors", *args, "actors", hf=True)
+    out_learners = learners.communicate(timeout=240)[0]
+    out_actors = actors.communicate(timeout=60)[0]
+    assert learners.returncode == 0, out_learners
+    assert actors.returncode == 0 and "stopped: t_RL of 6000 steps reached" in out_actors, out_actors
+    topics = read_topics(tmp_path / "learners")
+    guided = sum(b == "hf" for _, m in topics["rollout"] for b in m.behaviour)
+    assert guided == 2 * (int(0.2 * 6000) // 2)  # each actor's share of pi_HF's steps, no more, no less

@@ -30,7 +30,7 @@ class ArbiterNode(BciNode):
         self.create_subscription(Feedback, "feedback_raw", self.on_feedback_raw, STREAM_QOS)
         self.create_subscription(MotionOnset, "onset", self.on_onset, STREAM_QOS)
         self.create_subscription(LearnerStats, "hf/stats", self.on_learner, LATCHED_QOS)
-        self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
+        self.subscribe_phase(self.on_phase)
         self.create_timer(0.02, lambda: self.apply(self.gate.on_tick, self.now()))
         self.create_timer(0.5, self.publish_stats)
 

@@ -55,7 +55,7 @@ class RLActorNode(BciNode):
         self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)
         self.rollout_pub = self.create_publisher(Rollout, "rollout", STREAM_QOS)
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
-        self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
+        self.subscribe_phase(self.on_phase)
         self.create_subscription(Weights, "hf/weights", lambda w: self.on_weights(hf, w), LATCHED_QOS)
         self.create_subscription(Weights, "rl/weights", lambda w: self.on_weights(rl, w), LATCHED_QOS)
         self.create_subscription(LearnerStats, "rl/stats", self.on_learner_stats, LATCHED_QOS)

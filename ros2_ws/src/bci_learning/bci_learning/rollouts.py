@@ -15,7 +15,8 @@ Sessions. An actor numbers its segments from 0 within its session, the time its 
 started. One restarted mid-run (its machine rebooted) begins a later session: the learner
 takes its segments from 0 again instead of refusing them as repeats, and the new actor goes
 on from the steps the learner has received from its predecessors (`GuidedActor.resume`), so
-pi_HF does not act for its share twice.
+pi_HF acts for its share once (to within the segments still on their way when it read the
+count).
 """
 from dataclasses import dataclass
 

@@ -10,6 +10,7 @@ import threading
 import time
 
 import rclpy
+from bci_msgs.msg import Phase
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
@@ -83,6 +84,19 @@ class BciNode(Node):
         for name in defaults.__dataclass_fields__:
             self.declare_parameter(name, getattr(defaults, name))
         return config_class(**{n: self.get_parameter(n).value for n in defaults.__dataclass_fields__})
+
+    def subscribe_phase(self, callback) -> None:
+        """callback(msg) for each phase the run moves on to (HF -> RL -> DONE). A node that joins late
+        gets the latched phases of several publishers (the launcher's HF, the hf_learner's RL) in
+        no set order, and an earlier one after a later one is old news, not a step back: taken as
+        one, it stopped an RL actor's sim that had just started, and the restarted actors with it."""
+        self.run_phase = Phase.PHASE_WAITING
+
+        def on_phase(msg: Phase) -> None:
+            if msg.phase > self.run_phase:
+                self.run_phase = msg.phase
+                callback(msg)
+        self.create_subscription(Phase, "phase", on_phase, LATCHED_QOS)
 
     def declare_seed(self) -> int:
         """The run's seed; ROS refuses a negative one at start-up (numpy's generators take none)."""

@@ -46,7 +46,7 @@ class SimNode(BciNode):
         self.joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.create_subscription(Action, "action", self.on_action, STREAM_QOS)
         self.publish_scene()
-        self.create_subscription(Phase, "phase", self.on_phase, LATCHED_QOS)
+        self.subscribe_phase(self.on_phase)
         self.active_phase = {"hf": Phase.PHASE_HF, "rl": Phase.PHASE_RL}[self.get_parameter("phase").value]
         self.running = False
         self.current = None          # the last published State
