@@ -183,3 +183,32 @@ def test_actors_that_join_after_the_hf_phase_take_the_rl_phase_and_pi_hf_guides_
     topics = read_topics(tmp_path / "learners")
     guided = sum(b == "hf" for _, m in topics["rollout"] for b in m.behaviour)
     assert guided == 2 * (int(0.2 * 6000) // 2)  # each actor's share of pi_HF's steps, no more, no less
+
+
+def test_a_learner_resumed_beside_actors_that_outlived_it_learns_each_rollout_once(hosts, tmp_path):
+    """The learner's machine dies and the run is resumed there while the actors run on. Their
+    publishers keep a history of rollouts for late joiners, and before, the resumed learner
+    learned from all of it again (in a scratch run its step count jumped from the checkpoint's
+    30,720 to 66,048 in its first 5 s). Now it refuses what its checkpoint has, and the actors
+    take its weights although their version is older than those they had."""
+    args = ["--rl-steps", "30000", "--rl-checkpoint-every", "5", "--only"]
+    learners = start(hosts, 0, tmp_path, "learners", *args, "learners", quiet=False)
+    actors = start(hosts, 1, tmp_path, "actors", *args, "actors")
+    read_until(learners, "RL steps ")
+    time.sleep(4.0)
+    hosts.power_off(0)
+    learners.communicate(timeout=30)
+    resumed = subprocess.Popen(hosts.command(0, [*LAUNCH, "--resume", str(tmp_path / "learners"), "--only", "learners",
+                                                 "--run-id", "resumed", "--out", str(tmp_path), "--quiet",
+                                                 "--domain-id", str(DOMAIN), "--network"]),
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out_resumed = resumed.communicate(timeout=300)[0]
+    out_actors = actors.communicate(timeout=60)[0]
+    assert resumed.returncode == 0, out_resumed
+    assert actors.returncode == 0 and "stopped: t_RL of 30000 steps reached" in out_actors, out_actors
+
+    topics = read_topics(tmp_path / "resumed")
+    cut = {(m.actor_id, m.session, m.sequence): len(m.actions) for _, m in topics["rollout"]}  # history and new
+    stats = topics["rl/stats"][-1][1]
+    assert 30000 <= stats.steps <= sum(cut.values())  # no step counted twice
+    assert last_counters(topics, "ppo_learner")["repeated_rollout"] > 0  # the history, refused

@@ -5,7 +5,7 @@ import pytest
 import torch
 from bci_learning import ppo, rollouts
 from bci_learning.driver import RLRunConfig, run_rl
-from bci_learning.nets import claim_checkpoint, flatten, layout_of, numpy_params, save_checkpoint
+from bci_learning.nets import claim_checkpoint, flatten, layout_of, load_checkpoint, numpy_params, save_checkpoint
 from bci_learning.policies import RLPolicy, UniformPolicy, action_probs, actor_critic_layout
 from bci_learning.rollouts import ActorProgress, GuidedActor, progress_from_stats
 from bci_learning.weights import message_fields
@@ -154,6 +154,26 @@ def test_a_restarted_actor_numbers_from_0_again_in_a_later_session_and_its_earli
     assert late.value.counter == "repeated_rollout" and learner.steps == 8
     learner.add(segment(3, actor="a", sequence=2, session=20))  # 1 of the new session never came
     assert learner.lost == 1 and learner.restarts == 1 and learner.actors["a"].steps == 11
+
+
+def test_a_resumed_learner_refuses_the_rollouts_its_checkpoint_has_when_running_actors_send_them_again(tmp_path):
+    """Actors that outlive their learner keep a history of their rollouts for late joiners, and a
+    learner resumed beside them gets it: before, it learned from every one of them again."""
+    learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=100), LOW, HIGH, 2, seed=0)
+    for k in range(3):
+        learner.add(segment(3, actor="a", sequence=k, session=10))
+    learner.add(segment(2, actor="b", sequence=0, session=11))
+    save_checkpoint(str(tmp_path), "rl_checkpoint.pt", learner.checkpoint())
+    resumed = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=100), LOW, HIGH, 2, seed=0)
+    resumed.restore(load_checkpoint(tmp_path / "rl_checkpoint.pt"))  # weights_only
+    assert resumed.steps == 11 and {a: (p.session, p.sequence, p.steps) for a, p in resumed.actors.items()} == {
+        "a": (10, 2, 0), "b": (11, 0, 0)}  # steps from 0: a resumed run's actors start their shares from its steps
+    for k in range(3):  # the history replayed
+        with pytest.raises(rollouts.SegmentError, match="repeats") as repeated:
+            resumed.add(segment(3, actor="a", sequence=k, session=10))
+        assert repeated.value.counter == "repeated_rollout"
+    resumed.add(segment(3, actor="a", sequence=3, session=10))  # cut after the checkpoint: new to it
+    assert resumed.steps == 14 and resumed.lost == 0 and resumed.actors["a"].steps == 3
 
 
 def test_episodes_are_assembled_across_segments_per_actor():

@@ -292,9 +292,12 @@ class PPOLearner:
 
     def checkpoint(self) -> dict:
         """Tensors and plain values only (torch.load(weights_only=True)); B_RL included, so a
-        resumed learner still imitates the episodes it had (the open ones are lost)."""
+        resumed learner still imitates the episodes it had (the open ones are lost), and what it
+        had from each actor, so that it refuses those rollouts when actors still running send
+        them again (their publishers keep a history for late joiners)."""
         sil = self.sil
         return {"config": asdict(self.config), "version": self.version, "steps": self.steps,
+                "actors": {a: [p.session, p.sequence] for a, p in self.actors.items()},
                 "net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "sil_obs": torch.from_numpy(sil.obs[:sil.size].copy()),
                 "sil_actions": torch.from_numpy(sil.actions[:sil.size].copy()),
@@ -307,6 +310,9 @@ class PPOLearner:
             self.net.load_state_dict(checkpoint["net"])
             self.optimizer.load_state_dict(checkpoint["optimizer"])
             self.version, self.steps = int(checkpoint["version"]), int(checkpoint["steps"])
+            # steps count from 0 again: the actors' guided shares of a resumed run start from its steps
+            self.actors = {a: ActorProgress(int(session), int(sequence))
+                           for a, (session, sequence) in checkpoint.get("actors", {}).items()}
             n = len(checkpoint["sil_actions"])
             self.sil.obs[:n] = checkpoint["sil_obs"].numpy()
             self.sil.actions[:n] = checkpoint["sil_actions"].numpy()

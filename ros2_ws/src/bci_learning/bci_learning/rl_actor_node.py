@@ -13,6 +13,7 @@ import numpy as np
 from bci_msgs.msg import Action, LearnerStats, Phase, Rollout, State, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
 from bci_sim.tasks import make_env
+from rclpy.time import Time
 
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo_config import PPOConfig
@@ -52,6 +53,7 @@ class RLActorNode(BciNode):
         self.waiting = None  # a state that arrived before the RL phase began, before both policies had
                              # weights, or while the window of unacknowledged segments was full
         self.last_progress = time.monotonic()  # the last segment sent or acknowledgement received
+        self.weights_stamp = {}  # policy -> publication stamp (ns) of the weights it acts with
         self.action_pub = self.create_publisher(Action, "action", STREAM_QOS)
         self.rollout_pub = self.create_publisher(Rollout, "rollout", STREAM_QOS)
         self.create_subscription(State, "state", self.on_state, STREAM_QOS)
@@ -79,7 +81,10 @@ class RLActorNode(BciNode):
             self.on_state(self.waiting)
 
     def on_weights(self, policy, w: Weights) -> None:
-        if w.version <= policy.version and w.version != 0:
+        # the newest published, not the highest version: a learner resumed from its checkpoint
+        # goes back to that version, and rollouts of a version it has not published are refused
+        stamp = Time.from_msg(w.header.stamp).nanoseconds
+        if stamp <= self.weights_stamp.get(policy, -1):
             return
         try:
             policy.load(w.version, w.names, w.ndims, w.shapes, w.data)
@@ -87,6 +92,7 @@ class RLActorNode(BciNode):
             self.counters.reject("bad_weights", f"{w.policy_id} version {w.version}: {err}; keeping version "
                                                 f"{policy.version}")
             return
+        self.weights_stamp[policy] = stamp
         self.take_waiting()
 
     def on_learner_stats(self, msg: LearnerStats) -> None:

@@ -54,7 +54,8 @@ class ActorProgress:
     """What the learner has received from one actor (its stats carry it back to the actors)."""
     session: int        # the actor's session of the last segment received
     sequence: int       # that segment's sequence
-    steps: int = 0      # steps received from this actor, every session
+    steps: int = 0      # steps received from this actor, every session, since the learner (re)started:
+                        # a resumed run's actors have the steps before it taken off their guided share
 
 
 def progress_from_stats(actor_id: str, actor_ids, received, sessions, actor_steps) -> ActorProgress | None:
