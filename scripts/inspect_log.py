@@ -25,7 +25,7 @@ from bci_learning.run_summary import NotMcapError, load_run, summarize, to_json 
 
 SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "labels", "label_budget", "timeouts",
            "queries_per_step", "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl",
-           "rl_spl", "purified_size", "purified_accuracy")
+           "rl_spl", "rl_steps", "rl_rollouts", "purified_size", "purified_accuracy")
 
 
 def fmt(v) -> str:

@@ -151,6 +151,8 @@ def test_an_actor_host_that_loses_power_and_starts_again_goes_on_with_the_run(ho
     k = list(stats.actor_ids).index("0")
     assert stats.sessions[k] == max(m.session for _, m in topics["rollout"] if m.actor_id == "0")
     assert stats.actor_steps[k] + stats.actor_steps[1 - k] == stats.steps  # each actor's steps, both sessions
+    summary = json.loads((tmp_path / "learners" / "summary.json").read_text())
+    assert summary["rl_rollouts"]["actor_restarts"] == 2 and summary["rl_steps"] == stats.steps
 
 
 def test_each_part_says_so_when_it_hears_nothing_from_the_other_in_10_s(hosts, tmp_path):

@@ -17,6 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from .mcap_log import MAGIC
 PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
+ROLLOUT_FIGURES = ("rollouts_lost", "rollouts_stale", "actor_restarts")  # from the PPO learner's last stats
 SILENCE_S = 2.5  # nodes report each second: this much quiet is a node that died or hung
 
 
@@ -101,6 +102,12 @@ def run_config(run: Run) -> dict:
     return yaml.safe_load(text) if text else {}
 
 
+def _rollout_figures(stats) -> dict:
+    """How the rollouts fared on their way (lost, stale, from restarted actors): a distributed run's health."""
+    named = dict(zip(stats.names, stats.values))
+    return {k: int(named[k]) for k in ROLLOUT_FIGURES if k in named}
+
+
 def _counters(run: Run) -> dict:
     """The last rejection counters each node published, and when it last reported."""
     out = {}
@@ -162,6 +169,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "rl_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "rl"), math.nan),
         "rl_steps": rl_stats[-1].steps if rl_stats else 0,
         "rl_updates": rl_stats[-1].version if rl_stats else 0,
+        "rl_rollouts": _rollout_figures(rl_stats[-1]) if rl_stats else {},
         "rl_episodes": len(rl_episodes),
         "rl_goals": {p: sum(e.outcome == 1 for e in rl_episodes if e.policy_id == p) for p in ("hf", "rl")},
         "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
