@@ -587,8 +587,10 @@ def main(argv=None) -> int:
         if home:
             local_actors = any(key.startswith("actor_") for key in node_of_path.values())
             needed = [] if local_actors else [p for p, is_actor in elsewhere.items() if is_actor]
+            where, gone_verb = "the machines of its RL actors", "are"
         else:
             needed = [p for p, is_actor in elsewhere.items() if not is_actor]
+            where, gone_verb = "the machine that records the run", "is"
         while not monitor.graph_ready(paths, home, learners):
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
@@ -624,7 +626,6 @@ def main(argv=None) -> int:
                     graph.procs[hung[0]][0].kill()  # it would not act on a polite stop either
                     break
                 expecting = needed and (monitor.rl_started or not home)  # the HF phase needs no actors
-                where = "the machines of its RL actors" if home else "the machine that records the run"
                 if expecting and not hinted:
                     expecting_since = expecting_since or time.time()
                     if time.time() - expecting_since > UNHEARD_HINT_S:
@@ -637,7 +638,7 @@ def main(argv=None) -> int:
                 gone = monitor.all_silent(needed, args.hung_after) if expecting and args.hung_after else []
                 if gone:
                     reason = (f"the run's {', '.join(run_nodes[p] for p in gone)} sent no status for "
-                              f"{args.hung_after:g} s: {where} {'are' if home else 'is'} gone or cut off")
+                              f"{args.hung_after:g} s: {where} {gone_verb} gone or cut off")
                     break
                 if interrupted.is_set():
                     reason = "interrupted"
