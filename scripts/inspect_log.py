@@ -7,6 +7,7 @@
     python scripts/inspect_log.py runs/<id> --csv out/      # the curves as CSV
     python scripts/inspect_log.py runs/<id> --json          # the summary as JSON
     python scripts/inspect_log.py compare runs/a runs/b --plot cmp.png
+    python scripts/inspect_log.py recover runs/<id>         # a log its recorder did not finish, as a finished bag
 
 RUN is a run directory or a .mcap file. Only the mcap and mcap-ros2-support libraries are
 needed (the .venv has them): the messages are decoded from the schemas inside the log.
@@ -21,6 +22,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
+from bci_learning.mcap_log import is_finished, recover  # noqa: E402
 from bci_learning.run_summary import NotMcapError, load_run, summarize, to_json  # noqa: E402
 
 SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "labels", "label_budget", "timeouts",
@@ -143,8 +145,31 @@ def export_csv(s: dict, out: pathlib.Path) -> None:
             w.writerows(rows)
 
 
+def recover_run(argv) -> int:
+    """What the launcher does to the log of a recorder that did not finish (killed, or out of disk),
+    for when it could not: a finished bag with every record flushed, the torn file kept beside it."""
+    p = argparse.ArgumentParser(prog="inspect_log.py recover", description=recover_run.__doc__)
+    p.add_argument("run", metavar="RUN_DIR", help="a run directory")
+    mcap = pathlib.Path(p.parse_args(argv).run, "run.mcap")
+    if not mcap.is_file():
+        print(f"inspect_log.py recover: error: no {mcap}", file=sys.stderr)
+        return 2
+    if is_finished(mcap):
+        print(f"{mcap} is a finished log: nothing to do")
+        return 0
+    try:
+        count = recover(mcap.parent)
+    except OSError as err:
+        print(f"inspect_log.py recover: error: {err} ({mcap} is as it was)", file=sys.stderr)
+        return 1
+    print(f"rewrote the {count} messages of {mcap} as a finished bag (the torn file is kept as run.mcap.killed)")
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "recover":
+        return recover_run(argv[1:])
     compare = bool(argv) and argv[0] == "compare"
     p = argparse.ArgumentParser(prog="inspect_log.py" + (" compare" if compare else ""), description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -12,6 +12,7 @@ import argparse
 import fcntl
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -140,6 +141,9 @@ def parse_args(argv):
     p.add_argument("--foxglove", type=int, default=0, metavar="PORT",
                    help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
     p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
+    p.add_argument("--min-free-mb", type=float, default=100.0, metavar="MB",
+                   help="stop the run, or refuse to start it, while less than this is free on the disk of its "
+                        "run directory: its log and checkpoints then still finish whole (0: never)")
     p.add_argument("--hung-after", type=float, default=20.0, metavar="S",
                    help="a node that has sent no status for S seconds while alive is taken as hung and stops "
                         "the run (each node reports every second; 0: never); with --only, so do the nodes elsewhere "
@@ -198,6 +202,7 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
     negative = [f"{flag} {value:g}" for flag, value in (("--labels", args.labels), ("--steps", args.steps),
                 ("--rl-steps", args.rl_steps), ("--timeout", args.timeout), ("--hung-after", args.hung_after),
+                ("--min-free-mb", args.min_free_mb),
                 ("--seed", args.seed)) if value < 0]
     if negative:
         raise ConfigError(f"{', '.join(negative)}: must be >= 0")
@@ -275,6 +280,16 @@ def resolve_config(args) -> dict:
         "recorder": {"run_dir": run_dir, "foxglove_port": args.foxglove, "urdf": urdf,
                      "foxglove_host": "0.0.0.0" if args.network else "127.0.0.1"},
     }
+
+
+def disk_low(path: pathlib.Path, min_free_mb: float) -> str:
+    """What is left on the disk of path (or of its nearest existing parent) when that is below
+    min_free_mb MiB; '' otherwise."""
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    free = shutil.disk_usage(existing).free / 2 ** 20
+    if free >= min_free_mb:
+        return ""
+    return f"only {free:.1f} MiB free on the disk of {path} (--min-free-mb {min_free_mb:g})"
 
 
 def load_checkpoint(path: pathlib.Path, key: str) -> dict:
@@ -546,6 +561,8 @@ def main(argv=None) -> int:
         taken = pathlib.Path(config["run"]["dir"])
         if taken.is_dir() and any(taken.iterdir()):
             raise ConfigError(f"{taken} already holds a run: give another --run-id (nothing was overwritten)")
+        if short_of_room := disk_low(taken, args.min_free_mb):
+            raise ConfigError(f"{short_of_room}: make room, or give another --out")
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2
@@ -571,7 +588,7 @@ def main(argv=None) -> int:
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
-    failed, hung, gone, reason = None, [], [], None
+    failed, hung, gone, low, reason = None, [], [], "", None
     try:
         for spec in specs:
             graph.start(*spec)
@@ -608,7 +625,7 @@ def main(argv=None) -> int:
             else:
                 print(f"[launch] {len(specs)} nodes up in {time.time() - t0:.1f} s; joined the run in "
                       f"ROS_DOMAIN_ID={lease.domain}", flush=True)
-            t_start, last_print, last_look = time.time(), 0.0, time.monotonic()
+            t_start, last_print, last_look, disk_looked = time.time(), 0.0, time.monotonic(), 0.0
             expecting_since, hinted = None, False
             while True:
                 if monitor.done_reason:
@@ -640,6 +657,12 @@ def main(argv=None) -> int:
                     reason = (f"the run's {', '.join(run_nodes[p] for p in gone)} sent no status for "
                               f"{args.hung_after:g} s: {where} {gone_verb} gone or cut off")
                     break
+                if args.min_free_mb and time.monotonic() - disk_looked >= 1.0:
+                    disk_looked = time.monotonic()
+                    low = disk_low(run_dir, args.min_free_mb)
+                    if low:
+                        reason = f"{low}: stopped before it fills, so that the log and the checkpoints finish whole"
+                        break
                 if interrupted.is_set():
                     reason = "interrupted"
                     break
@@ -666,7 +689,7 @@ def main(argv=None) -> int:
     if hung:
         print(f"[launch] node '{hung[0]}' hung and was killed; last lines of its log:\n{graph.tail(hung[0])}",
               file=sys.stderr)
-    exit_code = 1 if failed or hung or gone or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
+    exit_code = 1 if failed or hung or gone or low or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
         return exit_code
@@ -675,9 +698,15 @@ def main(argv=None) -> int:
     mcap = run_dir / "run.mcap"
     recovered = mcap.exists() and not is_finished(mcap)
     if recovered:
-        count = recover(run_dir)
-        print(f"[launch] the recorder did not finish {mcap}: rewrote the {count} messages it had flushed "
-              f"(the torn file is kept as run.mcap.killed)", file=sys.stderr)
+        try:
+            count = recover(run_dir)
+            print(f"[launch] the recorder did not finish {mcap}: rewrote the {count} messages it had flushed "
+                  f"(the torn file is kept as run.mcap.killed)", file=sys.stderr)
+        except OSError as err:
+            recovered, exit_code = False, 1
+            print(f"[launch] the recorder did not finish {mcap}, and it could not be rewritten as a finished bag "
+                  f"({err}): it is as the recorder left it, which scripts/inspect_log.py reads as it is; once "
+                  f"there is room: python scripts/inspect_log.py recover {run_dir}", file=sys.stderr)
     try:
         summary = summarize(run_dir)
     except Exception as err:  # a run without a readable log still ends with a clear message
@@ -685,7 +714,12 @@ def main(argv=None) -> int:
         return 1
     summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died",
                     "recovered": recovered})
-    (run_dir / "summary.json").write_text(to_json(summary, indent=2))
+    try:
+        (run_dir / "summary.json").write_text(to_json(summary, indent=2))
+    except OSError as err:
+        exit_code = 1
+        (run_dir / "summary.json").unlink(missing_ok=True)
+        print(f"[launch] could not write {run_dir / 'summary.json'} ({err}); the summary follows", file=sys.stderr)
     print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
     return exit_code

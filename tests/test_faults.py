@@ -14,12 +14,14 @@ import pytest
 import torch
 import yaml
 from bci_learning.hf_learning import HFConfig, HFLearner
-from bci_learning.run_summary import read_topics
+from bci_learning.mcap_log import is_finished
+from bci_learning.run_summary import load_run, read_topics, summarize
 from bci_msgs.msg import Phase
 from bci_sim.tasks import make_env
 from graph_run import (LAUNCH, ROOT, bag_up_to, kill_mid_run, last_counters, launch, read_start, read_until,
                        status_counters)
 from mcap.reader import make_reader
+from small_disk import small_disk
 
 # One node of each kind: the recorder (its MCAP recovered), the sim, the feedback source, and
 # an RL actor in its namespace. The launcher watches every node the same way; the learners'
@@ -249,3 +251,52 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
                           capture_output=True, text=True, timeout=60)
     assert torn.returncode == 2 and "rl_checkpoint.pt is not a checkpoint (" in torn.stderr, torn.stderr
     assert sorted(tmp_path.iterdir()) == runs
+
+
+def test_a_run_whose_disk_runs_low_stops_while_there_is_room_and_its_log_and_checkpoints_finish_whole(tmp_path):
+    with small_disk(tmp_path / "disk") as disk:
+        refused = subprocess.run([*LAUNCH, "--out", str(disk.path), "--min-free-mb", "64"], capture_output=True,
+                                 text=True, timeout=60)
+        assert refused.returncode == 2 and "MiB free on the disk of" in refused.stderr, refused.stderr
+        assert "(--min-free-mb 64): make room, or give another --out" in refused.stderr
+        assert not list(disk.path.iterdir())  # refused before anything was made
+        disk.leave(int(2.6 * 2 ** 20))
+        proc = launch(disk.path, "run", "--labels", "20", "--no-aq", "--human-pace", "0.05", "--rl-steps", "1000000",
+                      "--min-free-mb", "2", "--timeout", "120")
+        out = proc.communicate(timeout=180)[0]
+        run = disk.path / "run"
+        assert proc.returncode == 1, out
+        assert "stopped before it fills, so that the log and the checkpoints finish whole" in out
+        assert is_finished(run / "run.mcap") and not (run / "run.mcap.killed").exists()
+        summary = json.loads((run / "summary.json").read_text())
+        assert "MiB free on the disk of" in summary["stop_reason"] and summary["rl_steps"] > 0
+        for name in ("hf_checkpoint.pt", "rl_checkpoint.pt"):
+            torch.load(run / name, weights_only=True)
+        assert not list(run.rglob("*.tmp"))
+        topics = read_topics(run)
+        assert last_counters(topics, "ppo_learner")["checkpoint_failed"] == 0
+
+
+def test_a_disk_that_fills_stops_the_run_naming_the_recorder_and_what_it_flushed_stays_readable(tmp_path):
+    """Past --min-free-mb (here 0, or another program filling the disk faster than the launcher
+    looks): the recorder stops at its first failed write, and nothing is lost that was on disk."""
+    with small_disk(tmp_path / "disk") as disk:
+        disk.leave(512 * 1024)
+        proc = launch(disk.path, "run", "--labels", "20", "--no-aq", "--human-pace", "0.05", "--rl-steps", "1000000",
+                      "--min-free-mb", "0", "--timeout", "120")
+        out = proc.communicate(timeout=180)[0]
+        run = disk.path / "run"
+        assert proc.returncode == 1 and "stopping: recorder died" in out, out
+        assert "node 'recorder' exited with code 1" in out and "No space left on device. Stopped recording" in out
+        assert "could not be rewritten as a finished bag" in out and f"inspect_log.py recover {run}" in out
+        assert not any("Traceback" in log.read_text() for log in (run / "logs").iterdir())  # each node said why
+        torn = summarize(run)
+        assert torn["truncated"] and torn["steps"] > 0
+        assert not list(run.rglob("*.tmp")) and not (run / "summary.json").exists()
+        for checkpoint in run.glob("*.pt"):  # whole, if there was room for one
+            torch.load(checkpoint, weights_only=True)
+        disk.make_room()
+        recovered = subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_log.py"), "recover", str(run)],
+                                   capture_output=True, text=True, timeout=60)
+        assert recovered.returncode == 0, recovered.stderr
+        assert not load_run(run).truncated and summarize(run)["messages"] == torn["messages"]

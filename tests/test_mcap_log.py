@@ -1,6 +1,8 @@
+import pathlib
 import re
 import shutil
 
+import pytest
 import yaml
 from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, is_finished, message_definition, recover, type_hash
 from bci_learning.run_summary import load_run, read_topics, summarize
@@ -112,3 +114,28 @@ def test_a_node_is_silent_when_it_stops_reporting_before_the_others_not_before_t
         log.write("/bci/diagnostics", serialize_message(array), second * 10 ** 9)
     log.close()
     assert summarize(tmp_path)["silent_nodes"] == ["oracle"]
+
+
+def test_a_torn_log_with_no_room_to_rewrite_it_stays_as_it_was_until_there_is(tmp_path):
+    import subprocess
+    import sys
+    from small_disk import small_disk
+    with small_disk(tmp_path / "disk", 4 * 2 ** 20) as disk:
+        log = write_log(disk.path, 3000, close=False)
+        log.flush()
+        log.abandon()  # as the recorder leaves it when a write fails
+        torn = (disk.path / "run.mcap").read_bytes()
+        disk.leave(len(torn) // 4)
+        with pytest.raises(OSError, match="No space left on device"):
+            recover(disk.path)
+        assert (disk.path / "run.mcap").read_bytes() == torn
+        assert sorted(p.name for p in disk.path.iterdir()) == ["filler", "run.mcap"]
+        assert len(load_run(disk.path).topics["state"]) == 3000  # read as it is
+        disk.make_room()
+        inspect = [sys.executable, str(pathlib.Path(__file__).parent.parent / "scripts" / "inspect_log.py"), "recover"]
+        done = subprocess.run([*inspect, str(disk.path)], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0 and "rewrote the 3001 messages" in done.stdout, done.stdout + done.stderr
+        assert is_finished(disk.path / "run.mcap") and (disk.path / "run.mcap.killed").read_bytes() == torn
+        assert [m.step for _, m in read_topics(disk.path)["state"]] == list(range(3000))
+        again = subprocess.run([*inspect, str(disk.path)], capture_output=True, text=True, timeout=60)
+        assert again.returncode == 0 and "is a finished log: nothing to do" in again.stdout

@@ -354,3 +354,18 @@ def test_a_learner_claims_a_run_directory_only_without_a_checkpoint_of_before_or
         claim_checkpoint(str(tmp_path), "rl_checkpoint.pt", str(tmp_path / "other" / "rl_checkpoint.pt"))
     claim_checkpoint(str(tmp_path), "rl_checkpoint.pt", str(tmp_path / "." / "rl_checkpoint.pt"))  # going on from it
     claim_checkpoint(str(tmp_path), "hf_checkpoint.pt", "")
+
+
+def test_a_checkpoint_that_does_not_fit_on_the_disk_raises_naming_it_and_the_last_one_stays(tmp_path):
+    from small_disk import small_disk
+    with small_disk(tmp_path / "disk", 4 * 2 ** 20) as disk:
+        save_checkpoint(str(disk.path), "rl_checkpoint.pt", {"version": 3})
+        disk.leave(64 * 1024)
+        with pytest.raises(OSError, match=r"could not write .*rl_checkpoint.pt \(0\.\d MiB free on its disk; "
+                                          r"the last one is kept\)"):
+            save_checkpoint(str(disk.path), "rl_checkpoint.pt", {"version": 4, "w": torch.zeros(2 ** 18)})
+        assert load_checkpoint(disk.path / "rl_checkpoint.pt", "version")["version"] == 3
+        assert not list(disk.path.glob("*.tmp"))
+        disk.make_room()
+        save_checkpoint(str(disk.path), "rl_checkpoint.pt", {"version": 4, "w": torch.zeros(2 ** 18)})
+        assert load_checkpoint(disk.path / "rl_checkpoint.pt", "version")["version"] == 4

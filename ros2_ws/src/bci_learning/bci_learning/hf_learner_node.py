@@ -22,7 +22,7 @@ def weights_message(policy_id: str, version: int, weights) -> Weights:
 
 class HFLearnerNode(BciNode):
     def __init__(self):
-        super().__init__("hf_learner", ["bad_feedback", "repeated_query"])
+        super().__init__("hf_learner", ["bad_feedback", "repeated_query", "checkpoint_failed"])
         self.declare_parameter("task", "reaching")
         self.declare_seed()
         self.declare_parameter("run_dir", "")
@@ -112,12 +112,16 @@ class HFLearnerNode(BciNode):
         self.stats_pub.publish(s)
 
     def save_checkpoint(self) -> None:
+        """A checkpoint that cannot be written (a full disk) is counted; learning goes on."""
         query_ids = torch.tensor(sorted(self.seen_queries), dtype=torch.int64)
-        save_checkpoint(self.run_dir, "hf_checkpoint.pt", {**self.learner.checkpoint(), "query_ids": query_ids})
+        try:
+            save_checkpoint(self.run_dir, "hf_checkpoint.pt", {**self.learner.checkpoint(), "query_ids": query_ids})
+        except OSError as err:
+            self.counters.reject("checkpoint_failed", str(err))
 
     def on_shutdown(self) -> None:
+        self.save_checkpoint()  # first, so that the last diagnostics count a failure
         super().on_shutdown()
-        self.save_checkpoint()
 
 
 def main(args=None):

@@ -7,6 +7,7 @@ is the .msg text followed by every dependency's text (depth first, each after a 
 beside it so that rosbag2-compatible readers open the run folder as a bag.
 A log whose recorder was killed lacks its summary; `recover` rewrites what it flushed.
 """
+import contextlib
 import json
 import os
 import pathlib
@@ -169,6 +170,13 @@ class RunLog:
             "ros_distro": "jazzy",
         }
 
+    def abandon(self) -> None:
+        """Close the file as it is, after a write failed (a full disk): what was flushed before
+        stays readable, and nothing more is written after a record that may be torn."""
+        self.closed = True
+        with contextlib.suppress(OSError):  # flushing what is buffered may fail the same way: the fd closes
+            self._file.close()
+
     def close(self) -> None:
         if self.closed:
             return
@@ -195,11 +203,28 @@ def is_finished(path) -> bool:
 def recover(run_dir, name: str = "run.mcap") -> int:
     """Rewrite the log of a killed recorder (no summary, maybe a torn last record) as a
     finished bag: every record it flushed, a summary and metadata.yaml. The original is kept
-    beside it as `run.mcap.killed`. Returns the number of messages recovered."""
+    beside it as `run.mcap.killed`. Returns the number of messages recovered. Where the copy
+    cannot be written (a full disk) it raises OSError and leaves the log as it found it."""
     path = pathlib.Path(run_dir, name)
     killed = path.with_name(path.name + ".killed")
     os.replace(path, killed)
-    log, schemas, topics = RunLog(run_dir, name), {}, {}
+    log = None
+    try:
+        log = RunLog(run_dir, name)
+        _copy_records(killed, log)
+        log.close()
+    except OSError:
+        if log is not None:
+            log.abandon()
+        path.unlink(missing_ok=True)
+        pathlib.Path(run_dir, "metadata.yaml.tmp").unlink(missing_ok=True)
+        os.replace(killed, path)
+        raise
+    return sum(t["count"] for t in log.topics.values())
+
+
+def _copy_records(killed: pathlib.Path, log: RunLog) -> None:
+    schemas, topics = {}, {}
     with open(killed, "rb") as f:
         try:
             for record in StreamReader(f, skip_magic=False).records:
@@ -217,5 +242,3 @@ def recover(run_dir, name: str = "run.mcap") -> int:
                     log.add_metadata(record.name, dict(record.metadata))
         except (McapError, struct.error):
             pass  # the file ends inside a record: keep everything before it
-    log.close()
-    return sum(t["count"] for t in log.topics.values())

@@ -3,6 +3,7 @@ state_dict as the named numpy arrays that weights.py puts on the wire, and the l
 checkpoint files (tensors and plain values, loaded with weights_only=True)."""
 import contextlib
 import pathlib
+import shutil
 
 import torch
 
@@ -37,13 +38,20 @@ def layout_of(module: torch.nn.Module) -> dict:
 
 
 def save_checkpoint(run_dir: str, name: str, checkpoint: dict) -> None:
-    """Written to a temporary file and renamed: a killed learner never leaves half a checkpoint."""
+    """Written to a temporary file and renamed: a killed learner never leaves half a checkpoint.
+    One that cannot be written (a full disk) raises OSError naming it, and the last one stays."""
     if not run_dir:
         return
     path = pathlib.Path(run_dir, name)
     tmp = path.with_suffix(".tmp")
-    torch.save(checkpoint, tmp)
-    tmp.replace(path)
+    try:
+        torch.save(checkpoint, tmp)
+        tmp.replace(path)
+    except (OSError, RuntimeError) as err:  # torch's writer reports a full disk as a RuntimeError
+        tmp.unlink(missing_ok=True)
+        kept = "the last one is kept" if path.exists() else "there is none before it"
+        raise OSError(f"could not write {path} ({shutil.disk_usage(path.parent).free / 2**20:.1f} MiB free "
+                      f"on its disk; {kept}): {str(err).splitlines()[0]}") from err
 
 
 def claim_checkpoint(run_dir: str, name: str, resume: str) -> None:

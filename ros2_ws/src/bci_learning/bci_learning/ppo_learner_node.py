@@ -32,7 +32,7 @@ def segment_from_message(msg: Rollout) -> Segment:
 
 class PPOLearnerNode(BciNode):
     def __init__(self):
-        super().__init__("ppo_learner", ["bad_rollout", "repeated_rollout"])
+        super().__init__("ppo_learner", ["bad_rollout", "repeated_rollout", "checkpoint_failed"])
         self.declare_parameter("task", "reaching")
         self.declare_seed()
         self.declare_parameter("run_dir", "")
@@ -71,7 +71,7 @@ class PPOLearnerNode(BciNode):
         self.done = self.learner.steps >= self.learner.config.total_steps
         self.publish()
         if self.learner.version % self.checkpoint_every == 0 or self.done:
-            save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
+            self.save_checkpoint()
         if self.done:
             phase = Phase(phase=Phase.PHASE_DONE, reason=f"t_RL of {self.learner.config.total_steps} steps reached")
             phase.header.stamp = self.get_clock().now().to_msg()
@@ -92,9 +92,16 @@ class PPOLearnerNode(BciNode):
         w.header.stamp = stamp
         self.weights_pub.publish(w)
 
+    def save_checkpoint(self) -> None:
+        """A checkpoint that cannot be written (a full disk) is counted; learning goes on."""
+        try:
+            save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
+        except OSError as err:
+            self.counters.reject("checkpoint_failed", str(err))
+
     def on_shutdown(self) -> None:
+        self.save_checkpoint()  # first, so that the last diagnostics count a failure
         super().on_shutdown()
-        save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
 
 
 def main(args=None):

@@ -69,7 +69,7 @@ class RecorderNode(BciNode):
             self.get_logger().info(f"Foxglove live view on ws://{self.get_parameter('foxglove_host').value}:{port}")
         self.subscriptions_by_topic, self.refused = {}, set()
         self.create_timer(0.1, self.discover)
-        self.create_timer(self.get_parameter("flush_period_s").value, self.log.flush)
+        self.create_timer(self.get_parameter("flush_period_s").value, self.flush)
         self.get_logger().info(f"recording {self.prefix}* into {self.log.path}")
 
     def discover(self) -> None:
@@ -88,6 +88,9 @@ class RecorderNode(BciNode):
                 self.refused.add(topic)
                 self.counters.reject("bad_topic", f"not recording {topic}: {err}")
                 continue
+            except OSError as err:
+                self.cannot_write(err)
+                return
             if self.live is not None:
                 full = self.log.topics[topic]["type"]
                 schema = self.foxglove.Schema(name=full, encoding="ros2msg", data=self.log.definitions[full].encode())
@@ -106,11 +109,32 @@ class RecorderNode(BciNode):
 
     def writer_for(self, topic: str):
         def write(data: bytes, info) -> None:
+            if self.log.closed:  # it could not write: nothing goes in after a record that may be torn
+                return
             now = self.get_clock().now().nanoseconds
-            self.log.write(topic, data, now, info["source_timestamp"])
+            try:
+                self.log.write(topic, data, now, info["source_timestamp"])
+            except OSError as err:
+                self.cannot_write(err)
+                return
             if topic in self.live_channels:
                 self.live_channels[topic].log(bytes(data), log_time=now)
         return write
+
+    def flush(self) -> None:
+        if not self.log.closed:
+            try:
+                self.log.flush()
+            except OSError as err:
+                self.cannot_write(err)
+
+    def cannot_write(self, err: OSError) -> None:
+        """A full disk: stop recording, keep what was flushed, and stop the run (the launcher
+        names this node) rather than go on with nothing to show for it."""
+        self.log.abandon()
+        self.fail(f"cannot write {self.log.path}: {err}. Stopped recording: the log holds what was flushed "
+                  f"before, which scripts/inspect_log.py reads as it is; the launcher rewrites it as a "
+                  f"finished bag if there is room (else: scripts/inspect_log.py recover RUN_DIR, once there is)")
 
     def written(self) -> int:
         return sum(t["count"] for t in self.log.topics.values())
@@ -129,11 +153,16 @@ class RecorderNode(BciNode):
 
     def on_shutdown(self) -> None:
         super().on_shutdown()
-        self.drain()
-        self.log.close()
+        if not self.log.closed:  # else cannot_write() has said what there is
+            self.drain()
+            try:
+                self.log.close()
+                self.get_logger().info(f"wrote {self.written()} messages on {len(self.log.topics)} topics "
+                                       f"to {self.log.path}")
+            except OSError as err:
+                self.cannot_write(err)
         if self.live is not None:
             self.live.stop()
-        self.get_logger().info(f"wrote {self.written()} messages on {len(self.log.topics)} topics to {self.log.path}")
 
 
 def main(args=None):

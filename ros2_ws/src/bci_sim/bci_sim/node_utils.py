@@ -79,6 +79,13 @@ class BciNode(Node):
     def __init__(self, name: str, counters=()):
         super().__init__(name)
         self.counters = Counters(self, counters)
+        self.exit_code = None  # set by fail(): run() then stops the node as on a signal
+
+    def fail(self, why: str, exit_code: int = 1) -> None:
+        """Stop: this node cannot do its work (the recorder's disk is full). It shuts down as on a
+        signal and exits with exit_code, so that the launcher names it, with `why` last in its log."""
+        self.get_logger().error(why)
+        self.exit_code = exit_code
 
     def declare_config(self, config_class):
         """Every field of a core's config dataclass as a ROS parameter (its default as the
@@ -135,10 +142,10 @@ def finite(values) -> bool:
 
 
 def run(node_class, args=None) -> None:
-    """Spin a node until SIGINT/SIGTERM, then let it flush (context and executor still valid) and
-    exit 0. The signal only sets a flag: raised inside the executor's wait, an exception would
-    leave its wait set holding the node's subscriptions, and the recorder could then not take
-    what its readers hold."""
+    """Spin a node until SIGINT/SIGTERM or its fail(), then let it flush (context and executor
+    still valid) and exit 0, or with fail()'s code. The signal only sets a flag: raised inside the
+    executor's wait, an exception would leave its wait set holding the node's subscriptions, and
+    the recorder could then not take what its readers hold."""
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -156,7 +163,7 @@ def run(node_class, args=None) -> None:
         executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while not stop.is_set() and rclpy.ok():
+        while not stop.is_set() and rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)  # a signal is seen within 0.1 s
     except ExternalShutdownException:
         pass
@@ -168,3 +175,5 @@ def run(node_class, args=None) -> None:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    if node.exit_code is not None:
+        sys.exit(node.exit_code)
