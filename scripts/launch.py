@@ -569,9 +569,13 @@ def main(argv=None) -> int:
     lease = DomainLease(args.domain_id)
     config["run"]["domain_id"] = lease.domain
     run_dir = pathlib.Path(config["run"]["dir"])
-    (run_dir / "logs").mkdir(parents=True, exist_ok=False)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-    (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
+    try:
+        (run_dir / "logs").mkdir(parents=True, exist_ok=False)
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+        (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
+    except OSError as err:  # a read-only or someone else's --out
+        print(f"launch.py: error: cannot write the run directory: {err}", file=sys.stderr)
+        return 2
     os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if args.network or args.peers else "LOCALHOST"
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "scripts" / "fastdds.xml"))

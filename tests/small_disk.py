@@ -24,10 +24,10 @@ class SmallDisk:
 
 
 @contextlib.contextmanager
-def small_disk(path: pathlib.Path, size_bytes: int = 32 * 2 ** 20):
+def small_disk(path: pathlib.Path, size_bytes: int = 32 * 2 ** 20, read_only: bool = False):
     path.mkdir(parents=True, exist_ok=True)
-    subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs", str(path)], check=True,
-                   capture_output=True)
+    options = f"size={size_bytes}" + (",ro" if read_only else "")
+    subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], check=True, capture_output=True)
     try:
         yield SmallDisk(path)
     finally:

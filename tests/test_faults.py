@@ -253,6 +253,15 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
     assert sorted(tmp_path.iterdir()) == runs
 
 
+def test_a_run_directory_that_cannot_be_written_is_refused_before_any_node_starts(tmp_path):
+    with small_disk(tmp_path / "disk", read_only=True) as disk:
+        refused = subprocess.run([*LAUNCH, "--out", str(disk.path), "--min-free-mb", "1"], capture_output=True,
+                                 text=True, timeout=60)
+    assert refused.returncode == 2, refused.stderr
+    assert "launch.py: error: cannot write the run directory: [Errno 30] Read-only file system" in refused.stderr
+    assert "started" not in refused.stdout
+
+
 def test_a_run_whose_disk_runs_low_stops_while_there_is_room_and_its_log_and_checkpoints_finish_whole(tmp_path):
     with small_disk(tmp_path / "disk") as disk:
         refused = subprocess.run([*LAUNCH, "--out", str(disk.path), "--min-free-mb", "64"], capture_output=True,
