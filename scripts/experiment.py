@@ -28,13 +28,19 @@
     python scripts/experiment.py subjects      # the EEG path per simulated subject S1..S6:
                                                # calibration, decoded feedback, pi_HF, pi_RL
 
-CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here.
+CSV and PNG go to docs/results/ (or --out); the figures of the table are measured here. Each
+finished run's row is kept in BCI_CACHE_DIR/experiments (JobCache): a stopped sweep, run again,
+goes on from the runs it had not finished; --fresh runs every one again.
 """
 import argparse
+import contextlib
 import csv
+import hashlib
+import json
 import multiprocessing
 import os
 import pathlib
+import platform
 import sys
 import time
 
@@ -45,6 +51,7 @@ reenter(__file__)
 
 import numpy as np  # noqa: E402
 from bci_learning.run_summary import to_json  # noqa: E402
+from bci_sim.table_env import cache_dir  # noqa: E402
 
 # simulated accuracy C -> label budget K (paper, Experiments)
 SETTINGS = {"reaching": {0.6: 1000, 0.7: 300}, "navigation": {0.6: 1000, 0.7: 450}}
@@ -161,7 +168,8 @@ def md_report(command: str, machine_s: float, header: list, body: list) -> str:
     """The command line and wall time, then a markdown table."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in body]
-    return f"Command: `{command}`; {machine_s:.0f} s of wall time.\n\n" + "\n".join(lines) + "\n"
+    reused = f" ({CACHE.reused} runs from the cache of an earlier invocation)" if CACHE.reused else ""
+    return f"Command: `{command}`; {machine_s:.0f} s of wall time{reused}.\n\n" + "\n".join(lines) + "\n"
 
 
 def paper_plot(rows, path):
@@ -374,12 +382,78 @@ def offline_run(job: dict) -> dict:
                       "from the goal" for s, a in zip(on_paths[wrong], greedy[wrong])]}
 
 
+class JobCache:
+    """Each finished run's row on disk, keyed by its job, the function that ran it and everything
+    the result depends on (this script, the three packages' code, the libraries' versions, the
+    CPU): a sweep that was stopped, run again, goes on from the runs it had not finished. The
+    same seed and config give the same run on one machine (tests/test_driver.py), so a row from
+    the cache is the row the run would give again."""
+
+    def __init__(self, root, fresh: bool = False):
+        self.root, self.fresh, self.reused = root, fresh, 0
+        self._code = None
+
+    def code(self) -> str:
+        if self._code is None:
+            import importlib.metadata
+            import bci_eeg
+            import bci_learning
+            import bci_sim
+            digest = hashlib.sha256(pathlib.Path(__file__).read_bytes())
+            for package in (bci_eeg, bci_learning, bci_sim):
+                for path in sorted(pathlib.Path(package.__file__).parent.glob("*.py")):
+                    digest.update(path.name.encode() + path.read_bytes())
+            for lib in ("torch", "numpy", "scipy", "mne", "pybullet", "pyriemann", "scikit-learn"):
+                digest.update(f"{lib} {importlib.metadata.version(lib)}".encode())
+            cpu = next((line for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+                        if line.startswith("model name")), platform.processor())
+            digest.update(f"{cpu} {os.environ.get('ATEN_CPU_CAPABILITY', '')}".encode())
+            self._code = digest.hexdigest()
+        return self._code
+
+    def path(self, fn, job: dict) -> pathlib.Path:
+        key = json.dumps([fn.__name__, job, self.code()], sort_keys=True, default=str)
+        return self.root / f"{fn.__name__}-{hashlib.sha256(key.encode()).hexdigest()[:24]}.json"
+
+    def get(self, fn, job: dict):
+        path = self.path(fn, job)
+        if self.fresh or not path.is_file():
+            return None
+        self.reused += 1
+        return json.loads(path.read_text())
+
+    def put(self, fn, job: dict, row: dict) -> dict:
+        """Store the row; returns it as get() will (numpy values as Python's), so that a sweep's
+        CSV is the same whether its rows were run now or before."""
+        text = json.dumps(row, default=lambda v: v.tolist())  # NaN stays NaN: the file is read back here only
+        path = self.path(fn, job)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+        return json.loads(text)
+
+
+CACHE = JobCache(cache_dir() / "experiments")
+
+
 def run_all(jobs, workers, fn=one_run):
-    """fn over the jobs, in that order; one worker runs them in this process (no pool to start)."""
-    if workers == 1 or len(jobs) == 1:
-        return [fn(job) for job in jobs]
-    with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        return pool.map(fn, jobs, chunksize=1)
+    """fn over the jobs, in that order, each row kept in CACHE as it comes; one worker runs them
+    in this process (no pool to start)."""
+    rows = [CACHE.get(fn, job) for job in jobs]
+    todo = [i for i, row in enumerate(rows) if row is None]
+    if len(todo) < len(jobs):
+        print(f"[experiment] {len(jobs) - len(todo)} of {len(jobs)} runs from the cache in {CACHE.root} "
+              f"(--fresh runs them again)", file=sys.stderr)
+    with contextlib.ExitStack() as stack:
+        if workers > 1 and len(todo) > 1:
+            pool = stack.enter_context(multiprocessing.get_context("spawn").Pool(min(workers, len(todo))))
+            results = pool.imap(fn, [jobs[i] for i in todo], chunksize=1)
+        else:
+            results = map(fn, [jobs[i] for i in todo])
+        for i, row in zip(todo, results):
+            rows[i] = CACHE.put(fn, jobs[i], row)
+    return rows
 
 
 def mean_std(values):
@@ -587,9 +661,12 @@ def main() -> int:
                                                                  "(default: the PPOConfig default)")
     p.add_argument("--ppo-lr", type=float, default=None, help="paper: PPO learning rate (default: PPOConfig's)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes running the jobs; 1: this one")
+    p.add_argument("--fresh", action="store_true",
+                   help="run every job again, not taking finished ones from the cache (BCI_CACHE_DIR/experiments)")
     p.add_argument("--out", default=str(ROOT / "docs"))
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
+    CACHE.fresh = args.fresh
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
     eps_aq = GateConfig().eps_aq if args.eps_aq is None else args.eps_aq

@@ -174,3 +174,27 @@ def test_bad_options_are_refused_before_any_job_starts(tmp_path):
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and named in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_a_stopped_sweep_run_again_goes_on_from_the_runs_it_had_not_finished(tmp_path):
+    """Each finished run's row is kept as it comes (BCI_CACHE_DIR/experiments): the same command
+    again runs only the rest, and a row is the same whether it was run now or before."""
+    env = {**os.environ, "BCI_CACHE_DIR": str(tmp_path / "cache")}
+
+    def sweep(out, *options):
+        p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "hf", "--quick", "--out",
+                            str(tmp_path / out), *options], capture_output=True, text=True, timeout=600, env=env)
+        assert p.returncode == 0, p.stderr
+        rows = list(csv.DictReader(open(tmp_path / out / "results" / "hf_quick.csv")))
+        return p.stderr, [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # all but the compute time
+
+    said, first = sweep("first")
+    assert "from the cache" not in said and len(first) == 12
+    kept = sorted((tmp_path / "cache" / "experiments").glob("one_run-*.json"))
+    assert len(kept) == 12
+    for path in kept[:5]:  # as if the sweep had been stopped before these
+        path.unlink()
+    said, again = sweep("again")
+    assert "7 of 12 runs from the cache" in said and again == first
+    said, fresh = sweep("fresh", "--setting", "0.7:30", "--fresh", "--workers", "1")
+    assert "from the cache" not in said and fresh == [r for r in first if r["accuracy"] == "0.7"]
