@@ -42,6 +42,9 @@ def main(argv=None) -> int:
     p.add_argument("--folds", type=int, default=5, help="cross-validation folds (0: none)")
     p.add_argument("--epochs", type=int, default=EEGNetConfig.epochs, help="EEGNet training epochs at most")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--channels", default="", metavar="NAME[,NAME...]",
+                   help="train on these channels only (by name); the decoder then takes them from a stream "
+                        "that has more, in any order")
     p.add_argument("--eeg-unit", default="", help="the EEG unit of XDF streams whose metadata gives none (microvolts)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -54,6 +57,14 @@ def main(argv=None) -> int:
     except RecordingError as err:
         print(f"train_eeg.py: error: {err}; no model written", file=sys.stderr)
         return 2
+    if args.channels:
+        channels = args.channels.split(",")
+        for f, raw in zip(files, raws):
+            missing = [c for c in channels if c not in raw.ch_names]
+            if missing:
+                print(f"train_eeg.py: error: {f} has no channel {', '.join(missing)}; no model written", file=sys.stderr)
+                return 2
+            raw.pick(channels)
     decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed)
     decoder.metrics["recordings"] = [str(f) for f in files]
     path = decoder.save(args.out)

@@ -198,6 +198,20 @@ def test_eegnet_learns_an_errp_from_enough_epochs():
     assert scores(y[232:], predict_error_probability(model, X[232:]))["balanced_accuracy"] > 0.6  # chance: 0.5
 
 
+def test_a_decoder_trained_on_some_channels_takes_them_by_name_from_a_stream_with_more(sessions):
+    central = ["FC1", "FCz", "FC2", "C1", "Cz", "C2", "CP1", "CPz", "CP2"]
+    decoder = calibrate([raw.copy().pick(central) for raw in sessions[:2]], kind="xdawn", folds=0)
+    assert decoder.ch_names == central
+    X, _, _, _ = epochs_from_recordings([sessions[2].copy().pick(central)])
+    stream = sessions[2].copy().pick(sessions[2].ch_names[::-1])  # every channel, in another order
+    picks = decoder.stream_picks(stream.ch_names, SFREQ)
+    assert [stream.ch_names[i] for i in picks] == central
+    X_stream, _, _, _ = epochs_from_recordings([stream])
+    np.testing.assert_allclose(decoder.p_error(X_stream[:, picks]), decoder.p_error(X))
+    with pytest.raises(DecoderMismatch, match=r"missing: \['CPz'\]"):
+        decoder.stream_picks([c for c in stream.ch_names if c != "CPz"], SFREQ)
+
+
 def test_saved_decoder_loads_with_its_metadata_and_refuses_other_streams(tmp_path, sessions):
     decoder = calibrate(sessions[:2], kind="xdawn", folds=0)
     back = ErrPDecoder.load(decoder.save(tmp_path / "d.pt"))
@@ -205,9 +219,11 @@ def test_saved_decoder_loads_with_its_metadata_and_refuses_other_streams(tmp_pat
     X, _, _, _ = epochs_from_recordings(sessions[2:3])
     np.testing.assert_allclose(back.p_error(X), decoder.p_error(X))
     with pytest.raises(DecoderMismatch, match="32 channels.*trained on 64"):
-        back.check_stream(decoder.ch_names[:32], SFREQ)
+        back.stream_picks(decoder.ch_names[:32], SFREQ)
     with pytest.raises(DecoderMismatch, match="1000 Hz.*2048 Hz"):
-        back.check_stream(decoder.ch_names, 1000.0)
+        back.stream_picks(decoder.ch_names, 1000.0)
+    with pytest.raises(DecoderMismatch, match=r"named twice: \['Cz'\]"):
+        back.stream_picks([*decoder.ch_names, "Cz"], SFREQ)
     (tmp_path / "junk.pt").write_bytes(b"\x00" * 64)
     with pytest.raises(ValueError, match="not a decoder checkpoint"):
         ErrPDecoder.load(tmp_path / "junk.pt")

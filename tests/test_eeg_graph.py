@@ -99,11 +99,31 @@ def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
     from bci_eeg.recordings import simulate_session
     from bci_eeg.subjects import SUBJECTS
     raws = [simulate_session(SUBJECTS["S1"], s, duration_s=20).pick(list(range(32))) for s in range(2)]
+    for raw in raws:  # a channel of another cap, which the stream does not have
+        raw.set_montage(None).rename_channels({raw.ch_names[0]: "EXG1"})
     path = calibrate(raws, kind="xdawn", folds=0).save(tmp_path / "32ch.pt")
     p = script("launch.py", "--out", tmp_path, "--run-id", "bad", "--quiet", "--feedback", "eeg", "--subject", "S1",
                "--eeg-model", path, "--labels", "5", "--rl-steps", "0", "--timeout", "60")
     assert p.returncode == 1
-    assert "node 'eeg_decoder' exited" in p.stderr and "stream has 64 channels" in p.stderr and "32" in p.stderr
+    assert "node 'eeg_decoder' exited" in p.stderr and "stream has 64 channels" in p.stderr
+    assert "trained on 32" in p.stderr and "missing: ['EXG1']" in p.stderr
+
+
+def test_a_decoder_trained_on_some_channels_decodes_them_from_the_whole_cap(tmp_path, decoder):
+    """train_eeg.py --channels: the model keeps nine central channels; the stream carries all 64."""
+    central = "FC1,FCz,FC2,C1,Cz,C2,CP1,CPz,CP2"
+    p = script("train_eeg.py", decoder.parent / "data", "--classifier", "xdawn", "--folds", "0", "--channels", central,
+               "--out", tmp_path / "central.pt")
+    assert p.returncode == 0, p.stderr
+    p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--quiet", "--feedback", "eeg", "--subject", "S1",
+               "--eeg-model", tmp_path / "central.pt", "--labels", "6", "--no-aq", "--rl-steps", "0", "--seed", "3")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "decoding the model's 9 of the stream's 64 channels" in (tmp_path / "eeg" / "logs" / "eeg_decoder.log").read_text()
+    topics = read_topics(tmp_path / "eeg")
+    assert len(topics["eeg/raw"][0][1].ch_names) == 64
+    assert [m.source for _, m in topics["feedback"] if m.label >= 0] == ["eeg"] * 6
+    p = script("train_eeg.py", decoder.parent / "data", "--channels", "Cz,EXG1", "--out", tmp_path / "none.pt")
+    assert p.returncode == 2 and "has no channel EXG1; no model written" in p.stderr
 
 
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):

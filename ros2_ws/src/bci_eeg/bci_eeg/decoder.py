@@ -67,13 +67,21 @@ class ErrPDecoder:
     net: EEGNetConfig = field(default_factory=EEGNetConfig)
     metrics: dict = field(default_factory=dict)
 
-    def check_stream(self, ch_names, sfreq: float) -> None:
-        if list(ch_names) != list(self.ch_names):
-            missing = [c for c in self.ch_names if c not in ch_names]
-            raise DecoderMismatch(f"stream has {len(ch_names)} channels {list(ch_names)[:4]}..., the model was trained on "
-                                  f"{len(self.ch_names)} {self.ch_names[:4]}... (missing: {missing[:8]})")
+    def stream_picks(self, ch_names, sfreq: float) -> np.ndarray:
+        """The rows of a stream with these channels that hold the model's, in the model's order:
+        channels go by name, as MNE picks them, so the stream may order them otherwise and carry
+        others (a model trained on a subset of the cap). One it lacks, or names twice, or
+        another sampling rate, raises DecoderMismatch naming it."""
+        names = list(ch_names)
+        missing = [c for c in self.ch_names if c not in names]
+        twice = [c for c in self.ch_names if names.count(c) > 1]
+        if missing or twice:
+            raise DecoderMismatch(f"stream has {len(names)} channels {names[:4]}..., the model was trained on "
+                                  f"{len(self.ch_names)} {self.ch_names[:4]}... (missing: {missing[:8]}; "
+                                  f"named twice: {twice[:8]})")
         if abs(float(sfreq) - self.sfreq) > 1e-3:
             raise DecoderMismatch(f"stream at {sfreq:g} Hz, the model was trained at {self.sfreq:g} Hz")
+        return np.array([names.index(c) for c in self.ch_names])
 
     @property
     def kind(self) -> str:

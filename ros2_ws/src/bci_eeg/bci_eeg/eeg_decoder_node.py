@@ -28,7 +28,7 @@ class EegDecoderNode(BciNode):
         self.decoder = ErrPDecoder.load(path)
         self.threshold = self.get_parameter("threshold").value
         self.online = OnlineDecoder(self.decoder)
-        self.stream_checked = False
+        self.picks = None  # the stream's rows that hold the model's channels, from its first chunk
         self.clock = SampleClock(self.decoder.sfreq, keep_s=self.online.size / self.decoder.sfreq)
         self.queries = {}        # query id -> Query, until answered
         self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
@@ -46,20 +46,23 @@ class EegDecoderNode(BciNode):
             self.counters.set_status(DiagnosticStatus.WARN, "waiting for a settled EEG stream on eeg/raw")
 
     def on_chunk(self, msg: EegChunk) -> None:
-        if not self.stream_checked:
+        if self.picks is None:
             try:
-                self.decoder.check_stream(msg.ch_names, msg.sfreq)
+                self.picks = self.decoder.stream_picks(msg.ch_names, msg.sfreq)
             except DecoderMismatch as err:
                 self.get_logger().fatal(f"the EEG stream does not fit the model: {err}")
                 raise SystemExit(3)
-            self.stream_checked = True
+            self.stream_channels = len(msg.ch_names)
+            if self.stream_channels > len(self.picks):
+                self.get_logger().info(f"decoding the model's {len(self.picks)} of the stream's "
+                                       f"{self.stream_channels} channels")
         data = np.asarray(msg.data, np.float32)
-        if data.size != len(self.decoder.ch_names) * msg.n_samples:
+        if data.size != self.stream_channels * msg.n_samples:
             self.counters.reject("bad_chunk", f"{data.size} values for {msg.n_samples} samples of "
-                                              f"{len(self.decoder.ch_names)} channels")
+                                              f"{self.stream_channels} channels")
             return
         self.take_stamp(msg)
-        self.apply(self.online.on_chunk(msg.first_sample, data.reshape(len(self.decoder.ch_names), msg.n_samples)))
+        self.apply(self.online.on_chunk(msg.first_sample, data.reshape(self.stream_channels, msg.n_samples)[self.picks]))
         self.report_stream()
 
     def take_stamp(self, msg: EegChunk) -> None:

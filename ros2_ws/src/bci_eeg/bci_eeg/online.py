@@ -134,7 +134,7 @@ class SimulatedEegJudge:
         self.Judgement = Judgement
         self.good = np.asarray(good_actions, bool)
         self.amp = SimulatedAmplifier(subject, session, decoder.sfreq)  # not a calibration session
-        decoder.check_stream(self.amp.ch_names, self.amp.sfreq)
+        self.picks = decoder.stream_picks(self.amp.ch_names, self.amp.sfreq)
         self.online = OnlineDecoder(decoder)
         self.period, self.chunk = int(period_s * decoder.sfreq), chunk
         self.next_onset = int(2 * SETTLE_S * decoder.sfreq)  # the first action after the filter settled
@@ -146,7 +146,7 @@ class SimulatedEegJudge:
         self.amp.mark(onset, not truth)
         results = self.online.on_query(query_id, onset)
         while not any(r.query_id == query_id for r in results):
-            results += self.online.on_chunk(self.sent, self.amp.read(self.chunk))
+            results += self.online.on_chunk(self.sent, self.amp.read(self.chunk)[self.picks])
             self.sent += self.chunk
         result = next(r for r in results if r.query_id == query_id)
         if not isinstance(result, Decoded):
