@@ -159,6 +159,22 @@ def test_the_sample_clock_of_a_live_stream_keeps_only_recent_chunks():
     assert clock.sample_at(59.5) == 5950
 
 
+def test_a_recording_with_a_status_channel_is_read_as_its_eeg_channels(tmp_path, sessions):
+    """A BioSemi file carries its trigger channel (Status, stim): training and replay see the EEG
+    only, so the model's channel names are the rows it was trained on."""
+    from bci_eeg.eeg_source_node import RecordingStream
+    raw = sessions[0].copy()
+    status = mne.create_info(["Status"], raw.info["sfreq"], ["stim"])
+    raw.add_channels([mne.io.RawArray(np.zeros((1, raw.n_times)), status, verbose="error")], force_update_info=True)
+    raw.save(tmp_path / "session_raw.fif", verbose="error")
+    back = read_recording(tmp_path / "session_raw.fif")
+    assert back.ch_names == sessions[0].ch_names and back.get_montage() is not None
+    X, _, names, _ = epochs_from_recordings([back])
+    assert X.shape[1] == len(names) == 64
+    stream = RecordingStream(tmp_path / "session_raw.fif")  # what eeg_source replays
+    assert stream.data.shape[0] == len(stream.ch_names) == 64
+
+
 def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):
     path = write_bdf(sessions[2], tmp_path / "s.bdf")
     data = path.read_bytes()

@@ -28,7 +28,7 @@ class RecordingStream:
 
     def __init__(self, path):
         raw = read_recording(path)
-        self.data, self.sfreq, self.ch_names = raw.get_data(picks="eeg"), raw.info["sfreq"], raw.ch_names
+        self.data, self.sfreq, self.ch_names = raw.get_data(), raw.info["sfreq"], raw.ch_names
         self.markers = sorted((int(round(a["onset"] * self.sfreq)), a["description"], float(a["duration"]))
                               for a in raw.annotations)
         self.sample = 0

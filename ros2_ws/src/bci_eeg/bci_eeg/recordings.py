@@ -89,8 +89,9 @@ def check_complete(path: pathlib.Path) -> None:
 
 
 def read_recording(path, unit: str = "") -> mne.io.BaseRaw:
-    """A BDF/EDF/FIF/XDF recording with its montage; a clear error for anything unusable.
-    unit: the EEG unit of an XDF stream whose metadata gives none."""
+    """A BDF/EDF/FIF/XDF recording's EEG channels with their montage (a BioSemi file's Status
+    channel and other non-EEG channels left out, as the decoder never sees them); a clear error
+    for anything unusable. unit: the EEG unit of an XDF stream whose metadata gives none."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
@@ -109,7 +110,9 @@ def read_recording(path, unit: str = "") -> mne.io.BaseRaw:
             raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
     if not any(a["description"] in EVENT_ID for a in raw.annotations):
         raise RecordingError(f"{path}: no action onsets annotated as {sorted(EVENT_ID)}")
-    return with_montage(raw)
+    if "eeg" not in raw.get_channel_types():
+        raise RecordingError(f"{path}: no EEG channels")
+    return with_montage(raw.pick("eeg"))
 
 
 def read_xdf(path: pathlib.Path, unit: str = "") -> mne.io.BaseRaw:
