@@ -457,6 +457,9 @@ class Monitor:
         self.node.create_subscription(LearnerStats, "rl/stats", lambda m: setattr(self, "rl", m), LATCHED_QOS)
         self.node.create_subscription(Evaluation, "eval", self.on_eval, STREAM_QOS)
         self.OK, self.status = DiagnosticStatus.OK, {}  # node path -> its last (level, message)
+        self.levels = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
+                       DiagnosticStatus.STALE: "STALE"}
+        self.announced = None  # node path -> the (level, message) last printed, once the run is on
         self.reported = {}  # node path -> time.monotonic() of its last status (suspend does not count)
         for ns in namespaces:
             self.node.create_subscription(DiagnosticArray, f"{ns}/diagnostics", self.on_diagnostics, LATCHED_QOS)
@@ -470,6 +473,16 @@ class Monitor:
         for status in msg.status:
             self.status[status.name] = (status.level, status.message)
             self.reported[status.name] = now
+
+    def status_changes(self) -> list:
+        """'node says LEVEL: message' for each node whose status changed since the last call (an
+        electrode off, the stream back); the first call takes them as they are, every one OK."""
+        now = dict(self.status)
+        before, self.announced = self.announced, now
+        if before is None:
+            return []
+        return [f"{path} says {self.levels.get(level, level)}: {message}" for path, (level, message) in now.items()
+                if before.get(path) != (level, message)]
 
     def hung(self, paths, limit: float) -> list:
         """The nodes of `paths` whose last status is more than `limit` seconds old."""
@@ -635,6 +648,8 @@ def main(argv=None) -> int:
                 if monitor.done_reason:
                     reason = monitor.done_reason
                     break
+                for change in monitor.status_changes():
+                    print(f"[launch] {change}", flush=True)
                 failed = graph.dead()[:1] or None
                 if failed:
                     break

@@ -11,7 +11,7 @@ from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
 from diagnostic_msgs.msg import DiagnosticStatus
-from graph_run import bag_up_to, kill_mid_run, launch, read_start, stamp
+from graph_run import bag_up_to, kill_mid_run, last_counters, launch, read_start, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -404,3 +404,29 @@ def test_a_run_without_eeg_is_not_exported(tmp_path):
     assert p.returncode == 0, p.stderr
     p = script("export_calibration.py", tmp_path / "plain", "--out", tmp_path / "data")
     assert p.returncode == 2 and "no EEG in the log" in p.stderr
+
+
+def test_an_electrode_that_comes_off_is_reported_while_the_run_goes_on(tmp_path, decoder):
+    """A recording whose Cz goes flat for 14 s, replayed: its epochs are refused, the decoder says
+    WARN naming Cz and the launcher prints it; once Cz is back, OK again, and the run ends."""
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.subjects import SUBJECTS
+    raw = simulate_session(SUBJECTS["S1"], 7, duration_s=60)
+    sfreq = raw.info["sfreq"]
+
+    def off(x):
+        x = x.copy()
+        x[int(10 * sfreq):int(24 * sfreq)] = 0.0
+        return x
+    path = write_bdf(raw.apply_function(off, picks=["Cz"]), tmp_path / "cz_off.bdf")
+    p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--feedback", "eeg", "--eeg-file", path,
+               "--eeg-model", decoder, "--labels", "12", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
+               "--timeout", "90", timeout=150)
+    assert p.returncode == 0, p.stdout + p.stderr
+    said = [line for line in p.stdout.splitlines() if "/bci/eeg_decoder says" in line]
+    assert len(said) == 2, p.stdout
+    assert "says WARN: channels ['Cz'] flat or saturated in 3 epochs or more in a row" in said[0] and "says OK" in said[1]
+    topics = read_topics(tmp_path / "eeg")
+    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 12
+    assert last_counters(topics, "eeg_decoder")["rejected_epoch"] >= 3
+    assert [m for _, m in topics["feedback"] if m.label == -1]  # the refused epochs' queries timed out

@@ -14,6 +14,7 @@ from .sample_clock import SampleClock
 
 
 MAX_AHEAD_S, MAX_AGE_S = 1.0, 30.0  # a chunk's stamp vs its arrival: more is a clock or a message gone wrong
+BAD_CHANNEL_EPOCHS = 3  # epochs in a row refused for flat or saturated channels: an electrode, not a blink
 
 
 class EegDecoderNode(BciNode):
@@ -29,6 +30,7 @@ class EegDecoderNode(BciNode):
         self.threshold = self.get_parameter("threshold").value
         self.online = OnlineDecoder(self.decoder)
         self.picks = None  # the stream's rows that hold the model's channels, from its first chunk
+        self.bad_channels, self.bad_in_a_row = (), 0  # of the last epochs refused for their channels
         self.clock = SampleClock(self.decoder.sfreq, keep_s=self.online.size / self.decoder.sfreq)
         self.queries = {}        # query id -> Query, until answered
         self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
@@ -39,11 +41,16 @@ class EegDecoderNode(BciNode):
 
     def report_stream(self) -> None:
         """WARN until the stream has settled (and again for a while after a gap): a query then
-        would find no epoch to decode, so the launcher starts the run only once it is OK."""
-        if self.online.settled:
-            self.counters.set_status(DiagnosticStatus.OK, "decoding")
-        else:
+        would find no epoch to decode, so the launcher starts the run only once it is OK. WARN
+        too while channels refuse every epoch (an electrode off): each query then times out."""
+        if not self.online.settled:
             self.counters.set_status(DiagnosticStatus.WARN, "waiting for a settled EEG stream on eeg/raw")
+        elif self.bad_in_a_row >= BAD_CHANNEL_EPOCHS:
+            self.counters.set_status(DiagnosticStatus.WARN, f"channels {list(self.bad_channels[:8])} flat or "
+                                     f"saturated in {BAD_CHANNEL_EPOCHS} epochs or more in a row: their queries time "
+                                     f"out (check the electrodes, or train a model without them: train_eeg.py --channels)")
+        else:
+            self.counters.set_status(DiagnosticStatus.OK, "decoding")
 
     def on_chunk(self, msg: EegChunk) -> None:
         if self.picks is None:
@@ -95,9 +102,12 @@ class EegDecoderNode(BciNode):
     def apply(self, results) -> None:
         for r in results:
             if not isinstance(r, Decoded):
+                if r.channels:
+                    self.bad_channels, self.bad_in_a_row = r.channels, self.bad_in_a_row + 1
                 self.counters.reject(r.counter, r.why)
                 self.queries.pop(r.query_id, None)
                 continue
+            self.bad_in_a_row = 0
             q = self.queries.pop(r.query_id)
             bad = r.p_error >= self.threshold
             msg = Feedback(query_id=q.query_id, label=Feedback.LABEL_BAD if bad else Feedback.LABEL_GOOD,

@@ -29,6 +29,7 @@ class Rejected:
     counter: str        # the rejection counter to raise
     why: str
     query_id: int = -1  # the query whose epoch it was, when it was one
+    channels: tuple = ()  # the flat or saturated channels that refused it
 
 
 class OnlineDecoder:
@@ -117,7 +118,8 @@ class OnlineDecoder:
         spread = window.max(1) - window.min(1)
         if (spread < FLAT_V).any() or (np.abs(window) > SATURATED_V).any():
             bad = [self.decoder.ch_names[i] for i in np.flatnonzero((spread < FLAT_V) | (np.abs(window) > SATURATED_V).any(1))]
-            return Rejected("rejected_epoch", f"query {query_id}: flat or saturated channels {bad[:8]}", query_id)
+            return Rejected("rejected_epoch", f"query {query_id}: flat or saturated channels {bad[:8]}", query_id,
+                            tuple(bad))
         epoch = epoch_from_window(window, self.sfreq, self.decoder.pre)
         return Decoded(query_id, float(self.decoder.p_error(epoch[None])[0]))
 
