@@ -49,6 +49,8 @@ def report(s: dict) -> str:
     twidth = max((len(v["type"]) for v in s["topics"].values()), default=5)
     lines += [f"  {t:<{width}}  {v['type']:<{twidth}} {v['count']:>7}  {v['rate_hz']:8.1f} Hz"
               for t, v in s["topics"].items()]
+    lines.append("status changes of the nodes that were not always OK:")
+    lines += [f"  {c['t_s']:8.2f} s  {c['node']}  {c['level']}: {c['message']}" for c in s["statuses"]] or ["  none"]
     lines.append("node counters (rejected input and other events; zeros left out):")
     lines += [f"  {node}: {c}" for node, c in s["counters"].items() if c] or ["  none"]
     if s["silent_nodes"]:

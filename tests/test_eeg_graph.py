@@ -1,5 +1,6 @@
 """--feedback eeg over the real graph: the simulated subject's EEG streamed through DDS,
 decoded by a decoder calibrated with the scripts, answering the arbiter's queries."""
+import json
 import pathlib
 import subprocess
 import sys
@@ -430,3 +431,6 @@ def test_an_electrode_that_comes_off_is_reported_while_the_run_goes_on(tmp_path,
     assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 12
     assert last_counters(topics, "eeg_decoder")["rejected_epoch"] >= 3
     assert [m for _, m in topics["feedback"] if m.label == -1]  # the refused epochs' queries timed out
+    statuses = json.loads((tmp_path / "eeg" / "summary.json").read_text())["statuses"]  # what inspect_log shows
+    assert [(c["node"], c["level"]) for c in statuses] == [("eeg_decoder", level) for level in ("WARN", "OK") * 2]
+    assert "['Cz']" in statuses[2]["message"] and statuses[1]["t_s"] < statuses[2]["t_s"] < statuses[3]["t_s"]

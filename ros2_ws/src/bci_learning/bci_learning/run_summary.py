@@ -17,6 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from .mcap_log import MAGIC
 PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
+LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}  # diagnostic_msgs/DiagnosticStatus, read back as ints
 ROLLOUT_FIGURES = ("rollouts_lost", "rollouts_stale", "actor_restarts")  # from the PPO learner's last stats
 SILENCE_S = 2.5  # nodes report each second: this much quiet is a node that died or hung
 
@@ -120,6 +121,23 @@ def _counters(run: Run) -> dict:
     return out
 
 
+def _statuses(run: Run, t0: int) -> list:
+    """Each change of status of the nodes that were ever other than OK (the EEG decoder waiting
+    for its stream, an electrode off), in time order."""
+    changes, last = [], {}
+    for topic in (t for t in run.topics if t == "diagnostics" or t.endswith("/diagnostics")):
+        prefix = topic[:-len("diagnostics")]
+        for t, msg in run.topics[topic]:
+            for status in msg.status:
+                node, now = prefix + status.name.split("/")[-1], (int(status.level), status.message)
+                if last.get(node) != now:
+                    last[node] = now
+                    changes.append({"t_s": (t - t0) * 1e-9, "node": node, "level": LEVELS.get(now[0], str(now[0])),
+                                    "message": now[1]})
+    troubled = {c["node"] for c in changes if c["level"] != "OK"}
+    return sorted((c for c in changes if c["node"] in troubled), key=lambda c: c["t_s"])
+
+
 def _silent(counters: dict) -> list:
     """Nodes that stopped reporting SILENCE_S before the others did: died or hung. Measured
     against the last report of any node but the recorder, which records the others' shutdown."""
@@ -182,6 +200,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
             "purified": [{"labels": s.labels, "size": s.purified_size, "accuracy": s.purified_accuracy}
                          for s in hf_stats],
         },
+        "statuses": _statuses(run, t0),
         "counters": {node: {k: v for k, v in c.items() if k != "last_report_ns" and v}
                      for node, c in counters.items()},
         "silent_nodes": _silent(counters),
