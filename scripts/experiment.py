@@ -389,8 +389,8 @@ class JobCache:
     same seed and config give the same run on one machine (tests/test_driver.py), so a row from
     the cache is the row the run would give again."""
 
-    def __init__(self, root, fresh: bool = False):
-        self.root, self.fresh, self.reused = root, fresh, 0
+    def __init__(self, root):
+        self.root, self.fresh, self.reused = root, False, 0  # fresh: --fresh, set by main()
         self._code = None
 
     def code(self) -> str:

@@ -708,7 +708,8 @@ def main(argv=None) -> int:
     if hung:
         print(f"[launch] node '{hung[0]}' hung and was killed; last lines of its log:\n{graph.tail(hung[0])}",
               file=sys.stderr)
-    exit_code = 1 if failed or hung or gone or low or (reason and reason.startswith("the graph")) else 130 if reason == "interrupted" else 0
+    stopped_by_fault = failed or hung or gone or low or (reason and reason.startswith("the graph"))
+    exit_code = 1 if stopped_by_fault else 130 if reason == "interrupted" else 0
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
         return exit_code

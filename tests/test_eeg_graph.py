@@ -119,7 +119,8 @@ def test_a_decoder_trained_on_some_channels_decodes_them_from_the_whole_cap(tmp_
     p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--quiet", "--feedback", "eeg", "--subject", "S1",
                "--eeg-model", tmp_path / "central.pt", "--labels", "6", "--no-aq", "--rl-steps", "0", "--seed", "3")
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "decoding the model's 9 of the stream's 64 channels" in (tmp_path / "eeg" / "logs" / "eeg_decoder.log").read_text()
+    log = (tmp_path / "eeg" / "logs" / "eeg_decoder.log").read_text()
+    assert "decoding the model's 9 of the stream's 64 channels" in log
     topics = read_topics(tmp_path / "eeg")
     assert len(topics["eeg/raw"][0][1].ch_names) == 64
     assert [m.source for _, m in topics["feedback"] if m.label >= 0] == ["eeg"] * 6

@@ -29,7 +29,8 @@ class EegDecoderNode(BciNode):
         self.decoder = ErrPDecoder.load(path)
         self.threshold = self.get_parameter("threshold").value
         self.online = OnlineDecoder(self.decoder)
-        self.picks = None  # the stream's rows that hold the model's channels, from its first chunk
+        self.picks, self.stream_channels = None, 0  # the stream's rows that hold the model's channels,
+        # and how many it has: from its first chunk
         self.bad_channels, self.bad_in_a_row = (), 0  # of the last epochs refused for their channels
         self.clock = SampleClock(self.decoder.sfreq, keep_s=self.online.size / self.decoder.sfreq)
         self.queries = {}        # query id -> Query, until answered
@@ -47,8 +48,9 @@ class EegDecoderNode(BciNode):
             self.counters.set_status(DiagnosticStatus.WARN, "waiting for a settled EEG stream on eeg/raw")
         elif self.bad_in_a_row >= BAD_CHANNEL_EPOCHS:
             self.counters.set_status(DiagnosticStatus.WARN, f"channels {list(self.bad_channels[:8])} flat or "
-                                     f"saturated in {BAD_CHANNEL_EPOCHS} epochs or more in a row: their queries time "
-                                     f"out (check the electrodes, or train a model without them: train_eeg.py --channels)")
+                                     f"saturated in {BAD_CHANNEL_EPOCHS} epochs or more in a row: their queries "
+                                     f"time out (check the electrodes, or train a model without them: "
+                                     f"train_eeg.py --channels)")
         else:
             self.counters.set_status(DiagnosticStatus.OK, "decoding")
 
@@ -69,7 +71,8 @@ class EegDecoderNode(BciNode):
                                               f"{self.stream_channels} channels")
             return
         self.take_stamp(msg)
-        self.apply(self.online.on_chunk(msg.first_sample, data.reshape(self.stream_channels, msg.n_samples)[self.picks]))
+        rows = data.reshape(self.stream_channels, msg.n_samples)[self.picks]
+        self.apply(self.online.on_chunk(msg.first_sample, rows))
         self.report_stream()
 
     def take_stamp(self, msg: EegChunk) -> None:
