@@ -35,7 +35,11 @@ def main(argv=None) -> int:
     subject = SUBJECTS[args.subject]
     for session in range(args.sessions):
         raw = simulate_session(subject, session, args.duration, args.period, args.task)
-        path = write_bdf(raw, out / f"{args.subject}_session{session:02d}.bdf")
+        try:
+            path = write_bdf(raw, out / f"{args.subject}_session{session:02d}.bdf")
+        except OSError as err:
+            print(f"collect_offline.py: error: {err} (the sessions before it are written)", file=sys.stderr)
+            return 1
         errors = sum(a["description"] == "error" for a in raw.annotations)
         print(f"{path}: {len(raw.annotations)} actions ({errors} bad)", flush=True)
     return 0

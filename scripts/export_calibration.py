@@ -63,6 +63,9 @@ def main(argv=None) -> int:
         except (ValueError, FileNotFoundError) as err:
             print(f"export_calibration.py: {err}", file=sys.stderr)
             return 2
+        except OSError as err:  # a full disk
+            print(f"export_calibration.py: error: {err}", file=sys.stderr)
+            return 1
     return 0
 
 

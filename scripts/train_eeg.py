@@ -67,7 +67,11 @@ def main(argv=None) -> int:
             raw.pick(channels)
     decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed)
     decoder.metrics["recordings"] = [str(f) for f in files]
-    path = decoder.save(args.out)
+    try:
+        path = decoder.save(args.out)
+    except OSError as err:
+        print(f"train_eeg.py: error: {err}; no model written", file=sys.stderr)
+        return 1
     m = decoder.metrics
     if args.json:
         print(json.dumps(m, indent=2))

@@ -173,6 +173,29 @@ def test_a_recording_with_a_status_channel_is_read_as_its_eeg_channels(tmp_path,
     assert X.shape[1] == len(names) == 64
     stream = RecordingStream(tmp_path / "session_raw.fif")  # what eeg_source replays
     assert stream.data.shape[0] == len(stream.ch_names) == 64
+    status_first = raw.copy().reorder_channels(["Status", *sessions[0].ch_names])
+    bdf = read_recording(write_bdf(status_first, tmp_path / "session.bdf"))  # each EEG row under its own name
+    assert bdf.ch_names == sessions[0].ch_names
+    np.testing.assert_allclose(bdf.get_data(picks=["Cz"]), sessions[0].get_data(picks=["Cz"]), atol=0.1e-6)
+
+
+def test_recordings_and_models_that_do_not_fit_on_the_disk_leave_nothing_but_one_line(tmp_path, sessions):
+    from small_disk import small_disk
+    (tmp_path / "data").mkdir()
+    for s in range(2):
+        write_bdf(sessions[s], tmp_path / "data" / f"s{s}.bdf")
+    with small_disk(tmp_path / "disk", 8 * 2 ** 20) as disk:
+        disk.leave(16 * 1024)
+        with pytest.raises(OSError, match=r"could not write .*s\.bdf: No space left on device"):
+            write_bdf(sessions[0], disk.path / "s.bdf")
+        with pytest.raises(OSError, match=r"could not write .*d\.pt"):
+            calibrate(sessions[:2], kind="xdawn", folds=0).save(disk.path / "d.pt")
+        p = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_eeg.py"), str(tmp_path / "data"),
+                            "--classifier", "xdawn", "--folds", "0", "--out", str(disk.path / "m.pt")],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 1 and "could not write" in p.stderr and "no model written" in p.stderr, p.stderr
+        assert "Traceback" not in p.stderr
+        assert [f.name for f in disk.path.iterdir()] == ["filler"]
 
 
 def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):

@@ -97,10 +97,15 @@ class ErrPDecoder:
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".part")
-        torch.save({"format": "bci_eeg.ErrPDecoder/1", "kind": self.kind, "state_dict": self.model.state_dict(),
-                    "ch_names": list(self.ch_names), "sfreq": float(self.sfreq), "preprocessing": self.pre.to_dict(),
-                    "eegnet": self.net.to_dict(), "metrics": self.metrics}, tmp)
-        tmp.replace(path)  # a failed save never leaves a partial model under the real name
+        try:  # a failed save (a full disk) leaves nothing, and never a partial model under the real name
+            torch.save({"format": "bci_eeg.ErrPDecoder/1", "kind": self.kind, "state_dict": self.model.state_dict(),
+                        "ch_names": list(self.ch_names), "sfreq": float(self.sfreq),
+                        "preprocessing": self.pre.to_dict(), "eegnet": self.net.to_dict(), "metrics": self.metrics},
+                       tmp)
+            tmp.replace(path)
+        except (OSError, RuntimeError) as err:  # torch's writer reports a full disk as a RuntimeError
+            tmp.unlink(missing_ok=True)
+            raise OSError(f"could not write {path}: {str(err).splitlines()[0]}") from err
         return path
 
     @classmethod

@@ -56,17 +56,23 @@ def simulate_session(subject: Subject, session: int, duration_s: float = 60.0, a
 
 
 def write_bdf(raw: mne.io.BaseRaw, path) -> pathlib.Path:
-    """Raw (volts) -> BDF in microvolts with the annotations; written whole or not at all."""
+    """Raw (volts) -> BDF of its EEG channels in microvolts with the annotations; written whole
+    or not at all (a file that does not fit raises OSError naming it, and leaves nothing)."""
     path = pathlib.Path(path)
-    data = raw.get_data(picks="eeg") * 1e6
+    eeg = raw.copy().pick("eeg")
+    data = eeg.get_data() * 1e6
     limit = float(np.ceil(np.abs(data).max() * 1.1 + 1))
     signals = [edfio.BdfSignal(row, raw.info["sfreq"], label=name, physical_dimension="uV",
                                physical_range=(-limit, limit), prefiltering="none")
-               for name, row in zip(raw.ch_names, data)]
+               for name, row in zip(eeg.ch_names, data)]
     annotations = [edfio.EdfAnnotation(float(a["onset"]), None, a["description"]) for a in raw.annotations]
     tmp = path.with_suffix(".part")
-    edfio.Bdf(signals, annotations=annotations, data_record_duration=1.0).write(tmp)
-    tmp.replace(path)
+    try:
+        edfio.Bdf(signals, annotations=annotations, data_record_duration=1.0).write(tmp)
+        tmp.replace(path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"could not write {path}: {err.strerror or err}") from err
     return path
 
 
