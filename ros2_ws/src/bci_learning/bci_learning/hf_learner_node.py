@@ -117,7 +117,7 @@ class HFLearnerNode(BciNode):
         try:
             save_checkpoint(self.run_dir, "hf_checkpoint.pt", {**self.learner.checkpoint(), "query_ids": query_ids})
         except OSError as err:
-            self.counters.reject("checkpoint_failed", str(err))
+            self.counters.fault("checkpoint_failed", str(err))
 
     def on_shutdown(self) -> None:
         self.save_checkpoint()  # first, so that the last diagnostics count a failure

@@ -97,7 +97,7 @@ class PPOLearnerNode(BciNode):
         try:
             save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
         except OSError as err:
-            self.counters.reject("checkpoint_failed", str(err))
+            self.counters.fault("checkpoint_failed", str(err))
 
     def on_shutdown(self) -> None:
         self.save_checkpoint()  # first, so that the last diagnostics count a failure

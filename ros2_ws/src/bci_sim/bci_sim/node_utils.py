@@ -50,11 +50,16 @@ class Counters:
             self.publish()
 
     def reject(self, counter: str, why: str) -> None:
+        """Input refused: counted and logged as fault() does."""
+        self.fault(counter, why, "rejected")
+
+    def fault(self, counter: str, why: str, what: str = "") -> None:
         """Count it; log the first 10 of each kind, then every 100th (a flood would bury the log)."""
         n = self.values[counter] = self.values.get(counter, 0) + 1
         if n <= 10 or n % 100 == 0:
             more = " (from here on every 100th is logged, all are counted)" if n == 10 else ""
-            self.node.get_logger().error(f"rejected ({counter} #{n}): {why}{more}")
+            label = f"{what} ({counter} #{n})" if what else f"{counter} #{n}"
+            self.node.get_logger().error(f"{label}: {why}{more}")
 
     def add(self, counter: str, n: int = 1) -> None:
         self.values[counter] = self.values.get(counter, 0) + n
