@@ -457,8 +457,6 @@ class Monitor:
         self.node.create_subscription(LearnerStats, "rl/stats", lambda m: setattr(self, "rl", m), LATCHED_QOS)
         self.node.create_subscription(Evaluation, "eval", self.on_eval, STREAM_QOS)
         self.OK, self.status = DiagnosticStatus.OK, {}  # node path -> its last (level, message)
-        self.levels = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
-                       DiagnosticStatus.STALE: "STALE"}
         self.announced = None  # node path -> the (level, message) last printed, once the run is on
         self.reported = {}  # node path -> time.monotonic() of its last status (suspend does not count)
         for ns in namespaces:
@@ -477,11 +475,12 @@ class Monitor:
     def status_changes(self) -> list:
         """'node says LEVEL: message' for each node whose status changed since the last call (an
         electrode off, the stream back); the first call takes them as they are, every one OK."""
+        from bci_learning.run_summary import LEVELS
         now = dict(self.status)
         before, self.announced = self.announced, now
         if before is None:
             return []
-        return [f"{path} says {self.levels.get(level, level)}: {message}" for path, (level, message) in now.items()
+        return [f"{path} says {LEVELS.get(ord(level), level)}: {message}" for path, (level, message) in now.items()
                 if before.get(path) != (level, message)]
 
     def hung(self, paths, limit: float) -> list:

@@ -17,7 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from .mcap_log import MAGIC
 PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
-LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}  # diagnostic_msgs/DiagnosticStatus, read back as ints
+LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}  # diagnostic_msgs/DiagnosticStatus levels (bytes live: ord())
 ROLLOUT_FIGURES = ("rollouts_lost", "rollouts_stale", "actor_restarts")  # from the PPO learner's last stats
 SILENCE_S = 2.5  # nodes report each second: this much quiet is a node that died or hung
 
