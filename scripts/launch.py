@@ -74,6 +74,7 @@ class ConfigError(ValueError):
 
 def parse_args(argv):
     from bci_eeg.lsl import TIMEOUT_S
+    from bci_eeg.online import INTERPOLATE_BADS
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
@@ -92,6 +93,10 @@ def parse_args(argv):
                                                   "(microvolts, millivolts, volts)")
     p.add_argument("--eeg-lsl-timeout", type=float, default=TIMEOUT_S, metavar="S",
                    help="--eeg-lsl: seconds to wait for the stream before the run stops naming it")
+    p.add_argument("--interpolate-bads", type=float, default=INTERPOLATE_BADS, metavar="FRACTION",
+                   help="--feedback eeg: interpolate flat or saturated channels (an electrode off) from their "
+                        "neighbours, up to this fraction of the model's channels; an epoch with more is refused "
+                        "and its query times out (0: refuse every epoch with one)")
     p.add_argument("--calibrate", action="store_true",
                    help="record an EEG calibration session instead of learning: the arm acts at random, every "
                         "action shown at --human-pace and recorded with the EEG (the simulated --subject's or "
@@ -193,7 +198,10 @@ def resolve_config(args) -> dict:
             raise ConfigError(f"--feedback eeg: no decoder at {model}; calibrate one first:\n"
                               f"  python scripts/collect_offline.py --subject {args.subject} --out data/{args.subject}\n"
                               f"  python scripts/train_eeg.py data/{args.subject} --out {model}")
-        eeg["eeg_decoder"] = {"model": str(model)}
+        if not 0.0 <= args.interpolate_bads <= 1.0:
+            raise ConfigError(f"--interpolate-bads {args.interpolate_bads:g}: must be in [0, 1] (a fraction of "
+                              "the model's channels)")
+        eeg["eeg_decoder"] = {"model": str(model), "interpolate_bads": args.interpolate_bads}
     if args.calibrate:  # the paper's calibration: a random policy, every action judged by the ground truth
         if args.no_hf:
             raise ConfigError("--calibrate and --no-hf: a calibration session is all HF phase")

@@ -4,6 +4,7 @@ import argparse
 import pathlib
 import subprocess
 import sys
+from dataclasses import replace
 
 import mne
 import numpy as np
@@ -306,6 +307,58 @@ def test_online_decoder_equals_offline_and_rejects_broken_streams(sessions):
     assert counters.count("gap") == 1 and counters.count("bad_chunk") == 1 and counters.count("reordered") == 1
     assert {r.query_id for r in out if isinstance(r, Decoded)} == {0}
     assert {r.query_id for r in out if isinstance(r, Rejected) and r.counter == "rejected_epoch"} == {1, 2}
+
+
+def test_an_electrode_off_is_interpolated_from_its_neighbours_up_to_a_tenth_of_the_channels(tmp_path, sessions):
+    """Cz flat for a whole session: its epochs decode from Cz interpolated by MNE's spherical
+    splines nearly as from the real Cz, closer than from a flat Cz; with more channels off than
+    interpolate_bads allows, or a model without positions, or interpolation off, they are refused."""
+    decoder = calibrate(sessions[:3], kind="xdawn", folds=0)
+    assert decoder.ch_pos.shape == (64, 3)  # from the recordings' biosemi64 montage, kept in the model file
+    np.testing.assert_allclose(ErrPDecoder.load(decoder.save(tmp_path / "d.pt")).ch_pos, decoder.ch_pos)
+    raw = sessions[3]
+    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
+    data = raw.get_data().astype(np.float32)
+
+    def decode(data, model=decoder, **options):
+        online = OnlineDecoder(model, buffer_s=70, **options)
+        out = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
+        for i in range(0, data.shape[1], 256):
+            out += online.on_chunk(i, data[:, i:i + 256])
+        return {r.query_id: r for r in out if r.query_id >= 0}
+
+    def off(*names):
+        broken = data.copy()
+        broken[[decoder.ch_names.index(n) for n in names]] = 0.0
+        return broken
+
+    intact = decode(data)
+    queries = sorted(q for q, r in intact.items() if isinstance(r, Decoded))  # not those in the filter's settling
+    assert len(queries) >= len(intact) - 2 and not any(intact[q].interpolated for q in queries)
+    interpolated = decode(off("Cz"))
+    assert all(interpolated[q].interpolated == ("Cz",) for q in queries)
+    p_intact = np.array([intact[q].p_error for q in queries])
+    p_interpolated = np.array([interpolated[q].p_error for q in queries])
+    X, _, _, _ = epochs_from_recordings([raw])
+    X[:, decoder.ch_names.index("Cz")] = 0.0  # what the model would see had the flat Cz been let through
+    p_flat = decoder.p_error(X)[queries]
+    corr = np.corrcoef(p_intact, p_interpolated)[0, 1]
+    off_interpolated, off_flat = np.abs(p_interpolated - p_intact).mean(), np.abs(p_flat - p_intact).mean()
+    print(f"P(error) with Cz interpolated against the real Cz: correlation {corr:.3f}, mean difference "
+          f"{off_interpolated:.3f} (Cz left flat: {off_flat:.3f}), {len(queries)} epochs")
+    assert corr > 0.95 and off_interpolated < 0.5 * off_flat
+    assert np.mean((p_interpolated < 0.5) == (p_intact < 0.5)) >= 0.9
+
+    seven = ("Cz", "FCz", "C1", "C2", "CPz", "FC1", "FC2")  # more than a tenth of 64
+    refused = decode(off(*seven))
+    assert all(isinstance(refused[q], Rejected) and set(refused[q].channels) == set(seven) for q in queries)
+    assert "7 of 64; interpolate_bads lets it interpolate 6" in refused[queries[0]].why
+    assert all(isinstance(decode(off(*seven[:6]))[q], Decoded) for q in queries)
+    assert all(isinstance(r, Rejected) for r in decode(off("Cz"), interpolate_bads=0.0).values())
+    no_montage = decode(off("Cz"), replace(decoder, ch_pos=None))
+    assert "the model has no channel positions" in no_montage[queries[0]].why
+    with pytest.raises(ValueError, match="interpolate_bads 1.5"):
+        OnlineDecoder(decoder, interpolate_bads=1.5)
 
 
 def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):

@@ -93,6 +93,9 @@ def test_eeg_source_options_that_cannot_work_are_refused(tmp_path, decoder):
     p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-lsl", "amp",
                "--eeg-lsl-timeout", "0", timeout=60)
     assert p.returncode == 2 and "--eeg-lsl-timeout 0: must be > 0" in p.stderr
+    p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--interpolate-bads", "1.5",
+               timeout=60)
+    assert p.returncode == 2 and "--interpolate-bads 1.5: must be in [0, 1]" in p.stderr
 
 
 def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
@@ -408,30 +411,41 @@ def test_a_run_without_eeg_is_not_exported(tmp_path):
     assert p.returncode == 2 and "no EEG in the log" in p.stderr
 
 
-def test_an_electrode_that_comes_off_is_reported_while_the_run_goes_on(tmp_path, decoder):
-    """A recording whose Cz goes flat for 14 s, replayed: its epochs are refused, the decoder says
-    WARN naming Cz and the launcher prints it; once Cz is back, OK again, and the run ends."""
+def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goes_on(tmp_path, decoder):
+    """A recording whose Cz goes flat for 10 s, then seven channels for 10 s, replayed: Cz is
+    interpolated from its neighbours (its queries answered), the seven are more than a tenth of
+    the cap (their queries time out); the decoder says WARN naming them each time, the launcher
+    prints it, OK again once they are back, and the run ends."""
     from bci_eeg.recordings import simulate_session, write_bdf
     from bci_eeg.subjects import SUBJECTS
-    raw = simulate_session(SUBJECTS["S1"], 7, duration_s=60)
+    raw = simulate_session(SUBJECTS["S1"], 7, duration_s=90)
     sfreq = raw.info["sfreq"]
+    seven = ["FC1", "C1", "CPz", "FC2", "FCz", "Cz", "C2"]  # in the montage's order, as the decoder names them
 
-    def off(x):
-        x = x.copy()
-        x[int(10 * sfreq):int(24 * sfreq)] = 0.0
-        return x
-    path = write_bdf(raw.apply_function(off, picks=["Cz"]), tmp_path / "cz_off.bdf")
+    def off(start_s, stop_s):
+        def flat(x):
+            x = x.copy()
+            x[int(start_s * sfreq):int(stop_s * sfreq)] = 0.0
+            return x
+        return flat
+    raw.apply_function(off(14, 24), picks=["Cz"]).apply_function(off(30, 40), picks=seven)
+    path = write_bdf(raw, tmp_path / "electrodes_off.bdf")
     p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--feedback", "eeg", "--eeg-file", path,
-               "--eeg-model", decoder, "--labels", "12", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
-               "--timeout", "90", timeout=150)
+               "--eeg-model", decoder, "--labels", "34", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
+               "--timeout", "120", timeout=180)
     assert p.returncode == 0, p.stdout + p.stderr
     said = [line for line in p.stdout.splitlines() if "/bci/eeg_decoder says" in line]
-    assert len(said) == 2, p.stdout
-    assert "says WARN: channels ['Cz'] flat or saturated in 3 epochs or more in a row" in said[0] and "says OK" in said[1]
+    assert len(said) == 4, p.stdout
+    assert "says WARN: channels ['Cz'] flat or saturated in 3 epochs or more in a row: interpolated" in said[0]
+    assert f"says WARN: channels {seven} flat or saturated in 3 epochs or more in a row: their queries time out" \
+        in said[2] and "says OK" in said[1] and "says OK" in said[3]
     topics = read_topics(tmp_path / "eeg")
-    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 12
-    assert last_counters(topics, "eeg_decoder")["rejected_epoch"] >= 3
-    assert [m for _, m in topics["feedback"] if m.label == -1]  # the refused epochs' queries timed out
+    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 34
+    counters = last_counters(topics, "eeg_decoder")
+    assert counters["interpolated_epochs"] >= 3 and counters["rejected_epoch"] >= 3
     statuses = json.loads((tmp_path / "eeg" / "summary.json").read_text())["statuses"]  # what inspect_log shows
-    assert [(c["node"], c["level"]) for c in statuses] == [("eeg_decoder", level) for level in ("WARN", "OK") * 2]
-    assert "['Cz']" in statuses[2]["message"] and statuses[1]["t_s"] < statuses[2]["t_s"] < statuses[3]["t_s"]
+    assert [(c["node"], c["level"]) for c in statuses] == [("eeg_decoder", level) for level in ("WARN", "OK") * 3]
+    assert "['Cz']" in statuses[2]["message"] and "'CPz'" in statuses[4]["message"]
+    t0 = min(t for messages in topics.values() for t, _ in messages)  # the summary's times count from here
+    timed_out = [(t - t0) * 1e-9 for t, m in topics["feedback"] if m.label == -1]
+    assert timed_out and min(timed_out) > statuses[3]["t_s"]  # the seven's refused epochs; none while only Cz was off

@@ -12,7 +12,7 @@ from sklearn.metrics import accuracy_score, balanced_accuracy_score, roc_auc_sco
 from sklearn.model_selection import StratifiedKFold
 
 from .eegnet import EEGNet, EEGNetConfig, predict_error_probability, train_eegnet
-from .preprocessing import Preprocessing, epochs_from_raw, epochs_to_arrays, filter_raw
+from .preprocessing import Preprocessing, channel_positions, epochs_from_raw, epochs_to_arrays, filter_raw
 
 
 class DecoderMismatch(ValueError):
@@ -66,6 +66,8 @@ class ErrPDecoder:
     pre: Preprocessing = field(default_factory=Preprocessing)
     net: EEGNetConfig = field(default_factory=EEGNetConfig)
     metrics: dict = field(default_factory=dict)
+    ch_pos: np.ndarray | None = None  # (channels, 3) m, head frame, from the calibration's montage: what
+                                      # interpolates a bad channel online (None: no montage, no interpolation)
 
     def stream_picks(self, ch_names, sfreq: float) -> np.ndarray:
         """The rows of a stream with these channels that hold the model's, in the model's order:
@@ -100,7 +102,8 @@ class ErrPDecoder:
         try:  # a failed save (a full disk) leaves nothing, and never a partial model under the real name
             torch.save({"format": "bci_eeg.ErrPDecoder/1", "kind": self.kind, "state_dict": self.model.state_dict(),
                         "ch_names": list(self.ch_names), "sfreq": float(self.sfreq),
-                        "preprocessing": self.pre.to_dict(), "eegnet": self.net.to_dict(), "metrics": self.metrics},
+                        "preprocessing": self.pre.to_dict(), "eegnet": self.net.to_dict(), "metrics": self.metrics,
+                        "ch_pos": None if self.ch_pos is None else self.ch_pos.tolist()},
                        tmp)
             tmp.replace(path)
         except (OSError, RuntimeError) as err:  # torch's writer reports a full disk as a RuntimeError
@@ -129,7 +132,13 @@ class ErrPDecoder:
             model = EEGNet(len(blob["ch_names"]), pre.n_times(blob["sfreq"]), net)
             model.load_state_dict(blob["state_dict"])  # raises on a wrong layout
             model.eval()
-        return cls(model, blob["ch_names"], blob["sfreq"], pre, net, blob["metrics"])
+        ch_pos = blob.get("ch_pos")
+        if ch_pos is not None:
+            ch_pos = np.asarray(ch_pos, np.float64)
+            if ch_pos.shape != (len(blob["ch_names"]), 3):
+                raise ValueError(f"{path}: channel positions of shape {ch_pos.shape} for "
+                                 f"{len(blob['ch_names'])} channel names")
+        return cls(model, blob["ch_names"], blob["sfreq"], pre, net, blob["metrics"], ch_pos)
 
 
 def epochs_from_recordings(raws, pre: Preprocessing = Preprocessing()) -> tuple:
@@ -188,4 +197,4 @@ def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), fo
     t = time.perf_counter()
     model = train_eegnet(X, y, net, seed) if kind == "eegnet" else XdawnClassifier.fit(X, y)
     metrics["train_s"] = time.perf_counter() - t
-    return ErrPDecoder(model, ch_names, sfreq, pre, net, metrics)
+    return ErrPDecoder(model, ch_names, sfreq, pre, net, metrics, channel_positions(raws[0].info))

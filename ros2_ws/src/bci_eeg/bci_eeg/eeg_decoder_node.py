@@ -9,29 +9,31 @@ from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run, seconds
 from rclpy.time import Time
 
 from .decoder import DecoderMismatch, ErrPDecoder
-from .online import Decoded, OnlineDecoder
+from .online import INTERPOLATE_BADS, Decoded, OnlineDecoder
 from .sample_clock import SampleClock
 
 
 MAX_AHEAD_S, MAX_AGE_S = 1.0, 30.0  # a chunk's stamp vs its arrival: more is a clock or a message gone wrong
-BAD_CHANNEL_EPOCHS = 3  # epochs in a row refused for flat or saturated channels: an electrode, not a blink
+BAD_CHANNEL_EPOCHS = 3  # epochs in a row with flat or saturated channels: an electrode, not a blink
 
 
 class EegDecoderNode(BciNode):
     def __init__(self):
         super().__init__("eeg_decoder", ["bad_chunk", "bad_stamp", "gap", "reordered", "rejected_epoch",
-                                         "missed_epoch", "bad_query"])
+                                         "missed_epoch", "bad_query", "interpolated_epochs"])
         self.declare_parameter("model", "")
         self.declare_parameter("threshold", 0.5)  # P(error) at or above which the action is labelled bad
+        self.declare_parameter("interpolate_bads", INTERPOLATE_BADS)  # at most this fraction of the channels
         path = self.get_parameter("model").value
         if not path:
             raise ValueError("parameter 'model' is empty: train one with scripts/train_eeg.py")
         self.decoder = ErrPDecoder.load(path)
         self.threshold = self.get_parameter("threshold").value
-        self.online = OnlineDecoder(self.decoder)
+        self.online = OnlineDecoder(self.decoder, interpolate_bads=self.get_parameter("interpolate_bads").value)
         self.picks, self.stream_channels = None, 0  # the stream's rows that hold the model's channels,
         # and how many it has: from its first chunk
-        self.bad_channels, self.bad_in_a_row = (), 0  # of the last epochs refused for their channels
+        self.bad_channels, self.bad_in_a_row, self.bad_refused = (), 0, False  # of the last epochs with
+        # flat or saturated channels, and whether the last of them was refused (else interpolated)
         self.clock = SampleClock(self.decoder.sfreq, keep_s=self.online.size / self.decoder.sfreq)
         self.queries = {}        # query id -> Query, until answered
         self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
@@ -46,11 +48,15 @@ class EegDecoderNode(BciNode):
         too while channels refuse every epoch (an electrode off): each query then times out."""
         if not self.online.settled:
             self.counters.set_status(DiagnosticStatus.WARN, "waiting for a settled EEG stream on eeg/raw")
-        elif self.bad_in_a_row >= BAD_CHANNEL_EPOCHS:
+        elif self.bad_in_a_row >= BAD_CHANNEL_EPOCHS and self.bad_refused:
             self.counters.set_status(DiagnosticStatus.WARN, f"channels {list(self.bad_channels[:8])} flat or "
                                      f"saturated in {BAD_CHANNEL_EPOCHS} epochs or more in a row: their queries "
                                      f"time out (check the electrodes, or train a model without them: "
                                      f"train_eeg.py --channels)")
+        elif self.bad_in_a_row >= BAD_CHANNEL_EPOCHS:
+            self.counters.set_status(DiagnosticStatus.WARN, f"channels {list(self.bad_channels[:8])} flat or "
+                                     f"saturated in {BAD_CHANNEL_EPOCHS} epochs or more in a row: interpolated "
+                                     f"from their neighbours (check the electrodes)")
         else:
             self.counters.set_status(DiagnosticStatus.OK, "decoding")
 
@@ -106,11 +112,18 @@ class EegDecoderNode(BciNode):
         for r in results:
             if not isinstance(r, Decoded):
                 if r.channels:
-                    self.bad_channels, self.bad_in_a_row = r.channels, self.bad_in_a_row + 1
+                    self.bad_channels, self.bad_in_a_row, self.bad_refused = r.channels, self.bad_in_a_row + 1, True
                 self.counters.reject(r.counter, r.why)
                 self.queries.pop(r.query_id, None)
                 continue
-            self.bad_in_a_row = 0
+            if r.interpolated:
+                if not self.bad_in_a_row or r.interpolated != self.bad_channels or self.bad_refused:
+                    self.get_logger().warn(f"query {r.query_id}: channels {list(r.interpolated[:8])} flat or "
+                                           f"saturated, interpolated from their neighbours")
+                self.bad_channels, self.bad_in_a_row, self.bad_refused = r.interpolated, self.bad_in_a_row + 1, False
+                self.counters.add("interpolated_epochs")
+            else:
+                self.bad_in_a_row = 0
             q = self.queries.pop(r.query_id)
             bad = r.p_error >= self.threshold
             msg = Feedback(query_id=q.query_id, label=Feedback.LABEL_BAD if bad else Feedback.LABEL_GOOD,

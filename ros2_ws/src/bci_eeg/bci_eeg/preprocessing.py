@@ -90,6 +90,24 @@ def epoch_from_window(window: np.ndarray, sfreq: float, pre: Preprocessing) -> n
     return (window[:, before::pre.decim(sfreq)] - baseline).astype(np.float32)
 
 
+def channel_positions(info: mne.Info):
+    """The channels' positions, (n, 3) in m in the head frame, from the montage; None unless every
+    channel has one (a recording without a montage, or with channels it does not place)."""
+    pos = np.array([ch["loc"][:3] for ch in info["chs"]])
+    return pos if np.isfinite(pos).all() and (np.abs(pos).sum(1) > 0).all() else None
+
+
+def interpolation_matrix(ch_names, positions: np.ndarray, bads) -> np.ndarray:
+    """(n, n): channels -> the same channels with the bad ones replaced by MNE's spherical-spline
+    interpolation from the rest. Raw.interpolate_bads is linear in the data, so applying it to
+    the identity gives its matrix once for every epoch with these bads."""
+    info = mne.create_info(list(ch_names), 1.0, "eeg")
+    info.set_montage(mne.channels.make_dig_montage(dict(zip(ch_names, positions)), coord_frame="head"))
+    identity = mne.io.RawArray(np.eye(len(ch_names)), info, verbose=False)
+    identity.info["bads"] = list(bads)
+    return identity.interpolate_bads(reset_bads=True, verbose=False).get_data()
+
+
 class StreamFilter:
     """The band-pass applied chunk by chunk; its state carries over, so the output equals
     filtering the whole stream at once."""
