@@ -3,7 +3,7 @@
 
     python scripts/collect_offline.py --subject S2 --sessions 20 --out data/S2
 
-Each session is one BDF file (64 channels, 2048 Hz, microvolts) whose annotations mark every
+Each session is one BDF file (64 channels, 2048 Hz unless --sfreq, microvolts) whose annotations mark every
 action onset "correct" or "error" by the ground truth (shortest paths). The source is a
 simulated subject (bci_eeg.simulated_eeg.SUBJECTS); with a real amplifier, record the same
 annotations with the lab's acquisition software and train on those files instead.
@@ -19,6 +19,8 @@ reenter(__file__)
 
 def main(argv=None) -> int:
     from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.preprocessing import Preprocessing
+    from bci_eeg.simulated_eeg import SFREQ
     from bci_eeg.subjects import SUBJECTS
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--subject", default="S2", choices=sorted(SUBJECTS))
@@ -26,15 +28,19 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=60.0, help="seconds per session")
     p.add_argument("--period", type=float, default=2.0, help="seconds between actions")
     p.add_argument("--task", default="reaching")
+    p.add_argument("--sfreq", type=float, default=SFREQ,
+                   help="sampling rate in Hz (BioSemi's 2048; 1000, 500 or 250 as other amplifiers record)")
     p.add_argument("--out", default=None, help="folder for the BDF files (default: data/<subject>)")
     args = p.parse_args(argv)
     if args.sessions < 1 or args.period < 1.0 or args.duration < args.period + 2:
         p.error("need >= 1 session, >= 1 s between actions (an epoch spans 1 s), sessions longer than that")
+    if args.sfreq < Preprocessing.target_sfreq:
+        p.error(f"--sfreq {args.sfreq:g}: the decoder needs {Preprocessing.target_sfreq:g} Hz or more")
     out = pathlib.Path(args.out or pathlib.Path("data", args.subject))
     out.mkdir(parents=True, exist_ok=True)
     subject = SUBJECTS[args.subject]
     for session in range(args.sessions):
-        raw = simulate_session(subject, session, args.duration, args.period, args.task)
+        raw = simulate_session(subject, session, args.duration, args.period, args.task, sfreq=args.sfreq)
         try:
             path = write_bdf(raw, out / f"{args.subject}_session{session:02d}.bdf")
         except OSError as err:

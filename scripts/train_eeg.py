@@ -5,8 +5,8 @@
 
 Reads every BDF/EDF/FIF file given (or in the folders given) with MNE, and every XDF file
 LabRecorder wrote beside eeg_source's query markers (an --eeg-lsl run), filters 1-30 Hz,
-epochs 0..0.8 s after each annotated action onset with baseline -0.2..0 s, decimates to
-128 Hz, reports 5-fold cross-validated accuracy, balanced accuracy and ROC AUC of EEGNet and
+epochs 0..0.8 s after each annotated action onset with baseline -0.2..0 s, takes them at
+128 Hz (any rate of 128 Hz or more), reports 5-fold cross-validated accuracy, balanced accuracy and ROC AUC of EEGNet and
 of the xDAWN + tangent space + logistic regression baseline on the same splits, then trains
 the chosen classifier (--classifier, EEGNet by default) on all epochs and saves it with its
 preprocessing and channel list (--json: the report).

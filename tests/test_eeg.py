@@ -361,6 +361,38 @@ def test_an_electrode_off_is_interpolated_from_its_neighbours_up_to_a_tenth_of_t
         OnlineDecoder(decoder, interpolate_bads=1.5)
 
 
+@pytest.mark.parametrize("sfreq", [1000.0, 250.0])
+def test_amplifiers_at_rates_that_are_not_a_multiple_of_128_hz_are_decoded_online_as_offline(sfreq, sessions):
+    """A 1000 or 250 Hz amplifier: its epochs are taken at 128 Hz by linear interpolation, the same
+    offline and online; they match the 2048 Hz recording's of the same signal, and a decoder
+    trained on them finds the ErrPs."""
+    assert PRE.n_times(sfreq) == PRE.n_times(SFREQ) == 103
+    with pytest.raises(ValueError, match="100 Hz: the decoder needs 128 Hz or more"):
+        PRE.sample_positions(100.0)
+    resampled = sessions[0].copy().resample(sfreq, verbose=False)  # the same signal, as the other amplifier records it
+    X_2048, _, _, _ = epochs_from_recordings([sessions[0]])
+    X, _, _, rate = epochs_from_recordings([resampled])
+    assert rate == sfreq and X.shape == X_2048.shape
+    print(f"{sfreq:g} Hz: epochs off the 2048 Hz recording's by {np.linalg.norm(X - X_2048) / np.linalg.norm(X_2048):.1%}")
+    assert min(np.corrcoef(a.ravel(), b.ravel())[0, 1] for a, b in zip(X, X_2048)) > 0.99
+
+    recordings = [simulate_session(CLEAR, s, sfreq=sfreq) for s in range(4)]
+    decoder = calibrate(recordings[:3], kind="xdawn", folds=0)
+    X_test, y_test, _, _ = epochs_from_recordings(recordings[3:])
+    offline = decoder.p_error(X_test)
+    assert scores(y_test, offline)["roc_auc"] > 0.75  # chance: 0.5
+    raw = recordings[3]
+    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
+    online = OnlineDecoder(decoder, buffer_s=70)
+    results = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
+    data = raw.get_data().astype(np.float32)
+    for i in range(0, data.shape[1], 32):
+        results += online.on_chunk(i, data[:, i:i + 32])
+    decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
+    assert len(decoded) >= len(events) - 2  # but those in the filter's settling time
+    np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
+
+
 def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):
     """eeg_decoder reports WARN until `settled` (the launcher starts a run only then): a query
     with its onset at that moment is decoded, one a chunk earlier is not; a gap unsettles it."""

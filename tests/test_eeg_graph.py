@@ -131,6 +131,26 @@ def test_a_decoder_trained_on_some_channels_decodes_them_from_the_whole_cap(tmp_
     assert p.returncode == 2 and "has no channel EXG1; no model written" in p.stderr
 
 
+def test_a_1000_hz_amplifier_calibrates_and_decodes_through_the_graph(tmp_path):
+    """Sessions recorded at 1000 Hz (not a multiple of the decoder's 128 Hz), a model trained on
+    them, and a 1000 Hz recording replayed through the graph: every query answered from its EEG."""
+    p = script("collect_offline.py", "--subject", "S1", "--sessions", "4", "--sfreq", "1000", "--out", tmp_path / "data")
+    assert p.returncode == 0, p.stderr
+    recording = sorted((tmp_path / "data").glob("*.bdf"))[-1]
+    p = script("train_eeg.py", *sorted((tmp_path / "data").glob("*.bdf"))[:3], "--classifier", "xdawn", "--folds", "2",
+               "--out", tmp_path / "S1_1000.pt", "--json")
+    assert p.returncode == 0, p.stderr
+    p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--quiet", "--feedback", "eeg", "--eeg-file", recording,
+               "--eeg-model", tmp_path / "S1_1000.pt", "--labels", "6", "--no-aq", "--rl-steps", "0", timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    topics = read_topics(tmp_path / "eeg")
+    assert {m.sfreq for _, m in topics["eeg/raw"]} == {1000.0}
+    assert len([m for _, m in topics["feedback"] if m.label >= 0 and m.source == "eeg"]) == 6
+    assert last_counters(topics, "eeg_decoder")["rejected_epoch"] == 0
+    p = script("collect_offline.py", "--sfreq", "100", "--out", tmp_path / "slow")
+    assert p.returncode == 2 and "--sfreq 100: the decoder needs 128 Hz or more" in p.stderr
+
+
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     """eeg_source in replay mode at 4x real time: every sample of the file, in order, and
     every annotation at its sample."""

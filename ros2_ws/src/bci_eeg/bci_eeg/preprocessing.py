@@ -3,8 +3,12 @@
 Paper: band-pass 1-30 Hz, baseline -0.2..0 s, epochs 0..0.8 s after the action onset.
 The band-pass is a causal (forward) Butterworth IIR, so that a decoder filtering the live
 stream chunk by chunk computes exactly what `Raw.filter` computes over a recording; the
-epoch keeps the baseline interval for the correction, then only 0..0.8 s, decimated to
-128 Hz (the rate EEGNet expects; alias-free after the 30 Hz low-pass).
+epoch keeps the baseline interval for the correction, then only 0..0.8 s, taken at 128 Hz
+(the rate EEGNet expects; alias-free after the 30 Hz low-pass). At a multiple of 128 Hz
+(BioSemi's 2048) that is every k-th sample, as `decim` would; at other rates (1000, 500,
+250 Hz amplifiers) each 128 Hz sample is interpolated linearly between the two around it,
+which after the low-pass is within a few percent of the signal and, above all, the same
+offline and online (a resampling filter over the whole recording could not be).
 
 Offline: Raw -> filter_raw -> epochs_from_raw (mne.Epochs) -> arrays.
 Online:  StreamFilter over the chunks -> epoch_from_window on the samples of one onset.
@@ -31,15 +35,18 @@ class Preprocessing:
     def iir_params(self) -> dict:
         return {"order": self.order, "ftype": "butter", "output": "sos"}
 
-    def decim(self, sfreq: float) -> int:
-        decim = sfreq / self.target_sfreq
-        if abs(decim - round(decim)) > 1e-6 or decim < 1:
-            raise ValueError(f"sampling rate {sfreq:g} Hz is not a multiple of {self.target_sfreq:g} Hz")
-        return int(round(decim))
+    def sample_positions(self, sfreq: float) -> np.ndarray:
+        """Where the epoch's samples at target_sfreq fall, in samples of the stream after the onset."""
+        if sfreq < self.target_sfreq:
+            raise ValueError(f"sampling rate {sfreq:g} Hz: the decoder needs {self.target_sfreq:g} Hz or more")
+        step = sfreq / self.target_sfreq
+        if abs(step - round(step)) < 1e-9:  # a multiple: exact sample indices, no interpolation
+            step = round(step)
+        return np.arange(self.n_times(sfreq)) * step
 
     def n_times(self, sfreq: float) -> int:
-        """Samples per epoch after decimation."""
-        return len(range(0, self.samples_after(sfreq) + 1, self.decim(sfreq)))
+        """Samples per epoch at target_sfreq."""
+        return int(np.floor(self.epoch_s * self.target_sfreq + 1e-9)) + 1
 
     def samples_before(self, sfreq: float) -> int:
         return int(round(self.baseline_s * sfreq))
@@ -76,8 +83,17 @@ def epochs_from_raw(raw_filtered: mne.io.BaseRaw, pre: Preprocessing) -> mne.Epo
 def epochs_to_arrays(epochs: mne.Epochs, pre: Preprocessing) -> tuple:
     """(X: (n, channels, times) volts at the target rate from 0 s on, y: 1 = error)."""
     sfreq = epochs.info["sfreq"]
-    data = epochs.get_data(copy=False)[:, :, pre.samples_before(sfreq)::pre.decim(sfreq)]
+    data = at_target_rate(epochs.get_data(copy=False), pre.samples_before(sfreq), pre.sample_positions(sfreq))
     return data.astype(np.float32), (epochs.events[:, 2] == EVENT_ID["error"]).astype(np.int64)
+
+
+def at_target_rate(data: np.ndarray, onset: int, positions: np.ndarray) -> np.ndarray:
+    """data[..., onset + positions], linearly interpolated where a position falls between samples."""
+    at = onset + positions
+    first = np.floor(at).astype(int)
+    frac = at - first
+    second = np.minimum(first + 1, data.shape[-1] - 1)
+    return data[..., first] * (1.0 - frac) + data[..., second] * frac
 
 
 def epoch_from_window(window: np.ndarray, sfreq: float, pre: Preprocessing) -> np.ndarray:
@@ -87,7 +103,7 @@ def epoch_from_window(window: np.ndarray, sfreq: float, pre: Preprocessing) -> n
     if window.shape[-1] != before + after + 1:
         raise ValueError(f"window of {window.shape[-1]} samples, need {before + after + 1}")
     baseline = window[:, :before + 1].mean(axis=1, keepdims=True)
-    return (window[:, before::pre.decim(sfreq)] - baseline).astype(np.float32)
+    return (at_target_rate(window, before, pre.sample_positions(sfreq)) - baseline).astype(np.float32)
 
 
 def channel_positions(info: mne.Info):

@@ -19,7 +19,7 @@ from bci_sim.tasks import make_env
 from .lsl import LslStreamError, layout_of
 from .preprocessing import EVENT_ID, SETTLE_S, Preprocessing
 from .sample_clock import SampleClock, SampleCounter
-from .simulated_eeg import MONTAGE, SimulatedAmplifier
+from .simulated_eeg import MONTAGE, SFREQ, SimulatedAmplifier
 from .subjects import Subject
 
 
@@ -28,10 +28,10 @@ class RecordingError(ValueError):
 
 
 def simulate_session(subject: Subject, session: int, duration_s: float = 60.0, action_period_s: float = 2.0,
-                     task: str = "reaching", chunk: int = 2048) -> mne.io.RawArray:
+                     task: str = "reaching", chunk: int = 2048, sfreq: float = SFREQ) -> mne.io.RawArray:
     """One session: a random policy acts every action_period_s; the simulated subject's EEG
-    with an evoked response at every onset (an ErrP where the action was bad)."""
-    amp = SimulatedAmplifier(subject, session)
+    with an evoked response at every onset (an ErrP where the action was bad), sampled at sfreq."""
+    amp = SimulatedAmplifier(subject, session, sfreq)
     env = make_env(task, seed=subject.seed * 1000 + session)
     rng = keyed_rng(subject.seed, "calibration_policy", session)
     n = int(duration_s * amp.sfreq)
