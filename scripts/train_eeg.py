@@ -3,13 +3,22 @@
 
     python scripts/train_eeg.py data/S2 --out models/S2.pt
 
-Reads every BDF/EDF/FIF file given (or in the folders given) with MNE, and every XDF file
-LabRecorder wrote beside eeg_source's query markers (an --eeg-lsl run), filters 1-30 Hz,
-epochs 0..0.8 s after each annotated action onset with baseline -0.2..0 s, takes them at
-128 Hz (any rate of 128 Hz or more), reports 5-fold cross-validated accuracy, balanced accuracy and ROC AUC of EEGNet and
-of the xDAWN + tangent space + logistic regression baseline on the same splits, then trains
+Reads every BDF/EDF/FIF/BrainVision file given (or in the folders given) with MNE, and every
+XDF file LabRecorder wrote beside eeg_source's query markers (an --eeg-lsl run), filters
+1-30 Hz, epochs 0..0.8 s after each action onset with baseline -0.2..0 s, takes them at
+128 Hz (any rate of 128 Hz or more), reports 5-fold cross-validated accuracy, balanced
+accuracy and ROC AUC of EEGNet and of the xDAWN + tangent space + logistic regression baseline on the same splits, then trains
 the chosen classifier (--classifier, EEGNet by default) on all epochs and saves it with its
 preprocessing and channel list (--json: the report).
+
+The onsets are the recordings' "correct" / "error" annotations (what collect_offline.py and
+export_calibration.py write); a lab's own acquisition marks them with its codes instead:
+
+    python scripts/train_eeg.py lab/*.bdf --event correct=1 --event error=2 --out models/P01.pt
+    python scripts/train_eeg.py lab/*.vhdr --event "correct=Stimulus/S  1" --event "error=Stimulus/S  2" ...
+
+(digits: trigger values on the stim channel, BioSemi's system bits masked off; else an
+annotation's text; a recording without them names the codes it has).
 """
 import argparse
 import json
@@ -21,7 +30,7 @@ from workspace import reenter
 reenter(__file__)
 
 
-SUFFIXES = (".bdf", ".edf", ".fif", ".xdf")
+SUFFIXES = (".bdf", ".edf", ".fif", ".vhdr", ".xdf")
 
 
 def recordings(paths) -> list:
@@ -34,7 +43,7 @@ def recordings(paths) -> list:
 def main(argv=None) -> int:
     from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate
     from bci_eeg.eegnet import EEGNetConfig
-    from bci_eeg.recordings import RecordingError, read_recording
+    from bci_eeg.recordings import RecordingError, parse_events, read_recording
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", help="recordings, or folders of them")
     p.add_argument("--out", required=True, help="model file to write (.pt)")
@@ -46,14 +55,23 @@ def main(argv=None) -> int:
                    help="train on these channels only (by name); the decoder then takes them from a stream "
                         "that has more, in any order")
     p.add_argument("--eeg-unit", default="", help="the EEG unit of XDF streams whose metadata gives none (microvolts)")
+    p.add_argument("--event", action="append", default=[], metavar="LABEL=CODE",
+                   help="correct=CODE or error=CODE, repeated: the lab's codes of the action onsets, a trigger "
+                        "value on the stim channel or an annotation's text (default: the files' 'correct' and "
+                        "'error' annotations)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    try:
+        events = parse_events(args.event) if args.event else None
+    except ValueError as err:
+        p.error(str(err))
     files = recordings(args.inputs)
     if not files:
-        print("train_eeg.py: error: no BDF/EDF/FIF/XDF recordings in " + ", ".join(args.inputs), file=sys.stderr)
+        print("train_eeg.py: error: no BDF/EDF/FIF/BrainVision/XDF recordings in " + ", ".join(args.inputs),
+              file=sys.stderr)
         return 2
     try:
-        raws = [read_recording(f, args.eeg_unit) for f in files]
+        raws = [read_recording(f, args.eeg_unit, events) for f in files]
     except RecordingError as err:
         print(f"train_eeg.py: error: {err}; no model written", file=sys.stderr)
         return 2

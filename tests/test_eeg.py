@@ -15,7 +15,8 @@ from bci_eeg.decoder import (DecoderMismatch, ErrPDecoder, XdawnClassifier, bett
 from bci_eeg.eegnet import EEGNetConfig
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
 from bci_eeg.preprocessing import SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
-from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
+from bci_eeg.recordings import (RecordingError, parse_events, read_recording, recording_from_log, simulate_session,
+                                write_bdf)
 from bci_eeg.sample_clock import SampleClock
 from bci_eeg.simulated_eeg import SFREQ, SimulatedAmplifier
 from bci_eeg.subjects import SUBJECTS
@@ -197,6 +198,70 @@ def test_recordings_and_models_that_do_not_fit_on_the_disk_leave_nothing_but_one
         assert p.returncode == 1 and "could not write" in p.stderr and "no model written" in p.stderr, p.stderr
         assert "Traceback" not in p.stderr
         assert [f.name for f in disk.path.iterdir()] == ["filler"]
+
+
+def bdf_with_triggers(raw, path, codes: dict) -> pathlib.Path:
+    """What BioSemi's ActiView writes: the EEG and a Status channel whose lower 16 bits hold each
+    onset's trigger code (here `codes[description]`, for 20 samples) and whose bit 20 is the
+    system's (CMS in range), with no annotations."""
+    import edfio
+    sfreq = raw.info["sfreq"]
+    status = np.full(raw.n_times, 2.0 ** 20)
+    for a in raw.annotations:
+        start = int(round(a["onset"] * sfreq))
+        status[start:start + 20] += codes[a["description"]]
+    data = raw.get_data() * 1e6
+    limit = float(np.ceil(np.abs(data).max() * 1.1 + 1))
+    signals = [edfio.BdfSignal(row, sfreq, label=name, physical_dimension="uV", physical_range=(-limit, limit))
+               for name, row in zip(raw.ch_names, data)]
+    signals.append(edfio.BdfSignal(status, sfreq, label="Status", physical_dimension="Boolean",
+                                   physical_range=(-2 ** 23, 2 ** 23 - 1), digital_range=(-2 ** 23, 2 ** 23 - 1)))
+    edfio.Bdf(signals, data_record_duration=1.0).write(path)
+    return path
+
+
+def test_a_labs_own_event_codes_mark_the_onsets_in_biosemi_and_brainvision_files(tmp_path, sessions):
+    """Recordings as a lab's acquisition writes them, without "correct" / "error" annotations: a
+    BioSemi BDF with trigger values on Status (its system bits masked off), a BrainVision file
+    with markers. Named with --event, they give the same onsets and epochs as the annotated
+    session; a recording without the codes is refused naming the ones it has."""
+    raw = sessions[0]
+    bdf = bdf_with_triggers(raw, tmp_path / "P01.bdf", {"correct": 1, "error": 2})
+    with pytest.raises(RecordingError, match=r"no action onsets annotated.*its trigger values: \[1, 2\]"):
+        read_recording(bdf)
+    back = read_recording(bdf, events=parse_events(["correct=1", "error=2"]))
+    assert list(back.annotations.description) == list(raw.annotations.description)
+    np.testing.assert_allclose(back.annotations.onset, raw.annotations.onset)
+    X, y, _, _ = epochs_from_recordings([back])
+    X_annotated, y_annotated, _, _ = epochs_from_recordings([raw])
+    assert list(y) == list(y_annotated)
+    np.testing.assert_allclose(X, X_annotated, atol=0.05e-6)  # BDF's 24-bit steps
+
+    marked = raw.copy().set_annotations(mne.Annotations(raw.annotations.onset, 0.0, [
+        "Stimulus/S  1" if d == "correct" else "Stimulus/S  2" for d in raw.annotations.description]))
+    mne.export.export_raw(tmp_path / "P01.vhdr", marked, fmt="brainvision", verbose="error")
+    vhdr = read_recording(tmp_path / "P01.vhdr", events=parse_events(["correct=Stimulus/S  1", "error=Stimulus/S  2"]))
+    labelled = [(o, d) for o, d in zip(vhdr.annotations.onset, vhdr.annotations.description) if d in ("correct", "error")]
+    assert [d for _, d in labelled] == list(raw.annotations.description) and vhdr.get_montage() is not None
+    np.testing.assert_allclose([o for o, _ in labelled], raw.annotations.onset)
+
+    with pytest.raises(RecordingError, match=r"none of the codes .*\(its trigger values: \[1, 2\]"):
+        read_recording(bdf, events=parse_events(["correct=11", "error=12"]))
+    for bad, why in ((["correct=1"], "need codes for both"), (["good=1", "error=2"], "give correct=CODE"),
+                     (["correct=1", "error=1"], "both correct and error")):
+        with pytest.raises(ValueError, match=why):
+            parse_events(bad)
+
+    def train(*args):
+        return subprocess.run([sys.executable, str(ROOT / "scripts" / "train_eeg.py"), *map(str, args),
+                               "--classifier", "xdawn", "--folds", "0", "--out", str(tmp_path / "P01.pt")],
+                              capture_output=True, text=True, timeout=300)
+    p = train(bdf, tmp_path / "P01.vhdr", "--event", "correct=1", "--event", "error=2", "--event", "correct=Stimulus/S  1",
+              "--event", "error=Stimulus/S  2")
+    assert p.returncode == 0, p.stderr
+    assert ErrPDecoder.load(tmp_path / "P01.pt").metrics["epochs"] == 2 * len(raw.annotations)
+    p = train(bdf, "--event", "correct=1")
+    assert p.returncode == 2 and "need codes for both correct and error" in p.stderr
 
 
 def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):

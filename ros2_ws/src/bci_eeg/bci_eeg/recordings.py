@@ -94,31 +94,89 @@ def check_complete(path: pathlib.Path) -> None:
                              f"records = {expected} bytes)")
 
 
-def read_recording(path, unit: str = "") -> mne.io.BaseRaw:
-    """A BDF/EDF/FIF/XDF recording's EEG channels with their montage (a BioSemi file's Status
-    channel and other non-EEG channels left out, as the decoder never sees them); a clear error
-    for anything unusable. unit: the EEG unit of an XDF stream whose metadata gives none."""
+READERS = {".bdf": mne.io.read_raw_bdf, ".edf": mne.io.read_raw_edf, ".fif": mne.io.read_raw_fif,
+           ".vhdr": mne.io.read_raw_brainvision}
+TRIGGER_MASK = 2 ** 16 - 1  # a BioSemi Status channel's trigger bits; bits 16-23 are its system's (CMS, battery)
+
+
+def read_recording(path, unit: str = "", events: dict | None = None) -> mne.io.BaseRaw:
+    """A BDF/EDF/FIF/BrainVision/XDF recording's EEG channels with their montage (a BioSemi
+    file's Status channel and other non-EEG channels left out, as the decoder never sees them);
+    a clear error for anything unusable. unit: the EEG unit of an XDF stream whose metadata
+    gives none. events: the lab's own codes of the action onsets (parse_events), where the file
+    does not annotate them "correct" / "error"."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     if path.suffix.lower() == ".xdf":
         raw = read_xdf(path, unit)
     else:
-        readers = {".bdf": mne.io.read_raw_bdf, ".edf": mne.io.read_raw_edf, ".fif": mne.io.read_raw_fif}
-        reader = readers.get(path.suffix.lower())
+        reader = READERS.get(path.suffix.lower())
         if reader is None:
-            raise RecordingError(f"{path}: not a BDF, EDF, FIF or XDF file")
+            raise RecordingError(f"{path}: not a BDF, EDF, FIF, BrainVision (.vhdr) or XDF file")
         if path.suffix.lower() in (".bdf", ".edf"):
             check_complete(path)
         try:
             raw = reader(path, preload=True, verbose="error")
         except Exception as err:  # MNE raises several types for a corrupt or truncated header / data
             raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
+    if events:
+        label_onsets(raw, events, path)
     if not any(a["description"] in EVENT_ID for a in raw.annotations):
-        raise RecordingError(f"{path}: no action onsets annotated as {sorted(EVENT_ID)}")
+        raise RecordingError(f"{path}: no action onsets annotated as {sorted(EVENT_ID)}; where the lab codes them "
+                             f"otherwise, name its codes (train_eeg.py --event correct=CODE --event error=CODE)"
+                             f"{event_codes_in(raw)}")
     if "eeg" not in raw.get_channel_types():
         raise RecordingError(f"{path}: no EEG channels")
     return with_montage(raw.pick("eeg"))
+
+
+def parse_events(specs) -> dict:
+    """["correct=1", "error=2", "error=Stimulus/S  3"] -> {"correct": [1], "error": [2, "Stimulus/S  3"]}:
+    the codes a lab's acquisition marks the two kinds of action onset with, each a trigger value
+    on the stim channel (digits) or the text of an annotation (BrainVision markers, EDF+)."""
+    events = {label: [] for label in EVENT_ID}
+    for spec in specs:
+        label, sep, code = spec.partition("=")
+        if not sep or label not in EVENT_ID or not code:
+            raise ValueError(f"event {spec!r}: give correct=CODE or error=CODE, CODE a trigger value or an "
+                             "annotation's text")
+        events[label].append(int(code) if code.isdigit() else code)
+    if not all(events.values()):
+        raise ValueError(f"events {list(specs)}: need codes for both {' and '.join(EVENT_ID)}")
+    both = set(events["correct"]) & set(events["error"])
+    if both:
+        raise ValueError(f"events {list(specs)}: {sorted(map(str, both))} both correct and error")
+    return events
+
+
+def label_onsets(raw: mne.io.BaseRaw, events: dict, path) -> None:
+    """Annotate "correct" / "error" where the lab's codes (parse_events) mark an onset: trigger
+    values on the stim channels (BioSemi's system bits masked off), annotations by their text."""
+    triggers = {code: label for label, codes in events.items() for code in codes if isinstance(code, int)}
+    texts = {code: label for label, codes in events.items() for code in codes if isinstance(code, str)}
+    stim = [raw.ch_names[i] for i in mne.pick_types(raw.info, stim=True)]
+    orig_time = raw.annotations.orig_time  # the new annotations in the same frame as the file's own
+    coded = [a for a in raw.annotations if a["description"] in texts]
+    marked = mne.Annotations([a["onset"] for a in coded], 0.0, [texts[a["description"]] for a in coded], orig_time)
+    if triggers and stim:
+        found = mne.find_events(raw, stim_channel=stim, shortest_event=1, mask=TRIGGER_MASK, mask_type="and",
+                                verbose="error")
+        found = found[np.isin(found[:, 2], list(triggers))]
+        if len(found):
+            marked += mne.annotations_from_events(found, raw.info["sfreq"], triggers, raw.first_samp, orig_time)
+    if not len(marked):
+        raise RecordingError(f"{path}: none of the codes {events} mark an onset in it{event_codes_in(raw)}")
+    raw.set_annotations(raw.annotations + marked)
+
+
+def event_codes_in(raw: mne.io.BaseRaw) -> str:
+    """What the recording does mark, to choose the codes from."""
+    stim = [raw.ch_names[i] for i in mne.pick_types(raw.info, stim=True)]
+    values = sorted({int(v) for v in mne.find_events(raw, stim_channel=stim, shortest_event=1, mask=TRIGGER_MASK,
+                                                     mask_type="and", verbose="error")[:, 2]}) if stim else []
+    texts = sorted(set(raw.annotations.description))
+    return f" (its trigger values: {values[:12]}; its annotations: {texts[:12]})"
 
 
 def read_xdf(path: pathlib.Path, unit: str = "") -> mne.io.BaseRaw:
