@@ -264,6 +264,19 @@ def test_a_labs_own_event_codes_mark_the_onsets_in_biosemi_and_brainvision_files
     assert p.returncode == 2 and "need codes for both correct and error" in p.stderr
 
 
+def test_a_cap_other_than_biosemi64_gets_the_10_05_positions_that_interpolation_needs(tmp_path):
+    """Channel names of a 10-20 cap that biosemi64 lacks (TP9, TP10), in capitals as some
+    amplifiers write them: placed by MNE's 10-05 montage (colin27_1005), so a model keeps positions."""
+    from bci_eeg.preprocessing import channel_positions
+    names = ["FP1", "FZ", "CZ", "PZ", "TP9", "TP10"]
+    raw = mne.io.RawArray(np.random.default_rng(0).normal(0, 1e-5, (6, 2560)), mne.create_info(names, 256.0, "eeg"),
+                          verbose="error")
+    raw.set_annotations(mne.Annotations([2.0, 4.0], 0.0, ["correct", "error"]))
+    raw.save(tmp_path / "cap_raw.fif", verbose="error")
+    back = read_recording(tmp_path / "cap_raw.fif")
+    assert back.ch_names == names and channel_positions(back.info) is not None
+
+
 def test_corrupt_recordings_are_refused_and_no_model_is_written(tmp_path, sessions):
     path = write_bdf(sessions[2], tmp_path / "s.bdf")
     data = path.read_bytes()

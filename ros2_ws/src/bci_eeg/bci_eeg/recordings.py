@@ -250,10 +250,14 @@ def _judged_onsets(streams, eeg_name: str, path, described) -> tuple:
 
 
 def with_montage(raw: mne.io.BaseRaw) -> mne.io.BaseRaw:
-    """The biosemi64 positions where every channel is one of its names."""
-    montage = mne.channels.make_standard_montage(MONTAGE)
-    if set(raw.ch_names) <= set(montage.ch_names):
-        raw.set_montage(montage)
+    """Positions for a recording without its own: biosemi64's where every channel is one of its
+    names, else the 10-05 system's (other caps), matched as MNE matches them, case aside."""
+    if raw.get_montage() is not None:
+        return raw
+    for name in (MONTAGE, "colin27_1005"):
+        montage = mne.channels.make_standard_montage(name)
+        if {c.lower() for c in raw.ch_names} <= {c.lower() for c in montage.ch_names}:
+            return raw.set_montage(montage, match_case=False)
     return raw
 
 
