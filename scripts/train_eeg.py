@@ -43,6 +43,7 @@ def recordings(paths) -> list:
 def main(argv=None) -> int:
     from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate
     from bci_eeg.eegnet import EEGNetConfig
+    from bci_eeg.preprocessing import REFERENCES, Preprocessing
     from bci_eeg.recordings import RecordingError, parse_events, read_recording
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", help="recordings, or folders of them")
@@ -55,6 +56,9 @@ def main(argv=None) -> int:
                    help="train on these channels only (by name); the decoder then takes them from a stream "
                         "that has more, in any order")
     p.add_argument("--eeg-unit", default="", help="the EEG unit of XDF streams whose metadata gives none (microvolts)")
+    p.add_argument("--reference", default="none", choices=REFERENCES,
+                   help="re-reference the EEG to the channels' average (a BioSemi recording is reference-free; "
+                        "default: as recorded, as the paper); the decoder does the same online")
     p.add_argument("--event", action="append", default=[], metavar="LABEL=CODE",
                    help="correct=CODE or error=CODE, repeated: the lab's codes of the action onsets, a trigger "
                         "value on the stim channel or an annotation's text (default: the files' 'correct' and "
@@ -83,7 +87,8 @@ def main(argv=None) -> int:
                 print(f"train_eeg.py: error: {f} has no channel {', '.join(missing)}; no model written", file=sys.stderr)
                 return 2
             raw.pick(channels)
-    decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed)
+    decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed,
+                        Preprocessing(reference=args.reference))
     decoder.metrics["recordings"] = [str(f) for f in files]
     try:
         path = decoder.save(args.out)

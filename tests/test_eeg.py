@@ -471,6 +471,44 @@ def test_amplifiers_at_rates_that_are_not_a_multiple_of_128_hz_are_decoded_onlin
     np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
 
 
+def test_the_average_reference_is_mnes_offline_and_the_same_online_also_with_a_channel_interpolated(tmp_path,
+                                                                                                    sessions):
+    """--reference average: the epochs equal MNE's set_eeg_reference("average") on the filtered
+    Raw; online, each window is re-referenced after a flat channel is interpolated (a flat Cz
+    would otherwise pull the average), and decodes as offline; the model file keeps the choice."""
+    average = Preprocessing(reference="average")
+    with pytest.raises(ValueError, match="reference 'mastoids': one of none, average"):
+        Preprocessing(reference="mastoids")
+    raw = sessions[3]
+    direct = raw.copy().filter(1.0, 30.0, method="iir", iir_params=dict(order=4, ftype="butter", output="sos"),
+                               phase="forward", verbose=False).set_eeg_reference("average", verbose=False)
+    events, _ = mne.events_from_annotations(direct, event_id={"correct": 1, "error": 2}, verbose=False)
+    reference = mne.Epochs(direct, events, tmin=-0.2, tmax=0.8, baseline=(None, 0), preload=True,
+                           verbose=False).get_data()[:, :, 410::16]
+    X, _, _, _ = epochs_from_recordings([raw], average)
+    np.testing.assert_allclose(X, reference, rtol=1e-5, atol=1e-12)
+    assert np.abs(X.mean(axis=1)).max() < 1e-9  # every sample's channels average to zero
+
+    decoder = ErrPDecoder.load(calibrate(sessions[:3], kind="xdawn", folds=0, pre=average).save(tmp_path / "avg.pt"))
+    assert decoder.pre.reference == "average"
+    offline = decoder.p_error(X)
+    data = raw.get_data().astype(np.float32)
+    for cz in (None, decoder.ch_names.index("Cz")):
+        if cz is not None:
+            data[cz] = 0.0
+        online = OnlineDecoder(decoder, buffer_s=70)
+        results = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
+        for i in range(0, data.shape[1], 32):
+            results += online.on_chunk(i, data[:, i:i + 32])
+        decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
+        assert len(decoded) >= len(events) - 2
+        got, want = [decoded[k] for k in sorted(decoded)], offline[sorted(decoded)]
+        if cz is None:
+            np.testing.assert_allclose(got, want, atol=1e-4)
+        else:
+            assert np.corrcoef(got, want)[0, 1] > 0.95
+
+
 def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):
     """eeg_decoder reports WARN until `settled` (the launcher starts a run only then): a query
     with its onset at that moment is decoded, one a chunk earlier is not; a gap unsettles it."""

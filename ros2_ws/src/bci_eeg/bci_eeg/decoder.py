@@ -22,13 +22,21 @@ class DecoderMismatch(ValueError):
 XDAWN_FILTERS, XDAWN_ESTIMATOR = 4, "lwf"
 
 
-def xdawn_baseline():
+def signal_covariance(pre: Preprocessing) -> str:
+    """How xDAWN estimates the signal covariance it whitens with: as sampled, or shrunk (Ledoit-Wolf)
+    where the epochs are average-referenced. Those have rank channels - 1, the sampled covariance is
+    singular, and xDAWN's first filter would pick the common mode, which holds only rounding: a
+    float32 stream's differs from a float64 recording's, and the decoder's P(error) with it."""
+    return XDAWN_ESTIMATOR if pre.reference == "average" else "scm"
+
+
+def xdawn_baseline(signal_cov: str = "scm"):
     """The classical ErrP pipeline: xDAWN covariances -> Riemannian tangent space -> logistic regression."""
     from pyriemann.estimation import XdawnCovariances
     from pyriemann.tangentspace import TangentSpace
     from sklearn.linear_model import LogisticRegression
     from sklearn.pipeline import make_pipeline
-    return make_pipeline(XdawnCovariances(nfilter=XDAWN_FILTERS, estimator=XDAWN_ESTIMATOR),
+    return make_pipeline(XdawnCovariances(nfilter=XDAWN_FILTERS, estimator=XDAWN_ESTIMATOR, xdawn_estimator=signal_cov),
                          TangentSpace(metric="riemann"),
                          LogisticRegression(C=1.0, class_weight="balanced", max_iter=1000))
 
@@ -41,8 +49,8 @@ class XdawnClassifier:
         self.arrays = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in arrays.items()}
 
     @classmethod
-    def fit(cls, X: np.ndarray, y: np.ndarray) -> "XdawnClassifier":
-        xcov, ts, lr = xdawn_baseline().fit(X.astype(np.float64), y).named_steps.values()
+    def fit(cls, X: np.ndarray, y: np.ndarray, signal_cov: str = "scm") -> "XdawnClassifier":
+        xcov, ts, lr = xdawn_baseline(signal_cov).fit(X.astype(np.float64), y).named_steps.values()
         return cls({"filters": xcov.Xd_.filters_, "prototypes": xcov.P_, "reference": ts.reference_,
                     "coef": lr.coef_[0], "intercept": lr.intercept_})
 
@@ -165,7 +173,7 @@ CLASSIFIERS = tuple(CV_NAMES)
 
 
 def cross_validate(X: np.ndarray, y: np.ndarray, net: EEGNetConfig = EEGNetConfig(), folds: int = 5,
-                   seed: int = 0) -> dict:
+                   seed: int = 0, signal_cov: str = "scm") -> dict:
     """Out-of-fold scores of EEGNet and of the xDAWN baseline on the same stratified splits."""
     eegnet, xdawn = CV_NAMES["eegnet"], CV_NAMES["xdawn"]
     p = {eegnet: np.zeros(len(y)), xdawn: np.zeros(len(y))}
@@ -175,7 +183,7 @@ def cross_validate(X: np.ndarray, y: np.ndarray, net: EEGNetConfig = EEGNetConfi
         p[eegnet][test] = predict_error_probability(train_eegnet(X[train], y[train], net, seed + fold), X[test])
         seconds[eegnet] += time.perf_counter() - t
         t = time.perf_counter()
-        p[xdawn][test] = XdawnClassifier.fit(X[train], y[train]).p_error(X[test])
+        p[xdawn][test] = XdawnClassifier.fit(X[train], y[train], signal_cov).p_error(X[test])
         seconds[xdawn] += time.perf_counter() - t
     return {name: {**scores(y, p[name]), "train_s_per_fold": seconds[name] / folds} for name in p}
 
@@ -193,8 +201,8 @@ def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), fo
     X, y, ch_names, sfreq = epochs_from_recordings(raws, pre)
     metrics = {"epochs": int(len(y)), "errors": int(y.sum()), "classifier": kind}
     if folds > 1:
-        metrics["cv"] = cross_validate(X, y, net, folds, seed)
+        metrics["cv"] = cross_validate(X, y, net, folds, seed, signal_covariance(pre))
     t = time.perf_counter()
-    model = train_eegnet(X, y, net, seed) if kind == "eegnet" else XdawnClassifier.fit(X, y)
+    model = train_eegnet(X, y, net, seed) if kind == "eegnet" else XdawnClassifier.fit(X, y, signal_covariance(pre))
     metrics["train_s"] = time.perf_counter() - t
     return ErrPDecoder(model, ch_names, sfreq, pre, net, metrics, channel_positions(raws[0].info))

@@ -21,6 +21,7 @@ from scipy.signal import sosfilt
 
 EVENT_ID = {"correct": 1, "error": 2}   # annotation texts of action onsets and their class codes
 SETTLE_S = 1.0  # the band-pass's settling time: samples this soon after a start, gap or NaN are not trusted
+REFERENCES = ("none", "average")
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,12 @@ class Preprocessing:
     baseline_s: float = 0.2        # baseline interval -0.2..0 s
     epoch_s: float = 0.8           # epoch 0..0.8 s
     target_sfreq: float = 128.0
+    reference: str = "none"        # "average": re-referenced to the mean of the channels (as a reference-free
+                                   # BioSemi recording usually is); "none": as recorded (the paper)
+
+    def __post_init__(self):
+        if self.reference not in REFERENCES:
+            raise ValueError(f"reference {self.reference!r}: one of {', '.join(REFERENCES)}")
 
     def iir_params(self) -> dict:
         return {"order": self.order, "ftype": "butter", "output": "sos"}
@@ -65,8 +72,13 @@ def design_sos(sfreq: float, pre: Preprocessing) -> np.ndarray:
 
 
 def filter_raw(raw: mne.io.BaseRaw, pre: Preprocessing) -> mne.io.BaseRaw:
-    return raw.copy().load_data().filter(pre.l_freq, pre.h_freq, picks="eeg", method="iir",
-                                         iir_params=pre.iir_params(), phase="forward", verbose=False)
+    """The band-pass, then the reference (both linear and per sample or per channel: in either
+    order the same, so the stream can be filtered first and re-referenced epoch by epoch)."""
+    filtered = raw.copy().load_data().filter(pre.l_freq, pre.h_freq, picks="eeg", method="iir",
+                                             iir_params=pre.iir_params(), phase="forward", verbose=False)
+    if pre.reference == "average":
+        filtered.set_eeg_reference("average", verbose=False)
+    return filtered
 
 
 def epochs_from_raw(raw_filtered: mne.io.BaseRaw, pre: Preprocessing) -> mne.Epochs:
@@ -102,6 +114,8 @@ def epoch_from_window(window: np.ndarray, sfreq: float, pre: Preprocessing) -> n
     before, after = pre.samples_before(sfreq), pre.samples_after(sfreq)
     if window.shape[-1] != before + after + 1:
         raise ValueError(f"window of {window.shape[-1]} samples, need {before + after + 1}")
+    if pre.reference == "average":
+        window = window - window.mean(axis=0, keepdims=True)
     baseline = window[:, :before + 1].mean(axis=1, keepdims=True)
     return (at_target_rate(window, before, pre.sample_positions(sfreq)) - baseline).astype(np.float32)
 
