@@ -45,7 +45,8 @@ class EegDecoderNode(BciNode):
     def report_stream(self) -> None:
         """WARN until the stream has settled (and again for a while after a gap): a query then
         would find no epoch to decode, so the launcher starts the run only once it is OK. WARN
-        too while channels refuse every epoch (an electrode off): each query then times out."""
+        too while channels are flat or saturated epoch after epoch (an electrode off), saying
+        whether they are interpolated or too many, so that each query times out."""
         if not self.online.settled:
             self.counters.set_status(DiagnosticStatus.WARN, "waiting for a settled EEG stream on eeg/raw")
         elif self.bad_in_a_row >= BAD_CHANNEL_EPOCHS and self.bad_refused:
@@ -118,7 +119,7 @@ class EegDecoderNode(BciNode):
                 continue
             if r.interpolated:
                 if not self.bad_in_a_row or r.interpolated != self.bad_channels or self.bad_refused:
-                    self.get_logger().warn(f"query {r.query_id}: channels {list(r.interpolated[:8])} flat or "
+                    self.get_logger().warning(f"query {r.query_id}: channels {list(r.interpolated[:8])} flat or "
                                            f"saturated, interpolated from their neighbours")
                 self.bad_channels, self.bad_in_a_row, self.bad_refused = r.interpolated, self.bad_in_a_row + 1, False
                 self.counters.add("interpolated_epochs")
