@@ -100,6 +100,10 @@ def main(argv=None) -> int:
         print(json.dumps(m, indent=2))
     else:
         print(f"{m['epochs']} epochs ({m['errors']} after bad actions) from {len(files)} recordings")
+        bad = m["bad_channels"]
+        if bad.get("interpolated") or bad.get("refused_epochs"):
+            print(f"  flat or saturated channels interpolated (epochs): {bad['interpolated']}; epochs left out with "
+                  f"too many: {bad['refused_epochs']}")
         for name, s in m.get("cv", {}).items():
             print(f"  {name:12s} accuracy {s['accuracy']:.3f}  balanced {s['balanced_accuracy']:.3f}  "
                   f"AUC {s['roc_auc']:.3f}  ({s['train_s_per_fold']:.1f} s per fold)")

@@ -509,6 +509,43 @@ def test_the_average_reference_is_mnes_offline_and_the_same_online_also_with_a_c
             assert np.corrcoef(got, want)[0, 1] > 0.95
 
 
+def test_a_calibration_with_an_electrode_off_interpolates_it_as_online_and_trains(tmp_path, sessions):
+    """Calibration sessions with Cz flat throughout (and Pz marked bad in one file's info) train
+    a decoder (xDAWN's singular covariance was a LinAlgError before): their epochs have those
+    channels interpolated, counted in the model's metrics, and a stream with Cz flat decodes
+    online exactly as offline; epochs with more channels off than can be interpolated are left out."""
+    def cz_off(raw):
+        return raw.copy().apply_function(lambda x: x * 0.0, picks=["Cz"])
+    marked = cz_off(sessions[1])
+    marked.info["bads"] = ["Pz"]
+    for i, raw in enumerate((cz_off(sessions[0]), marked, cz_off(sessions[2]))):
+        raw.save(tmp_path / f"s{i}_raw.fif", verbose="error")
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_eeg.py"), str(tmp_path), "--classifier", "xdawn",
+                        "--folds", "2", "--out", str(tmp_path / "d.pt")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "flat or saturated channels interpolated (epochs): {'Cz': 87, 'Pz': 29}" in p.stdout, p.stdout
+    decoder = ErrPDecoder.load(tmp_path / "d.pt")
+    assert decoder.metrics["bad_channels"] == {"refused_epochs": 0, "interpolated": {"Cz": 87, "Pz": 29}}
+
+    raw = cz_off(sessions[3])
+    X, _, _, _ = epochs_from_recordings([raw])
+    offline = decoder.p_error(X)
+    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
+    online = OnlineDecoder(decoder, buffer_s=70)
+    results = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
+    data = raw.get_data().astype(np.float32)
+    for i in range(0, data.shape[1], 32):
+        results += online.on_chunk(i, data[:, i:i + 32])
+    decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
+    assert len(decoded) >= len(events) - 2
+    np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
+
+    seven = raw.copy().apply_function(lambda x: x * 0.0, picks=["FC1", "C1", "CPz", "FC2", "FCz", "C2"])
+    report = {}
+    X, y, _, _ = epochs_from_recordings([seven], report=report)
+    assert len(X) == len(y) == 0 and report["refused_epochs"] == len(events)
+
+
 def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):
     """eeg_decoder reports WARN until `settled` (the launcher starts a run only then): a query
     with its onset at that moment is decoded, one a chunk earlier is not; a gap unsettles it."""

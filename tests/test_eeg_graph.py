@@ -432,13 +432,13 @@ def test_a_run_without_eeg_is_not_exported(tmp_path):
 
 
 def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goes_on(tmp_path, decoder):
-    """A recording whose Cz goes flat for 10 s, then seven channels for 10 s, replayed: Cz is
+    """A recording whose Cz goes flat for 12 s, then seven channels for 12 s, replayed: Cz is
     interpolated from its neighbours (its queries answered), the seven are more than a tenth of
     the cap (their queries time out); the decoder says WARN naming them each time, the launcher
     prints it, OK again once they are back, and the run ends."""
     from bci_eeg.recordings import simulate_session, write_bdf
     from bci_eeg.subjects import SUBJECTS
-    raw = simulate_session(SUBJECTS["S1"], 7, duration_s=90)
+    raw = simulate_session(SUBJECTS["S1"], 7, duration_s=100)
     sfreq = raw.info["sfreq"]
     seven = ["FC1", "C1", "CPz", "FC2", "FCz", "Cz", "C2"]  # in the montage's order, as the decoder names them
 
@@ -448,11 +448,12 @@ def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goe
             x[int(start_s * sfreq):int(stop_s * sfreq)] = 0.0
             return x
         return flat
-    raw.apply_function(off(14, 24), picks=["Cz"]).apply_function(off(30, 40), picks=seven)
+    # late enough that a slow start (the graph is up 8-10 s after the stream here) misses neither
+    raw.apply_function(off(20, 32), picks=["Cz"]).apply_function(off(40, 52), picks=seven)
     path = write_bdf(raw, tmp_path / "electrodes_off.bdf")
     p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--feedback", "eeg", "--eeg-file", path,
-               "--eeg-model", decoder, "--labels", "34", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
-               "--timeout", "120", timeout=180)
+               "--eeg-model", decoder, "--labels", "42", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
+               "--timeout", "150", timeout=210)
     assert p.returncode == 0, p.stdout + p.stderr
     said = [line for line in p.stdout.splitlines() if "/bci/eeg_decoder says" in line]
     assert len(said) == 4, p.stdout
@@ -460,12 +461,13 @@ def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goe
     assert f"says WARN: channels {seven} flat or saturated in 3 epochs or more in a row: their queries time out" \
         in said[2] and "says OK" in said[1] and "says OK" in said[3]
     topics = read_topics(tmp_path / "eeg")
-    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 34
+    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 42
     counters = last_counters(topics, "eeg_decoder")
     assert counters["interpolated_epochs"] >= 3 and counters["rejected_epoch"] >= 3
     statuses = json.loads((tmp_path / "eeg" / "summary.json").read_text())["statuses"]  # what inspect_log shows
-    assert [(c["node"], c["level"]) for c in statuses] == [("eeg_decoder", level) for level in ("WARN", "OK") * 3]
+    assert [(c["node"], c["level"]) for c in statuses] == [("eeg_decoder", level) for level in ("WARN", "OK") * 3], \
+        statuses
     assert "['Cz']" in statuses[2]["message"] and "'CPz'" in statuses[4]["message"]
     t0 = min(t for messages in topics.values() for t, _ in messages)  # the summary's times count from here
     timed_out = [(t - t0) * 1e-9 for t, m in topics["feedback"] if m.label == -1]
-    assert timed_out and min(timed_out) > statuses[3]["t_s"]  # the seven's refused epochs; none while only Cz was off
+    assert timed_out and min(timed_out) > statuses[3]["t_s"], (timed_out, statuses)  # the seven's; none for Cz

@@ -12,7 +12,8 @@ from sklearn.metrics import accuracy_score, balanced_accuracy_score, roc_auc_sco
 from sklearn.model_selection import StratifiedKFold
 
 from .eegnet import EEGNet, EEGNetConfig, predict_error_probability, train_eegnet
-from .preprocessing import Preprocessing, channel_positions, epochs_from_raw, epochs_to_arrays, filter_raw
+from .preprocessing import (BadChannels, Preprocessing, channel_positions, epochs_from_raw, epochs_to_arrays,
+                            filter_raw)
 
 
 class DecoderMismatch(ValueError):
@@ -22,12 +23,13 @@ class DecoderMismatch(ValueError):
 XDAWN_FILTERS, XDAWN_ESTIMATOR = 4, "lwf"
 
 
-def signal_covariance(pre: Preprocessing) -> str:
+def signal_covariance(pre: Preprocessing, interpolated: bool) -> str:
     """How xDAWN estimates the signal covariance it whitens with: as sampled, or shrunk (Ledoit-Wolf)
-    where the epochs are average-referenced. Those have rank channels - 1, the sampled covariance is
-    singular, and xDAWN's first filter would pick the common mode, which holds only rounding: a
-    float32 stream's differs from a float64 recording's, and the decoder's P(error) with it."""
-    return XDAWN_ESTIMATOR if pre.reference == "average" else "scm"
+    where the epochs are average-referenced or hold interpolated channels. Those have less rank
+    than channels, the sampled covariance is singular, and xDAWN's first filter would pick a
+    direction that holds only rounding: a float32 stream's differs from a float64 recording's,
+    and the decoder's P(error) with it."""
+    return XDAWN_ESTIMATOR if pre.reference == "average" or interpolated else "scm"
 
 
 def xdawn_baseline(signal_cov: str = "scm"):
@@ -149,15 +151,24 @@ class ErrPDecoder:
         return cls(model, blob["ch_names"], blob["sfreq"], pre, net, blob["metrics"], ch_pos)
 
 
-def epochs_from_recordings(raws, pre: Preprocessing = Preprocessing()) -> tuple:
-    """Every recording filtered and epoched the offline way -> (X, y, ch_names, sfreq)."""
+def epochs_from_recordings(raws, pre: Preprocessing = Preprocessing(), report: dict | None = None) -> tuple:
+    """Every recording filtered and epoched the offline way -> (X, y, ch_names, sfreq). As online,
+    an epoch's flat or saturated channels are interpolated (and a file's info["bads"] in all its
+    epochs), and an epoch with too many left out; `report` gets how many of each, by channel."""
     xs, ys = [], []
     ch_names, sfreq = raws[0].ch_names, raws[0].info["sfreq"]
     for raw in raws:
         if raw.ch_names != ch_names or raw.info["sfreq"] != sfreq:
             raise DecoderMismatch("recordings differ in channels or sampling rate; calibrate on one setup")
-        X, y = epochs_to_arrays(epochs_from_raw(filter_raw(raw, pre), pre), pre)
+        bad = BadChannels(ch_names, channel_positions(raw.info), marked=raw.info["bads"])
+        X, y = epochs_to_arrays(epochs_from_raw(filter_raw(raw, pre), pre), pre, bad)
         xs.append(X), ys.append(y)
+        if report is not None:
+            report["refused_epochs"] = report.get("refused_epochs", 0) + bad.refused
+            channels = report.setdefault("interpolated", {})
+            for names, n in bad.interpolated.items():
+                for name in names:
+                    channels[name] = channels.get(name, 0) + n
     return np.concatenate(xs), np.concatenate(ys), list(ch_names), float(sfreq)
 
 
@@ -198,11 +209,13 @@ def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), fo
     """Algorithm 1, first step: theta_EEG* from the offline epochs; metrics from cross-validation."""
     if kind not in CLASSIFIERS:
         raise ValueError(f"classifier {kind!r}: one of {', '.join(CLASSIFIERS)}")
-    X, y, ch_names, sfreq = epochs_from_recordings(raws, pre)
-    metrics = {"epochs": int(len(y)), "errors": int(y.sum()), "classifier": kind}
+    bad_channels = {}
+    X, y, ch_names, sfreq = epochs_from_recordings(raws, pre, bad_channels)
+    metrics = {"epochs": int(len(y)), "errors": int(y.sum()), "classifier": kind, "bad_channels": bad_channels}
+    signal_cov = signal_covariance(pre, bool(bad_channels.get("interpolated")))
     if folds > 1:
-        metrics["cv"] = cross_validate(X, y, net, folds, seed, signal_covariance(pre))
+        metrics["cv"] = cross_validate(X, y, net, folds, seed, signal_cov)
     t = time.perf_counter()
-    model = train_eegnet(X, y, net, seed) if kind == "eegnet" else XdawnClassifier.fit(X, y, signal_covariance(pre))
+    model = train_eegnet(X, y, net, seed) if kind == "eegnet" else XdawnClassifier.fit(X, y, signal_cov)
     metrics["train_s"] = time.perf_counter() - t
     return ErrPDecoder(model, ch_names, sfreq, pre, net, metrics, channel_positions(raws[0].info))

@@ -6,25 +6,15 @@ preprocessing.epoch_from_window, i.e. exactly what the offline calibration compu
 Samples that are missing (a gap), NaN, or inside the filter's settling time after either
 are marked invalid, and an epoch that touches one is rejected. A flat or saturated channel
 (an electrode off) is interpolated from its neighbours with MNE's spherical splines, up to
-interpolate_bads of the model's channels; an epoch with more is rejected.
+interpolate_bads of the model's channels, as in the calibration (preprocessing.BadChannels);
+an epoch with more is rejected.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
 from .decoder import ErrPDecoder
-from .preprocessing import SETTLE_S, StreamFilter, epoch_from_window, interpolation_matrix
-
-FLAT_V = 0.05e-6        # a channel whose epoch varies less than this is disconnected
-SATURATED_V = 500e-6    # ... or more than this, saturated / railing
-INTERPOLATE_BADS = 0.1  # at most this fraction of the model's channels is interpolated: a few off
-                        # electrodes among many; more would leave the model looking at a smooth guess
-
-
-def check_interpolate_bads(fraction: float) -> float:
-    if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"interpolate_bads {fraction:g}: a fraction of the channels, in [0, 1]")
-    return fraction
+from .preprocessing import INTERPOLATE_BADS, SETTLE_S, BadChannels, StreamFilter, epoch_from_window
 
 
 @dataclass(frozen=True)
@@ -54,9 +44,7 @@ class OnlineDecoder:
         self.next_sample = None      # index of the sample the stream should send next
         self.untrusted_until = 0     # samples before this index are invalid (filter settling)
         self.pending = {}            # query id -> onset sample
-        self.max_interpolated = int(check_interpolate_bads(interpolate_bads) * self.n_channels) \
-            if decoder.ch_pos is not None else 0
-        self.interpolation = {}      # the bad channels -> their interpolation_matrix, made at the first epoch with them
+        self.bad = BadChannels(decoder.ch_names, decoder.ch_pos, interpolate_bads)
         self.before = decoder.pre.samples_before(self.sfreq)
         self.after = decoder.pre.samples_after(self.sfreq)
         # the model's first call picks torch's kernels and allocates (xDAWN: imports pyriemann), over
@@ -128,23 +116,13 @@ class OnlineDecoder:
             return Rejected("rejected_epoch", f"query {query_id}: the epoch spans missing, NaN or unsettled "
                                               "samples", query_id)
         window = self.data[:, idx]
-        spread = window.max(1) - window.min(1)
-        bad = tuple(self.decoder.ch_names[i] for i in
-                    np.flatnonzero((spread < FLAT_V) | (np.abs(window) > SATURATED_V).any(1)))
-        if len(bad) > self.max_interpolated:
-            return Rejected("rejected_epoch", f"query {query_id}: flat or saturated channels {list(bad[:8])}"
-                                              f"{self._too_many(len(bad))}", query_id, bad)
-        if bad:
-            if bad not in self.interpolation:
-                self.interpolation[bad] = interpolation_matrix(self.decoder.ch_names, self.decoder.ch_pos, bad)
-            window = (self.interpolation[bad] @ window).astype(np.float32)
-        epoch = epoch_from_window(window, self.sfreq, self.decoder.pre)
+        bad = self.bad.find(window)
+        why = self.bad.too_many(bad)
+        if why:
+            return Rejected("rejected_epoch", f"query {query_id}: flat or saturated channels {list(bad[:8])} ({why})",
+                            query_id, bad)
+        epoch = epoch_from_window(self.bad.repair(window, bad) if bad else window, self.sfreq, self.decoder.pre)
         return Decoded(query_id, float(self.decoder.p_error(epoch[None])[0]), bad)
-
-    def _too_many(self, n_bad: int) -> str:
-        if self.decoder.ch_pos is None:
-            return " (the model has no channel positions to interpolate them from)"
-        return f" ({n_bad} of {self.n_channels}; interpolate_bads lets it interpolate {self.max_interpolated})"
 
 
 class SimulatedEegJudge:

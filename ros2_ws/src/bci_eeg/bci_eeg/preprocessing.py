@@ -10,8 +10,12 @@ epoch keeps the baseline interval for the correction, then only 0..0.8 s, taken 
 which after the low-pass is within a few percent of the signal and, above all, the same
 offline and online (a resampling filter over the whole recording could not be).
 
-Offline: Raw -> filter_raw -> epochs_from_raw (mne.Epochs) -> arrays.
-Online:  StreamFilter over the chunks -> epoch_from_window on the samples of one onset.
+Each epoch's window of filtered samples then goes through the same steps offline and
+online: flat or saturated channels (an electrode off) are interpolated from the others
+(BadChannels), the reference is applied, the baseline subtracted, the 128 Hz samples taken.
+
+Offline: Raw -> filter_raw -> epochs_from_raw (mne.Epochs) -> epochs_to_arrays -> arrays.
+Online:  StreamFilter over the chunks -> the window of one onset -> epoch_from_window.
 """
 from dataclasses import asdict, dataclass
 
@@ -22,6 +26,10 @@ from scipy.signal import sosfilt
 EVENT_ID = {"correct": 1, "error": 2}   # annotation texts of action onsets and their class codes
 SETTLE_S = 1.0  # the band-pass's settling time: samples this soon after a start, gap or NaN are not trusted
 REFERENCES = ("none", "average")
+FLAT_V = 0.05e-6        # a channel whose window varies less than this is disconnected
+SATURATED_V = 500e-6    # ... or more than this, saturated / railing
+INTERPOLATE_BADS = 0.1  # at most this fraction of the channels is interpolated: a few off
+                        # electrodes among many; more would leave the model looking at a smooth guess
 
 
 @dataclass(frozen=True)
@@ -72,31 +80,40 @@ def design_sos(sfreq: float, pre: Preprocessing) -> np.ndarray:
 
 
 def filter_raw(raw: mne.io.BaseRaw, pre: Preprocessing) -> mne.io.BaseRaw:
-    """The band-pass, then the reference (both linear and per sample or per channel: in either
-    order the same, so the stream can be filtered first and re-referenced epoch by epoch)."""
-    filtered = raw.copy().load_data().filter(pre.l_freq, pre.h_freq, picks="eeg", method="iir",
-                                             iir_params=pre.iir_params(), phase="forward", verbose=False)
-    if pre.reference == "average":
-        filtered.set_eeg_reference("average", verbose=False)
-    return filtered
+    """The band-pass; the reference comes epoch by epoch (epoch_from_window), after a bad channel's
+    interpolation: both are linear, so over a clean recording it equals MNE's set_eeg_reference."""
+    return raw.copy().load_data().filter(pre.l_freq, pre.h_freq, picks="eeg", method="iir",
+                                         iir_params=pre.iir_params(), phase="forward", verbose=False)
 
 
 def epochs_from_raw(raw_filtered: mne.io.BaseRaw, pre: Preprocessing) -> mne.Epochs:
-    """Epochs -0.2..0.8 s around every annotated action onset, baseline-corrected, EEG only."""
+    """Epochs -0.2..0.8 s around every annotated action onset, EEG only: the windows that
+    epochs_to_arrays turns into the decoder's epochs as epoch_from_window does online."""
     events, _ = mne.events_from_annotations(raw_filtered, event_id=EVENT_ID, verbose=False)
     if not len(events):
         raise ValueError(f"no action onsets annotated as {sorted(EVENT_ID)}")
     sfreq = raw_filtered.info["sfreq"]
     return mne.Epochs(raw_filtered, events, event_id={k: v for k, v in EVENT_ID.items() if v in events[:, 2]},
                       tmin=-pre.samples_before(sfreq) / sfreq, tmax=pre.samples_after(sfreq) / sfreq,
-                      baseline=(None, 0), picks="eeg", preload=True, reject_by_annotation=False, verbose=False)
+                      baseline=None, picks="eeg", preload=True, reject_by_annotation=False, verbose=False)
 
 
-def epochs_to_arrays(epochs: mne.Epochs, pre: Preprocessing) -> tuple:
-    """(X: (n, channels, times) volts at the target rate from 0 s on, y: 1 = error)."""
+def epochs_to_arrays(epochs: mne.Epochs, pre: Preprocessing, bad: "BadChannels | None" = None) -> tuple:
+    """(X: (n, channels, times) volts at the target rate from 0 s on, y: 1 = error), each epoch as
+    epoch_from_window makes it online; with `bad`, its flat or saturated channels interpolated,
+    and an epoch with too many of them left out (counted in bad.refused), as online."""
     sfreq = epochs.info["sfreq"]
-    data = at_target_rate(epochs.get_data(copy=False), pre.samples_before(sfreq), pre.sample_positions(sfreq))
-    return data.astype(np.float32), (epochs.events[:, 2] == EVENT_ID["error"]).astype(np.int64)
+    X, keep = [], []
+    for window in epochs.get_data(copy=False):
+        channels = bad.find(window) if bad is not None else ()
+        if bad is not None and bad.too_many(channels):
+            bad.refused += 1
+            keep.append(False)
+            continue
+        X.append(epoch_from_window(bad.repair(window, channels) if channels else window, sfreq, pre))
+        keep.append(True)
+    y = (epochs.events[:, 2] == EVENT_ID["error"]).astype(np.int64)[np.array(keep, bool)]
+    return np.stack(X) if X else np.zeros((0, len(epochs.ch_names), pre.n_times(sfreq)), np.float32), y
 
 
 def at_target_rate(data: np.ndarray, onset: int, positions: np.ndarray) -> np.ndarray:
@@ -118,6 +135,41 @@ def epoch_from_window(window: np.ndarray, sfreq: float, pre: Preprocessing) -> n
         window = window - window.mean(axis=0, keepdims=True)
     baseline = window[:, :before + 1].mean(axis=1, keepdims=True)
     return (at_target_rate(window, before, pre.sample_positions(sfreq)) - baseline).astype(np.float32)
+
+
+class BadChannels:
+    """Flat or saturated channels in an epoch's window (an electrode off), replaced by MNE's
+    spherical-spline interpolation from the others, up to max_fraction of the channels and only
+    where the channels have positions; the same for the calibration's epochs and the online ones."""
+
+    def __init__(self, ch_names, positions, max_fraction: float = INTERPOLATE_BADS, marked=()):
+        if not 0.0 <= max_fraction <= 1.0:
+            raise ValueError(f"interpolate_bads {max_fraction:g}: a fraction of the channels, in [0, 1]")
+        self.ch_names, self.positions, self.marked = list(ch_names), positions, set(marked)
+        self.most = int(max_fraction * len(self.ch_names)) if positions is not None else 0
+        self.matrices = {}   # the bad channels -> their interpolation_matrix, made the first time
+        self.interpolated, self.refused = {}, 0  # epochs with each set of channels interpolated; epochs refused
+
+    def find(self, window: np.ndarray) -> tuple:
+        """The names of the window's (channels x samples) flat or saturated channels, and of those
+        marked bad (a recording's info["bads"]), in channel order."""
+        spread = window.max(1) - window.min(1)
+        bad = (spread < FLAT_V) | (np.abs(window) > SATURATED_V).any(1)
+        return tuple(name for name, b in zip(self.ch_names, bad) if b or name in self.marked)
+
+    def too_many(self, bad: tuple) -> str:
+        """Why these cannot be interpolated ("" when they can)."""
+        if len(bad) <= self.most:
+            return ""
+        if self.positions is None:
+            return "the model has no channel positions to interpolate them from"
+        return f"{len(bad)} of {len(self.ch_names)}; interpolate_bads lets it interpolate {self.most}"
+
+    def repair(self, window: np.ndarray, bad: tuple) -> np.ndarray:
+        if bad not in self.matrices:
+            self.matrices[bad] = interpolation_matrix(self.ch_names, self.positions, bad)
+        self.interpolated[bad] = self.interpolated.get(bad, 0) + 1
+        return (self.matrices[bad] @ window).astype(window.dtype)
 
 
 def channel_positions(info: mne.Info):
