@@ -352,20 +352,30 @@ def test_saved_decoder_loads_with_its_metadata_and_refuses_other_streams(tmp_pat
     assert not list(tmp_path.glob("*.part"))
 
 
+def stream_through(decoder, raw, chunk=32, **options) -> dict:
+    """A recording streamed into an OnlineDecoder in chunks, a query at each annotated onset ->
+    {query id: Decoded or Rejected}."""
+    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
+    online = OnlineDecoder(decoder, buffer_s=70, **options)
+    out = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
+    data = raw.get_data().astype(np.float32)
+    for i in range(0, data.shape[1], chunk):
+        out += online.on_chunk(i, data[:, i:i + chunk])
+    return {r.query_id: r for r in out if r.query_id >= 0}
+
+
+def decoded_p_error(results: dict) -> dict:
+    return {q: r.p_error for q, r in sorted(results.items()) if isinstance(r, Decoded)}
+
+
 def test_online_decoder_equals_offline_and_rejects_broken_streams(sessions):
     decoder = calibrate(sessions[:3], kind="xdawn", folds=0)
     raw = sessions[3]
     events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
     X, _, _, _ = epochs_from_recordings([raw])
     offline = decoder.p_error(X)
-    online = OnlineDecoder(decoder, buffer_s=70)
+    decoded = decoded_p_error(stream_through(decoder, raw))
     data = raw.get_data().astype(np.float32)
-    results = []
-    for k, onset in enumerate(events[:, 0]):
-        results += online.on_query(k, int(onset))
-    for i in range(0, data.shape[1], 32):
-        results += online.on_chunk(i, data[:, i:i + 32])
-    decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
     first = [k for k, onset in enumerate(events[:, 0]) if onset < 2 * SFREQ]  # inside the filter's settling time
     assert sorted(decoded) == [k for k in range(len(events)) if k not in first]
     np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
@@ -395,22 +405,14 @@ def test_an_electrode_off_is_interpolated_from_its_neighbours_up_to_a_tenth_of_t
     assert decoder.ch_pos.shape == (64, 3)  # from the recordings' biosemi64 montage, kept in the model file
     np.testing.assert_allclose(ErrPDecoder.load(decoder.save(tmp_path / "d.pt")).ch_pos, decoder.ch_pos)
     raw = sessions[3]
-    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
-    data = raw.get_data().astype(np.float32)
 
-    def decode(data, model=decoder, **options):
-        online = OnlineDecoder(model, buffer_s=70, **options)
-        out = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
-        for i in range(0, data.shape[1], 256):
-            out += online.on_chunk(i, data[:, i:i + 256])
-        return {r.query_id: r for r in out if r.query_id >= 0}
+    def decode(recording, model=decoder, **options):
+        return stream_through(model, recording, chunk=256, **options)
 
     def off(*names):
-        broken = data.copy()
-        broken[[decoder.ch_names.index(n) for n in names]] = 0.0
-        return broken
+        return raw.copy().apply_function(lambda x: x * 0.0, picks=list(names))
 
-    intact = decode(data)
+    intact = decode(raw)
     queries = sorted(q for q, r in intact.items() if isinstance(r, Decoded))  # not those in the filter's settling
     assert len(queries) >= len(intact) - 2 and not any(intact[q].interpolated for q in queries)
     interpolated = decode(off("Cz"))
@@ -459,15 +461,8 @@ def test_amplifiers_at_rates_that_are_not_a_multiple_of_128_hz_are_decoded_onlin
     X_test, y_test, _, _ = epochs_from_recordings(recordings[3:])
     offline = decoder.p_error(X_test)
     assert scores(y_test, offline)["roc_auc"] > 0.75  # chance: 0.5
-    raw = recordings[3]
-    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
-    online = OnlineDecoder(decoder, buffer_s=70)
-    results = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
-    data = raw.get_data().astype(np.float32)
-    for i in range(0, data.shape[1], 32):
-        results += online.on_chunk(i, data[:, i:i + 32])
-    decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
-    assert len(decoded) >= len(events) - 2  # but those in the filter's settling time
+    decoded = decoded_p_error(stream_through(decoder, recordings[3]))
+    assert len(decoded) >= len(offline) - 2  # but those in the filter's settling time
     np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
 
 
@@ -492,18 +487,11 @@ def test_the_average_reference_is_mnes_offline_and_the_same_online_also_with_a_c
     decoder = ErrPDecoder.load(calibrate(sessions[:3], kind="xdawn", folds=0, pre=average).save(tmp_path / "avg.pt"))
     assert decoder.pre.reference == "average"
     offline = decoder.p_error(X)
-    data = raw.get_data().astype(np.float32)
-    for cz in (None, decoder.ch_names.index("Cz")):
-        if cz is not None:
-            data[cz] = 0.0
-        online = OnlineDecoder(decoder, buffer_s=70)
-        results = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
-        for i in range(0, data.shape[1], 32):
-            results += online.on_chunk(i, data[:, i:i + 32])
-        decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
+    for recording in (raw, raw.copy().apply_function(lambda x: x * 0.0, picks=["Cz"])):
+        decoded = decoded_p_error(stream_through(decoder, recording))
         assert len(decoded) >= len(events) - 2
-        got, want = [decoded[k] for k in sorted(decoded)], offline[sorted(decoded)]
-        if cz is None:
+        got, want = list(decoded.values()), offline[list(decoded)]
+        if recording is raw:
             np.testing.assert_allclose(got, want, atol=1e-4)
         else:
             assert np.corrcoef(got, want)[0, 1] > 0.95
@@ -530,20 +518,14 @@ def test_a_calibration_with_an_electrode_off_interpolates_it_as_online_and_train
     raw = cz_off(sessions[3])
     X, _, _, _ = epochs_from_recordings([raw])
     offline = decoder.p_error(X)
-    events, _ = mne.events_from_annotations(raw, event_id={"correct": 1, "error": 2}, verbose=False)
-    online = OnlineDecoder(decoder, buffer_s=70)
-    results = [r for k, onset in enumerate(events[:, 0]) for r in online.on_query(k, int(onset))]
-    data = raw.get_data().astype(np.float32)
-    for i in range(0, data.shape[1], 32):
-        results += online.on_chunk(i, data[:, i:i + 32])
-    decoded = {r.query_id: r.p_error for r in results if isinstance(r, Decoded)}
-    assert len(decoded) >= len(events) - 2
-    np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], offline[sorted(decoded)], atol=1e-4)
+    decoded = decoded_p_error(stream_through(decoder, raw))
+    assert len(decoded) >= len(offline) - 2
+    np.testing.assert_allclose(list(decoded.values()), offline[list(decoded)], atol=1e-4)
 
     seven = raw.copy().apply_function(lambda x: x * 0.0, picks=["FC1", "C1", "CPz", "FC2", "FCz", "C2"])
     report = {}
     X, y, _, _ = epochs_from_recordings([seven], report=report)
-    assert len(X) == len(y) == 0 and report["refused_epochs"] == len(events)
+    assert len(X) == len(y) == 0 and report["refused_epochs"] == len(offline)
 
 
 def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):
