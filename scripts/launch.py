@@ -74,7 +74,7 @@ class ConfigError(ValueError):
 
 def parse_args(argv):
     from bci_eeg.lsl import TIMEOUT_S
-    from bci_eeg.preprocessing import INTERPOLATE_BADS
+    from bci_eeg.electrodes import INTERPOLATE_BADS
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig

@@ -9,8 +9,8 @@ from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run, seconds
 from rclpy.time import Time
 
 from .decoder import DecoderMismatch, ErrPDecoder
+from .electrodes import INTERPOLATE_BADS
 from .online import Decoded, OnlineDecoder
-from .preprocessing import INTERPOLATE_BADS
 from .sample_clock import SampleClock
 
 

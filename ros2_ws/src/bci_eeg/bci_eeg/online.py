@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .decoder import ErrPDecoder
-from .preprocessing import INTERPOLATE_BADS, SETTLE_S, BadChannels, StreamFilter, epoch_from_window
+from .electrodes import INTERPOLATE_BADS
+from .preprocessing import SETTLE_S, BadChannels, StreamFilter, epoch_from_window
 
 
 @dataclass(frozen=True)

@@ -23,13 +23,11 @@ import mne
 import numpy as np
 from scipy.signal import sosfilt
 
+from .electrodes import FLAT_V, INTERPOLATE_BADS, SATURATED_V
+
 EVENT_ID = {"correct": 1, "error": 2}   # annotation texts of action onsets and their class codes
 SETTLE_S = 1.0  # the band-pass's settling time: samples this soon after a start, gap or NaN are not trusted
 REFERENCES = ("none", "average")
-FLAT_V = 0.05e-6        # a channel whose window varies less than this is disconnected
-SATURATED_V = 500e-6    # ... or more than this, saturated / railing
-INTERPOLATE_BADS = 0.1  # at most this fraction of the channels is interpolated: a few off
-                        # electrodes among many; more would leave the model looking at a smooth guess
 
 
 @dataclass(frozen=True)
