@@ -6,9 +6,10 @@
 Reads every BDF/EDF/FIF/BrainVision file given (or in the folders given) with MNE, and every
 XDF file LabRecorder wrote beside eeg_source's query markers (an --eeg-lsl run), filters
 1-30 Hz, epochs 0..0.8 s after each action onset with baseline -0.2..0 s, takes them at
-128 Hz (any rate of 128 Hz or more), reports 5-fold cross-validated accuracy, balanced
-accuracy and ROC AUC of EEGNet and of the xDAWN + tangent space + logistic regression baseline on the same splits, then trains
-the chosen classifier (--classifier, EEGNet by default) on all epochs and saves it with its
+128 Hz (any rate of 128 Hz or more), interpolates flat or saturated channels as the online
+decoder does, reports 5-fold cross-validated accuracy, balanced accuracy and ROC AUC of
+EEGNet and of the xDAWN + tangent space + logistic regression baseline on the same splits,
+then trains the chosen classifier (--classifier, EEGNet by default) on all epochs and saves it with its
 preprocessing and channel list (--json: the report).
 
 The onsets are the recordings' "correct" / "error" annotations (what collect_offline.py and
@@ -87,8 +88,12 @@ def main(argv=None) -> int:
                 print(f"train_eeg.py: error: {f} has no channel {', '.join(missing)}; no model written", file=sys.stderr)
                 return 2
             raw.pick(channels)
-    decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed,
-                        Preprocessing(reference=args.reference))
+    try:
+        decoder = calibrate(raws, args.classifier, EEGNetConfig(epochs=args.epochs), args.folds, args.seed,
+                            Preprocessing(reference=args.reference))
+    except ValueError as err:
+        print(f"train_eeg.py: error: {err}; no model written", file=sys.stderr)
+        return 2
     decoder.metrics["recordings"] = [str(f) for f in files]
     try:
         path = decoder.save(args.out)

@@ -526,6 +526,12 @@ def test_a_calibration_with_an_electrode_off_interpolates_it_as_online_and_train
     report = {}
     X, y, _, _ = epochs_from_recordings([seven], report=report)
     assert len(X) == len(y) == 0 and report["refused_epochs"] == len(offline)
+    (tmp_path / "seven").mkdir()
+    seven.save(tmp_path / "seven" / "s_raw.fif", verbose="error")
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_eeg.py"), str(tmp_path / "seven"),
+                        "--out", str(tmp_path / "none.pt")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and f"0 correct and 0 error epochs (and {len(offline)} left out" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr and not (tmp_path / "none.pt").exists()
 
 
 def test_the_online_decoder_is_settled_once_a_query_now_would_find_its_epoch(sessions):

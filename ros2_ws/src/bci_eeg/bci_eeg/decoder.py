@@ -211,6 +211,10 @@ def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), fo
         raise ValueError(f"classifier {kind!r}: one of {', '.join(CLASSIFIERS)}")
     bad_channels = {}
     X, y, ch_names, sfreq = epochs_from_recordings(raws, pre, bad_channels)
+    if min(np.sum(y == 0), np.sum(y == 1)) < max(folds, 2):
+        raise ValueError(f"{int(np.sum(y == 0))} correct and {int(np.sum(y == 1))} error epochs (and "
+                         f"{bad_channels['refused_epochs']} left out, with too many channels off): a decoder needs "
+                         f"at least {max(folds, 2)} of each")
     metrics = {"epochs": int(len(y)), "errors": int(y.sum()), "classifier": kind, "bad_channels": bad_channels}
     signal_cov = signal_covariance(pre, bool(bad_channels.get("interpolated")))
     if folds > 1:

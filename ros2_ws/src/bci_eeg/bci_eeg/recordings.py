@@ -155,26 +155,30 @@ def label_onsets(raw: mne.io.BaseRaw, events: dict, path) -> None:
     values on the stim channels (BioSemi's system bits masked off), annotations by their text."""
     triggers = {code: label for label, codes in events.items() for code in codes if isinstance(code, int)}
     texts = {code: label for label, codes in events.items() for code in codes if isinstance(code, str)}
-    stim = [raw.ch_names[i] for i in mne.pick_types(raw.info, stim=True)]
     orig_time = raw.annotations.orig_time  # the new annotations in the same frame as the file's own
     coded = [a for a in raw.annotations if a["description"] in texts]
     marked = mne.Annotations([a["onset"] for a in coded], 0.0, [texts[a["description"]] for a in coded], orig_time)
-    if triggers and stim:
-        found = mne.find_events(raw, stim_channel=stim, shortest_event=1, mask=TRIGGER_MASK, mask_type="and",
-                                verbose="error")
-        found = found[np.isin(found[:, 2], list(triggers))]
-        if len(found):
-            marked += mne.annotations_from_events(found, raw.info["sfreq"], triggers, raw.first_samp, orig_time)
+    found = trigger_events(raw) if triggers else np.zeros((0, 3), int)
+    found = found[np.isin(found[:, 2], list(triggers))]
+    if len(found):
+        marked += mne.annotations_from_events(found, raw.info["sfreq"], triggers, raw.first_samp, orig_time)
     if not len(marked):
         raise RecordingError(f"{path}: none of the codes {events} mark an onset in it{event_codes_in(raw)}")
     raw.set_annotations(raw.annotations + marked)
 
 
+def trigger_events(raw: mne.io.BaseRaw) -> np.ndarray:
+    """MNE's events (sample, previous, value) from the stim channels, BioSemi's system bits masked off."""
+    stim = [raw.ch_names[i] for i in mne.pick_types(raw.info, stim=True)]
+    if not stim:
+        return np.zeros((0, 3), int)
+    return mne.find_events(raw, stim_channel=stim, shortest_event=1, mask=TRIGGER_MASK, mask_type="and",
+                           verbose="error")
+
+
 def event_codes_in(raw: mne.io.BaseRaw) -> str:
     """What the recording does mark, to choose the codes from."""
-    stim = [raw.ch_names[i] for i in mne.pick_types(raw.info, stim=True)]
-    values = sorted({int(v) for v in mne.find_events(raw, stim_channel=stim, shortest_event=1, mask=TRIGGER_MASK,
-                                                     mask_type="and", verbose="error")[:, 2]}) if stim else []
+    values = sorted({int(v) for v in trigger_events(raw)[:, 2]})
     texts = sorted(set(raw.annotations.description))
     return f" (its trigger values: {values[:12]}; its annotations: {texts[:12]})"
 
