@@ -87,6 +87,9 @@ def parse_args(argv):
     p.add_argument("--eeg-model", default=None, help="--feedback eeg: decoder from scripts/train_eeg.py "
                                                       "(default: models/<subject>.pt)")
     p.add_argument("--eeg-file", default=None, help="--feedback eeg: replay this BDF/EDF/FIF/XDF recording instead")
+    p.add_argument("--eeg-event", action="append", default=[], metavar="LABEL=CODE",
+                   help="--eeg-file: correct=CODE or error=CODE, repeated: the recording's own codes of the action "
+                        "onsets (a trigger value or an annotation's text), as train_eeg.py --event takes them")
     p.add_argument("--eeg-lsl", default=None, metavar="NAME",
                    help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
     p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "
@@ -187,11 +190,20 @@ def resolve_config(args) -> dict:
             raise ConfigError(f"--subject {args.subject!r}: simulated subjects are {', '.join(sorted(SUBJECTS))}")
         if args.eeg_file is not None and not pathlib.Path(args.eeg_file).is_file():
             raise ConfigError(f"--eeg-file {args.eeg_file}: no such file")
+        if args.eeg_event and args.eeg_file is None:
+            raise ConfigError("--eeg-event names the onset codes of an --eeg-file recording: give the file")
+        if args.eeg_event:
+            from bci_eeg.events import parse_events
+            try:
+                parse_events(args.eeg_event)
+            except ValueError as err:
+                raise ConfigError(f"--eeg-{err}") from None
         mode = "replay" if args.eeg_file else "lsl" if args.eeg_lsl is not None else "simulated"
         eeg = {"eeg_source": {"task": args.task, "subject": args.subject, "mode": mode,
                               "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
                               "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit,
-                              "lsl_timeout": args.eeg_lsl_timeout}}
+                              "lsl_timeout": args.eeg_lsl_timeout,
+                              **({"events": list(args.eeg_event)} if args.eeg_event else {})}}
     if args.feedback == "eeg" and not args.calibrate:
         model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()
         if not model.is_file():

@@ -45,7 +45,8 @@ def main(argv=None) -> int:
     from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate
     from bci_eeg.eegnet import EEGNetConfig
     from bci_eeg.preprocessing import REFERENCES, Preprocessing
-    from bci_eeg.recordings import RecordingError, parse_events, read_recording
+    from bci_eeg.events import parse_events
+    from bci_eeg.recordings import RecordingError, read_recording
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", help="recordings, or folders of them")
     p.add_argument("--out", required=True, help="model file to write (.pt)")

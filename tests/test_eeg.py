@@ -13,13 +13,14 @@ import torch
 from bci_eeg.decoder import (DecoderMismatch, ErrPDecoder, XdawnClassifier, better_classifier, calibrate,
                              epochs_from_recordings, scores)
 from bci_eeg.eegnet import EEGNetConfig
+from bci_eeg.events import parse_events
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
 from bci_eeg.preprocessing import SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
-from bci_eeg.recordings import (RecordingError, parse_events, read_recording, recording_from_log, simulate_session,
-                                write_bdf)
+from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
 from bci_eeg.sample_clock import SampleClock
 from bci_eeg.simulated_eeg import SFREQ, SimulatedAmplifier
 from bci_eeg.subjects import SUBJECTS
+from lab_files import bdf_with_triggers
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -198,26 +199,6 @@ def test_recordings_and_models_that_do_not_fit_on_the_disk_leave_nothing_but_one
         assert p.returncode == 1 and "could not write" in p.stderr and "no model written" in p.stderr, p.stderr
         assert "Traceback" not in p.stderr
         assert [f.name for f in disk.path.iterdir()] == ["filler"]
-
-
-def bdf_with_triggers(raw, path, codes: dict) -> pathlib.Path:
-    """What BioSemi's ActiView writes: the EEG and a Status channel whose lower 16 bits hold each
-    onset's trigger code (here `codes[description]`, for 20 samples) and whose bit 20 is the
-    system's (CMS in range), with no annotations."""
-    import edfio
-    sfreq = raw.info["sfreq"]
-    status = np.full(raw.n_times, 2.0 ** 20)
-    for a in raw.annotations:
-        start = int(round(a["onset"] * sfreq))
-        status[start:start + 20] += codes[a["description"]]
-    data = raw.get_data() * 1e6
-    limit = float(np.ceil(np.abs(data).max() * 1.1 + 1))
-    signals = [edfio.BdfSignal(row, sfreq, label=name, physical_dimension="uV", physical_range=(-limit, limit))
-               for name, row in zip(raw.ch_names, data)]
-    signals.append(edfio.BdfSignal(status, sfreq, label="Status", physical_dimension="Boolean",
-                                   physical_range=(-2 ** 23, 2 ** 23 - 1), digital_range=(-2 ** 23, 2 ** 23 - 1)))
-    edfio.Bdf(signals, data_record_duration=1.0).write(path)
-    return path
 
 
 def test_a_labs_own_event_codes_mark_the_onsets_in_biosemi_and_brainvision_files(tmp_path, sessions):

@@ -151,6 +151,31 @@ def test_a_1000_hz_amplifier_calibrates_and_decodes_through_the_graph(tmp_path):
     assert p.returncode == 2 and "--sfreq 100: the decoder needs 128 Hz or more" in p.stderr
 
 
+def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named(tmp_path, decoder):
+    """A BioSemi file as ActiView writes it (onsets as trigger values on Status, no annotations)
+    replays with --eeg-event naming its codes: its onsets on eeg/markers as "correct"/"error",
+    and the decoder answers every query; without the codes the run stops naming eeg_source."""
+    from bci_eeg.recordings import simulate_session
+    from bci_eeg.subjects import SUBJECTS
+    from lab_files import bdf_with_triggers
+    raw = simulate_session(SUBJECTS["S1"], 5, duration_s=40)
+    path = bdf_with_triggers(raw, tmp_path / "P01.bdf", {"correct": 11, "error": 12})
+    p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--quiet", "--feedback", "eeg", "--eeg-file", path,
+               "--eeg-event", "correct=11", "--eeg-event", "error=12", "--eeg-model", decoder, "--labels", "4",
+               "--no-aq", "--rl-steps", "0", timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    topics = read_topics(tmp_path / "eeg")
+    marked = [m.description for _, m in topics["eeg/markers"]]
+    assert marked == list(raw.annotations.description)[:len(marked)] and len(marked) >= 4
+    assert len([m for _, m in topics["feedback"] if m.label >= 0 and m.source == "eeg"]) == 4
+    p = script("launch.py", "--out", tmp_path, "--run-id", "uncoded", "--feedback", "eeg", "--eeg-file", path,
+               "--eeg-model", decoder, "--labels", "4", "--no-aq", "--rl-steps", "0", timeout=120)
+    assert p.returncode == 1 and "eeg_source" in p.stdout + p.stderr and "its trigger values: [11, 12]" in p.stdout + p.stderr
+    p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-event", "correct=1",
+               timeout=60)
+    assert p.returncode == 2 and "--eeg-event names the onset codes of an --eeg-file recording" in p.stderr
+
+
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     """eeg_source in replay mode at 4x real time: every sample of the file, in order, and
     every annotation at its sample."""

@@ -8,8 +8,11 @@ import numpy as np
 from bci_msgs.msg import EegChunk, EegMarker, Query
 from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
 from bci_sim.tasks import make_env
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.parameter import Parameter
 from rclpy.time import Time
 
+from .events import parse_events
 from .lsl import TIMEOUT_S, LslAmplifier, MarkerOutlet, connect
 from .recordings import read_recording
 from .simulated_eeg import SimulatedAmplifier
@@ -26,8 +29,8 @@ class RecordingStream:
     """A recording read chunk by chunk, in volts (the same read() as SimulatedAmplifier), with
     its annotations as (sample, description, duration) in time order."""
 
-    def __init__(self, path):
-        raw = read_recording(path)
+    def __init__(self, path, events: dict | None = None):
+        raw = read_recording(path, events=events)
         self.data, self.sfreq, self.ch_names = raw.get_data(), raw.info["sfreq"], raw.ch_names
         self.markers = sorted((int(round(a["onset"] * self.sfreq)), a["description"], float(a["duration"]))
                               for a in raw.annotations)
@@ -53,7 +56,13 @@ class EegSourceNode(BciNode):
                 raise ValueError(f"subject {p['subject']!r}: known simulated subjects are {', '.join(sorted(SUBJECTS))}")
             self.stream = SimulatedAmplifier(SUBJECTS[p["subject"]], p["session"])  # online: not a calibration session
         elif p["mode"] == "replay":
-            self.stream = RecordingStream(p["file"])
+            # the recording's own onset codes (--eeg-event); unset: its "correct" / "error" annotations
+            self.declare_parameter("events", Parameter.Type.STRING_ARRAY)
+            try:
+                events = parse_events(self.get_parameter("events").value)
+            except ParameterUninitializedException:
+                events = None
+            self.stream = RecordingStream(p["file"], events)
         elif p["mode"] == "lsl":
             self.stream = connect(p["lsl_name"], p["lsl_type"], p["lsl_timeout"], p["lsl_unit"])
             # LSL's clock is this machine's monotonic clock; ROS stamps are wall time

@@ -24,8 +24,8 @@ import numpy as np
 from scipy.signal import sosfilt
 
 from .electrodes import FLAT_V, INTERPOLATE_BADS, SATURATED_V
+from .events import EVENT_ID
 
-EVENT_ID = {"correct": 1, "error": 2}   # annotation texts of action onsets and their class codes
 SETTLE_S = 1.0  # the band-pass's settling time: samples this soon after a start, gap or NaN are not trusted
 REFERENCES = ("none", "average")
 

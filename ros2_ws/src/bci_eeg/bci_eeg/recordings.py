@@ -17,7 +17,8 @@ from bci_sim.seeding import keyed_rng
 from bci_sim.tasks import make_env
 
 from .lsl import LslStreamError, layout_of
-from .preprocessing import EVENT_ID, SETTLE_S, Preprocessing
+from .events import EVENT_ID
+from .preprocessing import SETTLE_S, Preprocessing
 from .sample_clock import SampleClock, SampleCounter
 from .simulated_eeg import MONTAGE, SFREQ, SimulatedAmplifier
 from .subjects import Subject
@@ -103,7 +104,7 @@ def read_recording(path, unit: str = "", events: dict | None = None) -> mne.io.B
     """A BDF/EDF/FIF/BrainVision/XDF recording's EEG channels with their montage (a BioSemi
     file's Status channel and other non-EEG channels left out, as the decoder never sees them);
     a clear error for anything unusable. unit: the EEG unit of an XDF stream whose metadata
-    gives none. events: the lab's own codes of the action onsets (parse_events), where the file
+    gives none. events: the lab's own codes of the action onsets (events.parse_events), where the file
     does not annotate them "correct" / "error"."""
     path = pathlib.Path(path)
     if not path.is_file():
@@ -131,27 +132,8 @@ def read_recording(path, unit: str = "", events: dict | None = None) -> mne.io.B
     return with_montage(raw.pick("eeg"))
 
 
-def parse_events(specs) -> dict:
-    """["correct=1", "error=2", "error=Stimulus/S  3"] -> {"correct": [1], "error": [2, "Stimulus/S  3"]}:
-    the codes a lab's acquisition marks the two kinds of action onset with, each a trigger value
-    on the stim channel (digits) or the text of an annotation (BrainVision markers, EDF+)."""
-    events = {label: [] for label in EVENT_ID}
-    for spec in specs:
-        label, sep, code = spec.partition("=")
-        if not sep or label not in EVENT_ID or not code:
-            raise ValueError(f"event {spec!r}: give correct=CODE or error=CODE, CODE a trigger value or an "
-                             "annotation's text")
-        events[label].append(int(code) if code.isdigit() else code)
-    if not all(events.values()):
-        raise ValueError(f"events {list(specs)}: need codes for both {' and '.join(EVENT_ID)}")
-    both = set(events["correct"]) & set(events["error"])
-    if both:
-        raise ValueError(f"events {list(specs)}: {sorted(map(str, both))} both correct and error")
-    return events
-
-
 def label_onsets(raw: mne.io.BaseRaw, events: dict, path) -> None:
-    """Annotate "correct" / "error" where the lab's codes (parse_events) mark an onset: trigger
+    """Annotate "correct" / "error" where the lab's codes (events.parse_events) mark an onset: trigger
     values on the stim channels (BioSemi's system bits masked off), annotations by their text."""
     triggers = {code: label for label, codes in events.items() for code in codes if isinstance(code, int)}
     texts = {code: label for label, codes in events.items() for code in codes if isinstance(code, str)}
