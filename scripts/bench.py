@@ -265,6 +265,7 @@ def eeg_figures(stream_s: float, labels: int) -> dict:
         figures.update(eeg_decode_latency_p50_ms=latency[0], eeg_decode_latency_p99_ms=latency[1],
                        eeg_decoded=latency[2])
         figures.update(lsl_figures(out, model, decoder.pre.epoch_s, labels))
+    figures.update(interpolation_figures(decoder))
     figures.update(eeg_stream(stream_s))
     return figures
 
@@ -304,6 +305,44 @@ def lsl_figures(out: str, model: pathlib.Path, epoch_s: float, labels: int) -> d
             "lsl_chunk_delay_p50_ms": float(np.percentile(delay, 50) * 1e3),
             "lsl_chunk_delay_p99_ms": float(np.percentile(delay, 99) * 1e3),
             "lsl_settled_chunk_delay_p99_ms": float(np.percentile(settled, 99) * 1e3)}
+
+
+@one_torch_thread
+def interpolation_figures(decoder, session: int = 98) -> dict:
+    """OnlineDecoder in this process, one thread as in eeg_decoder: the time of one query's
+    decode (bad-channel check, epoch, model) over a session's clean stream and over the same
+    stream with one electrode flat (interpolated), side by side; the first flat epoch also
+    builds that set's interpolation matrix, which the others reuse."""
+    import mne
+    from bci_eeg.events import EVENT_ID
+    from bci_eeg.online import Decoded, OnlineDecoder
+    from bci_eeg.preprocessing import SETTLE_S
+    from bci_eeg.recordings import simulate_session
+    from bci_eeg.subjects import SUBJECTS
+    raw = simulate_session(SUBJECTS["S2"], session)
+    clean = raw.get_data(picks=decoder.ch_names).astype(np.float32)
+    flat = clean.copy()
+    flat[decoder.ch_names.index("Cz")] = 0.0
+    events, _ = mne.events_from_annotations(raw, event_id=EVENT_ID, verbose=False)
+    before, after = decoder.pre.samples_before(decoder.sfreq), decoder.pre.samples_after(decoder.sfreq)
+    onsets = [int(s) for s in events[:, 0] if s - before >= SETTLE_S * decoder.sfreq and s + after < clean.shape[1]]
+
+    def decode_ms(data):
+        online = OnlineDecoder(decoder, buffer_s=data.shape[1] / decoder.sfreq + 1.0)
+        online.on_chunk(0, data)  # the whole session in the buffer: each query decodes at once
+        ms = []
+        for k, onset in enumerate(onsets):
+            t = time.perf_counter()
+            result, = online.on_query(k, onset)
+            ms.append((time.perf_counter() - t) * 1e3)
+            assert isinstance(result, Decoded), result
+        return np.array(ms), result.interpolated
+
+    clean_ms, _ = decode_ms(clean)
+    flat_ms, interpolated = decode_ms(flat)
+    assert interpolated == ("Cz",), interpolated
+    return {"decode_queries": len(onsets), "decode_clean_p50_ms": float(np.median(clean_ms)),
+            "decode_interpolated_p50_ms": float(np.median(flat_ms[1:])), "decode_first_interpolated_ms": float(flat_ms[0])}
 
 
 def eeg_stream(seconds: float) -> dict:
@@ -508,6 +547,11 @@ def main() -> int:
          met["eeg_decode_latency_p99_ms"]),
         (f"EEG decode latency with the amplifier on LSL, p50 / p99 ({figures['lsl_decoded']} queries)",
          f"{figures['lsl_decode_latency_p50_ms']:.1f} / {figures['lsl_decode_latency_p99_ms']:.1f} ms", "-", None),
+        (f"EEG decode in process, p50 ({figures['decode_queries']} queries): clean / one electrode flat, "
+         "interpolated", f"{figures['decode_clean_p50_ms']:.2f} / {figures['decode_interpolated_p50_ms']:.2f} ms",
+         "-", None),
+        ("... the first epoch with that electrode flat (builds its interpolation matrix)",
+         f"{figures['decode_first_interpolated_ms']:.1f} ms", "-", None),
         ("LSL amplifier -> eeg/raw, last sample of a chunk, p50 / p99",
          f"{figures['lsl_chunk_delay_p50_ms']:.1f} / {figures['lsl_chunk_delay_p99_ms']:.1f} ms", "-", None),
         (f"... p99 of the chunks logged after the first {LSL_BACKLOG_S:.0f} s",
@@ -580,6 +624,11 @@ Machine: {machine()}.
   (what the amplifier pushed while the graph started comes as a block in those first seconds:
   up to 756 ms late in a scratch run of the same launch with an xDAWN decoder, whose later
   chunks had a p99 of 19.1 ms);
+  in process: the same decoder's `OnlineDecoder` (one thread) holding a whole simulated session,
+  each query's `on_query` timed, first over the clean stream, then over the same stream with
+  Cz set to 0 V (flat, so interpolated from the other 63 channels by MNE's spherical splines);
+  the first such epoch builds the matrix (`preprocessing.interpolation_matrix`), the others
+  reuse it;
   the stream: `eeg_source` alone, 32-sample chunks, every `first_sample` counted by a
   subscriber in the bench process.
 - Onsets: `launch.py --gui --no-aq --human-pace 0.5` on a virtual X screen (Xvfb, Mesa's
