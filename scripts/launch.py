@@ -371,6 +371,7 @@ def selected(specs: list, only: str) -> list:
     if not only:
         return specs
     wanted = set(only.split(","))
+
     def chosen(key):
         pair = key.split(".")[0]
         return (key in wanted or pair in wanted or ("actors" in wanted and pair.startswith("actor_"))

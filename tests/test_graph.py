@@ -38,8 +38,6 @@ def runs(tmp_path_factory):
     return {name: (out / name, logs[name]) for name in procs}
 
 
-
-
 def step_delays(topics, queried):
     """Seconds from the arbiter releasing each action to the sim publishing its state."""
     state_time = {(m.episode, m.step): stamp(m) for _, m in topics["state"]}
@@ -100,8 +98,6 @@ def test_runs_launched_at_once_do_not_see_each_other(runs):
     assert len(logs["queries"]["query"]) == 6 and len(logs["rl"]["query"]) == 6
 
 
-
-
 def test_the_sims_of_clean_runs_reject_nothing(runs):
     """A rejection counter flags a fault: an action still on its way when its phase ends is
     not one (the sim counts it apart, as after_phase)."""
@@ -121,8 +117,6 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
     p = subprocess.run([*LAUNCH, "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and named in p.stderr
     assert not list(tmp_path.iterdir())
-
-
 
 
 def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):

@@ -16,6 +16,7 @@ from .scene import resolve_urdf
 from .table_env import TableEnv, TaskConfig, TaskTable, cached_table, paths
 ACTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
+
 @dataclass(frozen=True)
 class ReachingConfig(TaskConfig):
     task = "reaching"
@@ -100,6 +101,7 @@ def transitions(config: ReachingConfig, free_to_stand: np.ndarray) -> np.ndarray
     moves = inside & free_to_stand[index]
     return np.where(moves, index, np.arange(config.n_states)[:, None]).astype(np.int64)
 
+
 def build_table(config: ReachingConfig, world: ReachingWorld | None = None) -> ReachingTable:
     own = world is None
     world = world or ReachingWorld(config)
@@ -121,6 +123,7 @@ def build_table(config: ReachingConfig, world: ReachingWorld | None = None) -> R
     dist, optimal = paths(next_state, collision, goal)
     return ReachingTable(collision, observation, np.stack([i.joints for i in infos]).astype(np.float32),
                          next_state, goal, dist, optimal, joint_names, reachable)
+
 
 def load_table(config: ReachingConfig) -> ReachingTable:
     """The table for `config`, built with pybullet on first use and cached on disk."""
