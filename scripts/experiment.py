@@ -86,7 +86,8 @@ def one_run(job: dict) -> dict:
     t0 = time.time()
     config = configs(**job)
     r = run_hf(config)
-    return {**job, "spl": r.spl, "goal_rate": r.goal_rate, "labels_used": r.labels, "queries": r.queries, "steps": r.steps,
+    return {**job, "spl": r.spl, "goal_rate": r.goal_rate, "labels_used": r.labels, "queries": r.queries,
+            "revisit_queries": r.revisit_queries, "steps": r.steps, "episodes": r.episodes,
             "queries_per_step": r.queries / max(r.steps, 1), "human_time_s": r.queries * job["human_pace_s"],
             "purified_size": r.purified_size, "purified_accuracy": r.purified_accuracy,
             "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
@@ -164,12 +165,20 @@ def subjects_markdown(rows, command, machine_s) -> str:
     return md_report(command, machine_s, header, body)
 
 
+def cpu_model() -> str:
+    """The CPU's name: torch picks its float kernels for it, so runs agree to the digit only on one
+    kind (docs/RESULTS.md, "One machine, one run")."""
+    return next((line.split(":", 1)[1].strip() for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+                 if line.startswith("model name")), platform.processor())
+
+
 def md_report(command: str, machine_s: float, header: list, body: list) -> str:
-    """The command line and wall time, then a markdown table."""
+    """The command line, the machine and the wall time, then a markdown table."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in body]
     reused = f" ({CACHE.reused} runs from the cache of an earlier invocation)" if CACHE.reused else ""
-    return f"Command: `{command}`; {machine_s:.0f} s of wall time{reused}.\n\n" + "\n".join(lines) + "\n"
+    return (f"Command: `{command}`; {machine_s:.0f} s of wall time on {os.cpu_count()} cores of {cpu_model()}"
+            f"{reused}.\n\n" + "\n".join(lines) + "\n")
 
 
 def paper_plot(rows, path):
@@ -405,9 +414,7 @@ class JobCache:
                     digest.update(path.name.encode() + path.read_bytes())
             for lib in ("torch", "numpy", "scipy", "mne", "pybullet", "pyriemann", "scikit-learn"):
                 digest.update(f"{lib} {importlib.metadata.version(lib)}".encode())
-            cpu = next((line for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
-                        if line.startswith("model name")), platform.processor())
-            digest.update(f"{cpu} {os.environ.get('ATEN_CPU_CAPABILITY', '')}".encode())
+            digest.update(f"{cpu_model()} {os.environ.get('ATEN_CPU_CAPABILITY', '')}".encode())
             self._code = digest.hexdigest()
         return self._code
 
@@ -478,8 +485,8 @@ def table(rows) -> list:
                 continue
             out.append({"accuracy": acc, "labels": group[0]["labels"], "variant": variant,
                         "success_seeds": sum(r["spl"] > 0 for r in group),
-                        **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "queries", "steps",
-                                              "queries_per_step", "human_time_s"))})
+                        **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "queries", "revisit_queries",
+                                              "steps", "episodes", "queries_per_step", "human_time_s"))})
     return out
 
 
@@ -561,10 +568,12 @@ def write_csv(rows, path):
 
 def markdown(summary, command, machine_s) -> str:
     header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "pi_HF goal rate (acting)",
-              "B_PB accuracy", "queries", "steps", "queries/step", "human time (s)"]
+              "B_PB accuracy", "queries", "of them for a revisit", "steps", "episodes", "queries/step",
+              "human time (s)"]
     body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
              e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}", f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
-             f"{e['queries']:.0f}", f"{e['steps']:.0f}", f"{e['queries_per_step']:.3f}", f"{e['human_time_s']:.0f}"]
+             f"{e['queries']:.0f}", f"{e['revisit_queries']:.0f}", f"{e['steps']:.0f}", f"{e['episodes']:.0f}",
+             f"{e['queries_per_step']:.3f}", f"{e['human_time_s']:.0f}"]
             for e in summary]
     return md_report(command, machine_s, header, body)
 
@@ -737,7 +746,8 @@ def main() -> int:
                     f"{text}\nSPL of greedy pi_HF over {starts} after the last label (mean ± std over "
                     f"seeds); goal rate: the fraction of 100 episodes in which pi_HF, sampling its actions as "
                     f"it does in RL's guided steps, reaches the goal; B_PB accuracy against the oracle's ground "
-                    f"truth; human time = queries x "
+                    f"truth; of them for a revisit: queries asked only because the episode had been in the "
+                    f"state before (c_t >= eps_AQ; gating.py); episodes: begun in stage 2; human time = queries x "
                     f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
                     f"its queries are below K. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), plot)

@@ -18,6 +18,9 @@ def test_quick_hf_experiment_writes_its_artefacts(tmp_path):
     assert all(e["queries_per_step"] == 1.0 for e in summary if e["variant"] == "no_aq")
     rows = list(csv.DictReader(open(tmp_path / "results" / "hf_quick.csv")))
     assert len(rows) == 12
+    # every step asks without active query, so none is asked for a revisit alone
+    assert all(int(r["revisit_queries"]) == 0 for r in rows if r["variant"] == "no_aq")
+    assert all(0 <= int(r["revisit_queries"]) <= int(r["queries"]) and int(r["episodes"]) >= 1 for r in rows)
     assert (tmp_path / "results" / "hf_quick.png").stat().st_size > 10_000
 
 

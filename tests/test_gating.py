@@ -47,10 +47,14 @@ def test_a_confident_action_in_a_state_the_episode_has_been_in_is_queried(query_
     assert not g.on_proposal(proposal(0, 0.9), now=0.0)[0].queried
     g.on_state(0, 1, 42, OBS, False, now=0.0)       # the move was blocked: the same state again
     assert g.on_proposal(proposal(1, 0.9), now=0.0)[0].queried == query_revisits
+    assert g.revisit_queries == int(query_revisits)  # asked for the revisit alone: c_t was above eps_AQ
     g.on_state(1, 0, 42, OBS, False, now=0.0)       # a new episode has seen nothing yet
     if query_revisits:
         g.on_feedback(0, 1, 1.0, "oracle", now=0.5)
     assert not g.on_proposal(proposal(0, 0.9, episode=1), now=1.0)[0].queried
+    g.on_state(1, 1, 42, OBS, False, now=1.0)       # a revisit, and unsure too: counted as unsure
+    assert g.on_proposal(proposal(1, 0.1, episode=1), now=1.0)[0].queried
+    assert g.revisit_queries == int(query_revisits) and g.queries == 1 + int(query_revisits)
 
 
 def test_timeout_passes_on_no_label_and_moves_on():

@@ -37,7 +37,9 @@ class HFRunResult:
     curve: list                     # (labels, SPL, success rate) of greedy pi_HF
     labels: int
     queries: int
+    revisit_queries: int            # asked only because the episode had been in the state (gating.Arbiter)
     steps: int
+    episodes: int                   # episodes begun
     purified_size: int
     purified_accuracy: float
     spl: float                      # final greedy pi_HF SPL over the start set
@@ -59,6 +61,7 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
     gate = gating.Arbiter(replace(config.gate, wait_for_learner=True, n_actions=n_actions))
     curve = [(0, *_evaluate(env, policy))]
     now = 0.0
+    episodes = 1
 
     def propose(obs, info):
         action, conf, probs = policy.act(obs, config.seed, info["episode"], info["step"])
@@ -75,6 +78,7 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
             if term or trunc:
                 effects += gate.on_state(info["episode"], info["step"], info["state_id"], obs.tolist(), True, now)
                 obs, info = env.reset()
+                episodes += 1
             effects += gate.on_state(info["episode"], info["step"], info["state_id"], obs.tolist(), False, now)
             effects += gate.on_proposal(propose(obs, info), now)
         elif isinstance(effect, gating.Ask):
@@ -92,7 +96,8 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
         elif isinstance(effect, gating.Finish):
             break
     spl, _ = _evaluate(env, policy)
-    return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.steps, len(learner.purified),
+    return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.revisit_queries, gate.steps, episodes,
+                       len(learner.purified),
                        learner.purified_accuracy(), spl, behaviour_goal_rate(env, policy, config.seed),
                        learner, policy)
 
@@ -130,7 +135,7 @@ class RLRunResult:
     curve: list                     # (RL steps, SPL, success rate) of greedy pi_RL
     spl: float                      # final greedy pi_RL SPL over the start set
     steps: int
-    episodes: int
+    episodes: int                   # episodes begun
     guided_goals: int               # episodes that reached the goal while pi_HF acted
     rl_goals: int                   # ... and while pi_RL acted
     learner: PPOLearner

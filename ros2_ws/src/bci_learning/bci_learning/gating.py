@@ -119,6 +119,7 @@ class Arbiter:
     queries: int = 0
     timeouts: int = 0
     onsets_missed: int = 0            # queries announced with the decision time: no onset came in time
+    revisit_queries: int = 0          # queries asked only for a revisit (the proposal's c_t was >= eps_AQ)
     steps: int = 0
     finished: bool = False
     visited: set = field(default_factory=set)  # state ids the current episode has been in
@@ -231,10 +232,12 @@ class Arbiter:
         self.pending = None
         self.released_step = (p.episode, p.step)
         self.steps += 1
-        asks = unsure(p.confidence, cfg.eps_aq) or (cfg.query_revisits and self.revisit and cfg.eps_aq > 0)
-        if cfg.active_query and not asks:  # eps_aq = 0: never ask
+        is_unsure = unsure(p.confidence, cfg.eps_aq)
+        revisit_only = cfg.query_revisits and self.revisit and cfg.eps_aq > 0 and not is_unsure
+        if cfg.active_query and not (is_unsure or revisit_only):  # eps_aq = 0: never ask
             self.log.append(("go", p.episode, p.step, p.action, p.policy_version))
             return [Release(p, False, 0.0)] + self._check_budget()
+        self.revisit_queries += int(cfg.active_query and revisit_only)
         _, _, state_id, observation, _ = self.state
         ask = Ask(self.queries, now, p.episode, p.step, state_id, observation, p.action, p.confidence)
         self.queries += 1
