@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure r
 from bci_learning.mcap_log import is_finished, recover  # noqa: E402
 from bci_learning.run_summary import NotMcapError, load_run, summarize, to_json  # noqa: E402
 
-SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "labels", "label_budget", "timeouts",
+SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "revisit_queries", "labels", "label_budget", "timeouts",
            "queries_per_step", "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl",
            "rl_spl", "rl_steps", "rl_rollouts", "purified_size", "purified_accuracy")
 

@@ -215,6 +215,8 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     s = strict_json(p.stdout)
     topics = read_topics(run_dir)
     assert s["labels"] == 6 == s["label_budget"] and s["queries"] == len(topics["query"])
+    arbiter = topics["arbiter/stats"][-1][1]
+    assert s["revisit_queries"] == arbiter.values[arbiter.names.index("revisit_queries")] == 0  # no AQ: none
     assert s["steps"] == len(topics["action"]) and not s["truncated"] and s["seed"] == 3
     assert {k: v["count"] for k, v in s["topics"].items()} == {k: len(v) for k, v in topics.items()}
     assert [p["phase"] for p in s["phases"]] == ["hf", "done"]

@@ -103,9 +103,14 @@ def run_config(run: Run) -> dict:
     return yaml.safe_load(text) if text else {}
 
 
+def _named(stats) -> dict:
+    """A LearnerStats message's extra figures by name."""
+    return dict(zip(stats.names, stats.values))
+
+
 def _rollout_figures(stats) -> dict:
     """How the rollouts fared on their way (lost, stale, from restarted actors): a distributed run's health."""
-    named = dict(zip(stats.names, stats.values))
+    named = _named(stats)
     return {k: int(named[k]) for k in ROLLOUT_FIGURES if k in named}
 
 
@@ -158,6 +163,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
     labelled = [f for f in feedback if f.label >= 0]
     evals = [(t, m) for t, m in topics.get("eval", [])]
     hf_stats = [m for _, m in topics.get("hf/stats", [])]
+    arbiter = _named(topics["arbiter/stats"][-1][1]) if topics.get("arbiter/stats") else {}
     rl_stats = [m for _, m in topics.get("rl/stats", [])]
     rl_episodes = [m for name, msgs in topics.items() if name.endswith("/episode") for _, m in msgs]
     last = episodes[-10:]
@@ -171,6 +177,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "duration_s": duration,
         "steps": len(actions),
         "queries": len(topics.get("query", [])),
+        # asked only because the episode had been in the state (None: a log from before the count)
+        "revisit_queries": int(arbiter["revisit_queries"]) if "revisit_queries" in arbiter else None,
         "labels": len(labelled),
         "label_budget": config.get("hf_learner", {}).get("label_budget"),
         "labels_good": sum(f.label == 1 for f in labelled),
