@@ -135,7 +135,7 @@ class RLRunResult:
     curve: list                     # (RL steps, SPL, success rate) of greedy pi_RL
     spl: float                      # final greedy pi_RL SPL over the start set
     steps: int
-    episodes: int                   # episodes begun
+    episodes: int                   # episodes that ended
     guided_goals: int               # episodes that reached the goal while pi_HF acted
     rl_goals: int                   # ... and while pi_RL acted
     learner: PPOLearner
