@@ -580,10 +580,21 @@ class Monitor:
         spl = f"pi_HF SPL {ev.spl:.2f} @ {ev.labels}" if ev else "pi_HF SPL -"
         return f"labels {labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
 
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.shutdown()
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Leave the ROS graph within timeout_s, so that the nodes are still stopped and the summary
+        written. rclpy's executor shutdown beside a spinning thread has known races (ros2/rclpy#968);
+        a launch in a fresh-clone test hung for 300 s after its decoder exited and never reported it,
+        and this was the one wait on that path without a bound. The spin thread is a daemon."""
+        def leave():
+            self.executor.shutdown()
+            self.node.destroy_node()
+            self.rclpy.shutdown()
+        closer = threading.Thread(target=leave, daemon=True)
+        closer.start()
+        closer.join(timeout_s)
+        if closer.is_alive():
+            print(f"[launch] the launcher's own ROS node did not close in {timeout_s:g} s; going on without it",
+                  flush=True)
 
 
 def main(argv=None) -> int:
