@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 from bci_learning.run_summary import read_topics
 from graph_run import LAUNCH, ROOT, last_counters, read_until
 
@@ -213,4 +214,8 @@ def test_a_learner_resumed_beside_actors_that_outlived_it_learns_each_rollout_on
     cut = {(m.actor_id, m.session, m.sequence): len(m.actions) for _, m in topics["rollout"]}  # history and new
     stats = topics["rl/stats"][-1][1]
     assert 30000 <= stats.steps <= sum(cut.values())  # no step counted twice
-    assert last_counters(topics, "ppo_learner")["repeated_rollout"] > 0  # the history, refused
+    # the history the checkpoint already had is refused; a checkpoint older than all of it has none
+    had = torch.load(tmp_path / "learners" / "rl_checkpoint.pt", weights_only=True)["actors"]
+    history = sum(actor in had and (session, sequence) <= tuple(had[actor]) for actor, session, sequence in cut)
+    repeated = last_counters(topics, "ppo_learner").get("repeated_rollout", 0)
+    assert (repeated > 0) == (history > 0) and repeated <= history, (repeated, history)
