@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-import torch
+from bci_learning.nets import load_checkpoint
 from bci_learning.run_summary import read_topics
 from graph_run import LAUNCH, ROOT, last_counters, read_until
 
@@ -215,7 +215,7 @@ def test_a_learner_resumed_beside_actors_that_outlived_it_learns_each_rollout_on
     stats = topics["rl/stats"][-1][1]
     assert 30000 <= stats.steps <= sum(cut.values())  # no step counted twice
     # the history the checkpoint already had is refused; a checkpoint older than all of it has none
-    had = torch.load(tmp_path / "learners" / "rl_checkpoint.pt", weights_only=True)["actors"]
+    had = load_checkpoint(tmp_path / "learners" / "rl_checkpoint.pt", "actors")["actors"]
     history = sum(actor in had and (session, sequence) <= tuple(had[actor]) for actor, session, sequence in cut)
     repeated = last_counters(topics, "ppo_learner").get("repeated_rollout", 0)
     assert (repeated > 0) == (history > 0) and repeated <= history, (repeated, history)
