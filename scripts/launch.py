@@ -9,6 +9,7 @@ The launcher stops the graph when the phase ends (K labels, or the step budget),
 or when any node dies (then it names the node, shows its last log lines, exits 1).
 """
 import argparse
+import faulthandler
 import fcntl
 import os
 import pathlib
@@ -484,8 +485,6 @@ class Monitor:
             self.node.create_subscription(DiagnosticArray, f"{ns}/diagnostics", self.on_diagnostics, LATCHED_QOS)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
 
     def on_diagnostics(self, msg):
         now = time.monotonic()
@@ -580,21 +579,19 @@ class Monitor:
         spl = f"pi_HF SPL {ev.spl:.2f} @ {ev.labels}" if ev else "pi_HF SPL -"
         return f"labels {labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
 
-    def close(self, timeout_s: float = 5.0) -> None:
-        """Leave the ROS graph within timeout_s, so that the nodes are still stopped and the summary
-        written. rclpy's executor shutdown beside a spinning thread has known races (ros2/rclpy#968);
-        a launch in a fresh-clone test hung for 300 s after its decoder exited and never reported it,
-        and this was the one wait on that path without a bound. The spin thread is a daemon."""
-        def leave():
-            self.executor.shutdown()
-            self.node.destroy_node()
-            self.rclpy.shutdown()
-        closer = threading.Thread(target=leave, daemon=True)
-        closer.start()
-        closer.join(timeout_s)
-        if closer.is_alive():
-            print(f"[launch] the launcher's own ROS node did not close in {timeout_s:g} s; going on without it",
-                  flush=True)
+    def wait(self, seconds: float) -> None:
+        """Take the graph's messages for `seconds`. The launcher's one thread does its ROS work between
+        its checks: with a spin thread beside it, a test's launch now and then hung at its end, its
+        nodes stopped but never its recorder (rclpy's executor shutdown beside a spinning thread has
+        known races, ros2/rclpy#968)."""
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=left)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown()
 
 
 def main(argv=None) -> int:
@@ -636,6 +633,7 @@ def main(argv=None) -> int:
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
+    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints where a stuck launcher is, even one frozen in C
     failed, hung, gone, low, reason = None, [], [], "", None
     try:
         for spec in specs:
@@ -663,9 +661,9 @@ def main(argv=None) -> int:
                 reason = (f"the graph did not come up in 60 s{' (' + waiting + ')' if waiting else ''}"
                           if not (failed or interrupted.is_set()) else None)
                 break
-            time.sleep(0.1)
+            monitor.wait(0.1)
         if not failed and not interrupted.is_set() and reason is None:
-            time.sleep(0.5)  # let the nodes' own endpoints finish matching
+            monitor.wait(0.5)  # let the nodes' own endpoints finish matching
             if home:
                 first = "HF" if config["run"]["hf_phase"] else "RL"
                 monitor.start_phase(getattr(monitor.Phase, f"PHASE_{first}"))
@@ -722,12 +720,12 @@ def main(argv=None) -> int:
                 if not args.quiet and time.time() - last_print >= 1.0:
                     print(f"[launch] {time.time() - t_start:6.1f} s  {monitor.progress()}", flush=True)
                     last_print = time.time()
-                time.sleep(0.05)
+                monitor.wait(0.05)
     finally:
         print(f"[launch] stopping: {reason or (failed and f'{failed[0]} died')}", flush=True)
         deadline = time.time() + 2.0  # a finished run's last stats can trail its DONE on a loaded machine
         while monitor.done_reason and not monitor.final_stats_seen() and time.time() < deadline:
-            time.sleep(0.05)
+            monitor.wait(0.05)
         time.sleep(0.3)  # in-flight messages reach the recorder
         monitor.close()
         graph.stop([key for key in graph.procs if key != "recorder"])

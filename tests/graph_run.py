@@ -16,9 +16,47 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
 
 
+LAUNCHED = []  # every launch a test started, so that none outlives its test (conftest.py)
+
+
 def launch(out, run_id, *args, env=None):
-    return subprocess.Popen([*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    return started([*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", *args], env=env)
+
+
+def started(cmd, env=None, stderr=subprocess.STDOUT) -> subprocess.Popen:
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=stderr, text=True, env=env)
+    LAUNCHED.append(proc)
+    return proc
+
+
+def run_to_end(cmd, timeout: float) -> subprocess.CompletedProcess:
+    """subprocess.run(cmd, capture_output=True) for a script that may start a launch: one still
+    running after `timeout` fails the test with where it was (stop_leftovers)."""
+    proc = started(cmd, stderr=subprocess.PIPE)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{pathlib.Path(cmd[1]).name} still running after {timeout:g} s\n" + "\n".join(stop_leftovers()))
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+def stop_leftovers() -> list:
+    """Stops the launches still running, each first asked where it is (SIGUSR1: launch.py's
+    faulthandler prints every thread's stack), its nodes with it -> the end of what each printed."""
+    left = [p for p in LAUNCHED if p.poll() is None]
+    LAUNCHED.clear()
+    if not left:
+        return []
+    for p in left:
+        p.send_signal(signal.SIGUSR1)
+    time.sleep(1.0)
+    report = []
+    for p in left:
+        p.kill()
+        out, err = p.communicate(timeout=60)
+        report.append(f"--- {' '.join(map(str, p.args[1:4]))} ... was still running; the end of its output:\n"
+                      f"{(out or '')[-6000:]}{(err or '')[-6000:]}")
+    return report
 
 
 def read_until(proc, text, lines=None) -> list:

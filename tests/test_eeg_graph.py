@@ -12,15 +12,14 @@ from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
 from diagnostic_msgs.msg import DiagnosticStatus
-from graph_run import bag_up_to, kill_mid_run, last_counters, launch, read_start, stamp
+from graph_run import bag_up_to, kill_mid_run, last_counters, launch, read_start, run_to_end, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
 
 
 def script(name, *args, timeout=300):
-    return subprocess.run([sys.executable, str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    return run_to_end([sys.executable, str(SCRIPTS / name), *map(str, args)], timeout)
 
 
 def own_domain() -> dict:
@@ -231,6 +230,7 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     name = f"amp-{os.getpid()}"
     amp = subprocess.Popen([sys.executable, str(SCRIPTS / "lsl_stream.py"), str(path), "--name", name, "--loop"],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    recorder = None
     try:
         assert "streaming" in amp.stdout.readline()
         run = launch(tmp_path, "lsl", "--feedback", "eeg", "--eeg-lsl", name, "--eeg-model", str(decoder),
@@ -250,6 +250,9 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     finally:
         amp.terminate()
         amp.wait()
+        if recorder is not None and recorder.poll() is None:  # the test failed before Enter stopped it
+            recorder.kill()
+            recorder.wait()
     assert run.returncode == 0, run.stdout.read()
     assert recorder.returncode == 0
     topics = read_topics(tmp_path / "lsl")

@@ -81,11 +81,14 @@ def test_a_hung_node_stops_the_run_by_name_and_the_log_stays_a_bag(tmp_path):
 def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     proc = launch(tmp_path, "stopped", "--rl-steps", "0", "--labels", "0", "--steps", "1000000", "--eps-aq", "0")
     read_start(proc)
-    time.sleep(2.0)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGUSR1)  # prints where the launcher is, and the run goes on
+    time.sleep(1.0)
     proc.send_signal(sig)
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 130, out
     assert "stopping: interrupted" in out
+    assert re.search(r'File ".*launch\.py", line \d+ in main', out.split("stopping:")[0]), out
     with open(tmp_path / "stopped" / "run.mcap", "rb") as f:  # summary and index written: not truncated
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics.message_count > 100 and summary.chunk_indexes
