@@ -10,7 +10,9 @@ Each run's MCAP holds the EEG as it arrived (eeg/raw) and every action shown to 
 each onset, "correct" or "error" by the task's ground truth (shortest paths), as the
 simulated sessions of collect_offline.py do. Any run with EEG will do (an online
 --feedback eeg run too); actions whose onset was not seen on screen or in the arm's
-published pose, or whose epoch touches samples that never arrived, are left out.
+published pose, or whose epoch touches samples that never arrived, are left out. Where the
+EEG stopped for more than 10 s (the amplifier off between blocks), the BDF skips the gap
+and marks the join as MNE does ("BAD boundary", "EDGE boundary"), its filters restarting there.
 """
 import argparse
 import pathlib
@@ -23,6 +25,7 @@ reenter(__file__)
 
 def export(run: pathlib.Path, out: pathlib.Path) -> str:
     import numpy as np
+    from bci_eeg.events import EVENT_ID
     from bci_eeg.recordings import recording_from_log, write_bdf
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
@@ -42,12 +45,13 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     good = make_env(task).table.optimal
     bad = [not good[q.state_id, q.action] for q in queries]
     raw, left_out = recording_from_log(blocks, ch_names, sfreq, [seconds(q.onset) for q in queries], bad)
-    if not len(raw.annotations):
+    judged = [a["description"] for a in raw.annotations if a["description"] in EVENT_ID]
+    if not judged:
         raise ValueError(f"{run}: none of its {len(queries) + unseen} actions has a whole epoch in the EEG")
     path = write_bdf(raw, out / f"{run.name}.bdf")
-    errors = sum(a["description"] == "error" for a in raw.annotations)
-    return (f"{path}: {raw.n_times / sfreq:.1f} s, {len(raw.annotations)} actions ({errors} bad); left out: "
-            f"{left_out} (epoch not all there), {unseen} (onset not seen)")
+    cut = sum(a["description"] == "EDGE boundary" for a in raw.annotations)
+    return (f"{path}: {raw.n_times / sfreq:.1f} s{f' in {cut + 1} parts' if cut else ''}, {len(judged)} actions "
+            f"({judged.count('error')} bad); left out: {left_out} (epoch not all there), {unseen} (onset not seen)")
 
 
 def main(argv=None) -> int:

@@ -13,9 +13,10 @@ import torch
 from bci_eeg.decoder import (DecoderMismatch, ErrPDecoder, XdawnClassifier, better_classifier, calibrate,
                              epochs_from_recordings, scores)
 from bci_eeg.eegnet import EEGNetConfig
-from bci_eeg.events import parse_events
+from bci_eeg.events import EVENT_ID, parse_events
 from bci_eeg.online import Decoded, OnlineDecoder, Rejected
-from bci_eeg.preprocessing import SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays
+from bci_eeg.preprocessing import (SETTLE_S, Preprocessing, StreamFilter, epoch_from_window, epochs_from_raw, epochs_to_arrays,
+                                   filter_raw)
 from bci_eeg.recordings import RecordingError, read_recording, recording_from_log, simulate_session, write_bdf
 from bci_eeg.sample_clock import SampleClock
 from bci_eeg.simulated_eeg import SFREQ, SimulatedAmplifier
@@ -108,6 +109,29 @@ def test_a_logged_session_becomes_a_recording_with_its_onsets():
     gap = slice(missing[0] - 1000, missing[0] - 1000 + 128)
     assert (data[:, gap] == 0).all()
     np.testing.assert_array_equal(np.delete(data, np.r_[gap], axis=1), np.delete(signal, np.r_[gap], axis=1))
+
+
+def test_a_log_with_the_amplifier_off_for_hours_becomes_two_parts_not_hours_of_zeros(tmp_path):
+    """Six seconds, three hours of nothing, six seconds: the Raw holds the twelve seconds that
+    came, joined as MNE joins recordings (its filter restarts there), each onset on its own
+    sample; one in the gap and one whose epoch runs into the join are left out; the BDF keeps it."""
+    sfreq, names = 256.0, ["Fz", "Cz"]
+    signal = np.random.default_rng(1).normal(0, 10e-6, (2, 256 * 12))
+    skip = int(3 * 3600 * sfreq)
+    chunks = [(a + (skip if a >= 6 * 256 else 0), 50.0 + (a + (skip if a >= 6 * 256 else 0)) / sfreq,
+               signal[:, a:a + 128]) for a in range(0, signal.shape[1], 128)]
+    onsets = 50.0 + np.array([2.5, 5.5, 3600.0, skip / sfreq + 9.0])  # fine, into the join, in the gap, fine
+    raw, left_out = recording_from_log(chunks, names, sfreq, onsets, [True, False, True, False])
+    assert left_out == 2 and raw.n_times == 12 * 256
+    np.testing.assert_array_equal(raw.get_data(), signal)
+    judged = [(round(a["onset"] * sfreq), a["description"]) for a in raw.annotations if a["description"] in EVENT_ID]
+    assert judged == [(round(2.5 * sfreq), "error"), (round(9.0 * sfreq), "correct")]
+    assert [(a["onset"], a["description"]) for a in raw.annotations if "boundary" in a["description"]] == \
+        [(6.0, "BAD boundary"), (6.0, "EDGE boundary")]
+    second = mne.io.RawArray(signal[:, 6 * 256:], raw.info, verbose=False)
+    np.testing.assert_allclose(filter_raw(raw, PRE).get_data()[:, 6 * 256:], filter_raw(second, PRE).get_data())
+    back = read_recording(write_bdf(raw, tmp_path / "s.bdf"))
+    assert sorted(a["description"] for a in back.annotations) == sorted(raw.annotations.description)
 
 
 @pytest.mark.parametrize("ppm", [100, -100])

@@ -24,6 +24,9 @@ from .simulated_eeg import MONTAGE, SFREQ, SimulatedAmplifier
 from .subjects import Subject
 
 
+MAX_FILLED_GAP_S = 10.0  # a log's longer gaps split the recording: zeros for hours would fill memory
+
+
 class RecordingError(ValueError):
     """A recording that cannot be used; the message names the file and the problem."""
 
@@ -254,26 +257,53 @@ def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
     chunks: (first_sample, stamp_s, channels x samples) as eeg/raw carried them; onsets: the
     queries' on-screen onsets on the same clock; bad: the ground truth of each action. Times
     map to samples by sample_clock.SampleClock, as eeg_decoder maps them online. Samples that
-    never arrived are zeros, and an onset whose epoch, or the filter's settling time around
-    it, touches them is left out, as is one outside the recording (cut to whole seconds)."""
+    never arrived are zeros, up to MAX_FILLED_GAP_S of them; a longer gap (the amplifier off
+    for a while) is cut out, the parts joined as mne.concatenate_raws joins them (a "BAD
+    boundary" and an "EDGE boundary" annotation, where filters restart). An onset whose epoch,
+    or the filter's settling time around it, touches missing samples or a part's end is left
+    out, as is one outside the recording (each part cut to whole seconds)."""
     chunks = sorted(chunks, key=lambda c: c[0])
-    first = chunks[0][0]
     clock = SampleClock(sfreq)
     for f, stamp, _ in chunks:
         clock.add(f, stamp)
-    end = max(f + d.shape[1] for f, _, d in chunks) - first
-    n = int(end // sfreq * sfreq)  # whole seconds, as write_bdf's one-second data records need
-    data, arrived = np.zeros((len(ch_names), end)), np.zeros(end, bool)
-    for f, _, d in chunks:
-        data[:, f - first:f - first + d.shape[1]] = d
-        arrived[f - first:f - first + d.shape[1]] = True
-    data, arrived = data[:, :n], arrived[:n]
+    at = np.array([clock.sample_at(t) for t in onsets], int)
+    bad = np.asarray(bad, bool)
     pre = Preprocessing()
     before = pre.samples_before(sfreq) + int(SETTLE_S * sfreq)
     after = pre.samples_after(sfreq) + int(SETTLE_S * sfreq)
-    at = np.array([clock.sample_at(t) - first for t in onsets], int)
-    keep = np.array([before <= a < n - after and arrived[a - before:a + after].all() for a in at], bool)
-    raw = mne.io.RawArray(data, mne.create_info(list(ch_names), sfreq, "eeg"), verbose=False)
-    raw.set_annotations(mne.Annotations(at[keep] / sfreq, 0.0, ["error" if b else "correct"
-                                                               for b in np.asarray(bad, bool)[keep]]))
+    info = mne.create_info(list(ch_names), sfreq, "eeg")
+    parts, keep, placed = [], np.zeros(len(at), bool), np.zeros(len(at), int)
+    for first, data, arrived in _contiguous_parts(chunks, len(ch_names), int(MAX_FILLED_GAP_S * sfreq)):
+        n = int(data.shape[1] // sfreq * sfreq)  # whole seconds, as write_bdf's one-second data records need
+        if not n:
+            continue
+        local = at - first
+        here = np.array([before <= a < n - after and arrived[a - before:a + after].all() for a in local], bool)
+        keep |= here
+        placed[here] = local[here] + sum(part.n_times for part in parts)
+        parts.append(mne.io.RawArray(data[:, :n], info, verbose=False))
+    if not parts:
+        raise RecordingError(f"the log holds no whole second of EEG ({sum(d.shape[1] for _, _, d in chunks)} samples)")
+    raw = mne.concatenate_raws(parts, verbose=False) if len(parts) > 1 else parts[0]
+    raw.set_annotations(raw.annotations + mne.Annotations(placed[keep] / sfreq, 0.0,
+                                                          ["error" if b else "correct" for b in bad[keep]]))
     return with_montage(raw), int((~keep).sum())
+
+
+def _contiguous_parts(chunks, n_channels: int, max_gap: int):
+    """Chunks sorted by first sample -> (first sample, channels x samples, arrived) of each run
+    of them no more than max_gap samples apart, zeros where samples never came."""
+    runs = []
+    for chunk in chunks:
+        first, _, d = chunk
+        if not runs or first - runs[-1][1] > max_gap:
+            runs.append([[], first])
+        runs[-1][0].append(chunk)
+        runs[-1][1] = max(runs[-1][1], first + d.shape[1])
+    for run, end in runs:
+        start = run[0][0]
+        data, arrived = np.zeros((n_channels, end - start)), np.zeros(end - start, bool)
+        for f, _, d in run:
+            data[:, f - start:f - start + d.shape[1]] = d
+            arrived[f - start:f - start + d.shape[1]] = True
+        yield start, data, arrived
