@@ -26,7 +26,7 @@ reenter(__file__)
 def export(run: pathlib.Path, out: pathlib.Path) -> str:
     import numpy as np
     from bci_eeg.events import EVENT_ID
-    from bci_eeg.recordings import recording_from_log, write_bdf
+    from bci_eeg.recordings import RecordingError, recording_from_log, write_bdf
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
     from bci_sim.tasks import make_env
@@ -44,7 +44,10 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
         raise ValueError(f"{run}: no run configuration in the log, so no task to judge the actions by")
     good = make_env(task).table.optimal
     bad = [not good[q.state_id, q.action] for q in queries]
-    raw, left_out = recording_from_log(blocks, ch_names, sfreq, [seconds(q.onset) for q in queries], bad)
+    try:
+        raw, left_out = recording_from_log(blocks, ch_names, sfreq, [seconds(q.onset) for q in queries], bad)
+    except RecordingError as err:
+        raise ValueError(f"{run}: {err}") from None
     judged = [a["description"] for a in raw.annotations if a["description"] in EVENT_ID]
     if not judged:
         raise ValueError(f"{run}: none of its {len(queries) + unseen} actions has a whole epoch in the EEG")

@@ -83,6 +83,7 @@ def test_an_eeg_stream_without_units_reads_with_the_unit_given(tmp_path, session
     (lambda s: [eeg_stream(s), eeg_stream(s, "amp2"), marker_stream(s)], "2 EEG streams"),
     (lambda s: [eeg_stream(s), other_markers()], "no marker streams judge the actions"),
     (lambda s: [eeg_stream(s), marker_stream(s, "a"), marker_stream(s, "b")], "2 marker streams judge the actions"),
+    (lambda s: [eeg_stream(s.copy().crop(0, 0.5)), marker_stream(s)], r"s.xdf: no whole second of EEG in it \(1025 samples\)"),
 ])
 def test_files_that_do_not_hold_one_amplifier_and_its_judgements_are_refused(tmp_path, session, streams, why):
     path = write_xdf(tmp_path / "s.xdf", streams(session))

@@ -201,7 +201,10 @@ def read_xdf(path: pathlib.Path, unit: str = "") -> mne.io.BaseRaw:
     chunks = [(first + c - a, float(stamps[c]), volts[:, c:min(c + per_s, b)])
               for a, b, first in SampleCounter(sfreq).place(stamps) for c in range(a, b, per_s)]
     onsets, bad = _judged_onsets(streams, name, path, described)
-    raw, left_out = recording_from_log(chunks, layout.names, sfreq, onsets, bad)
+    try:
+        raw, left_out = recording_from_log(chunks, layout.names, sfreq, onsets, bad)
+    except RecordingError as err:
+        raise RecordingError(f"{path}: {err}") from None
     if left_out:
         warnings.warn(f"{path}: {left_out} of {len(onsets)} onsets left out (outside the EEG, or their epoch "
                       "touches samples that never came)", stacklevel=2)
@@ -283,7 +286,7 @@ def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
         placed[here] = local[here] + sum(part.n_times for part in parts)
         parts.append(mne.io.RawArray(data[:, :n], info, verbose=False))
     if not parts:
-        raise RecordingError(f"the log holds no whole second of EEG ({sum(d.shape[1] for _, _, d in chunks)} samples)")
+        raise RecordingError(f"no whole second of EEG in it ({sum(d.shape[1] for _, _, d in chunks)} samples)")
     raw = mne.concatenate_raws(parts, verbose=False) if len(parts) > 1 else parts[0]
     raw.set_annotations(raw.annotations + mne.Annotations(placed[keep] / sfreq, 0.0,
                                                           ["error" if b else "correct" for b in bad[keep]]))
