@@ -70,6 +70,25 @@ def test_a_labrecorder_file_reads_as_the_session_it_holds(tmp_path, session):
     np.testing.assert_allclose(X, X_ref, atol=1e-9)
 
 
+def test_a_file_whose_amplifier_stopped_for_an_hour_reads_as_the_two_parts_it_holds(tmp_path, session):
+    """The second half of the session stamped an hour later (markers too): 20 s of EEG, not an
+    hour of zeros, joined at 10 s as MNE joins recordings; the onsets next to the join (9 s,
+    11 s) and at the start are left out, the others on their samples."""
+    info, stamps, values = eeg_stream(session)
+    later = np.arange(len(stamps)) >= len(stamps) // 2
+    markers_info, marker_stamps, texts = marker_stream(session)
+    joined_at = stamps[later][0]
+    path = write_xdf(tmp_path / "s.xdf", [(info, stamps + 3600.0 * later, values),
+                                         (markers_info, marker_stamps + 3600.0 * (marker_stamps >= joined_at), texts)])
+    with pytest.warns(UserWarning, match="3 of 9 onsets left out"):
+        back = read_recording(path)
+    assert back.n_times == session.n_times
+    np.testing.assert_allclose(back.get_data(), session.get_data(), atol=1e-10)
+    assert [(a["onset"], a["description"]) for a in back.annotations] == sorted(
+        [(a["onset"], a["description"]) for a in session.annotations if a["onset"] not in (1.0, 9.0, 11.0)]
+        + [(10.0, "BAD boundary"), (10.0, "EDGE boundary")])
+
+
 def test_an_eeg_stream_without_units_reads_with_the_unit_given(tmp_path, session):
     path = write_xdf(tmp_path / "s.xdf", [eeg_stream(session, unit=""), marker_stream(session)])
     with pytest.raises(RecordingError, match="channel Fp1: no unit in the metadata"):
