@@ -275,7 +275,7 @@ def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
     before = pre.samples_before(sfreq) + int(SETTLE_S * sfreq)
     after = pre.samples_after(sfreq) + int(SETTLE_S * sfreq)
     info = mne.create_info(list(ch_names), sfreq, "eeg")
-    parts, keep, placed = [], np.zeros(len(at), bool), np.zeros(len(at), int)
+    parts, keep, placed, offset = [], np.zeros(len(at), bool), np.zeros(len(at), int), 0
     for first, data, arrived in _contiguous_parts(chunks, len(ch_names), int(MAX_FILLED_GAP_S * sfreq)):
         n = int(data.shape[1] // sfreq * sfreq)  # whole seconds, as write_bdf's one-second data records need
         if not n:
@@ -283,8 +283,9 @@ def recording_from_log(chunks, ch_names, sfreq: float, onsets, bad) -> tuple:
         local = at - first
         here = np.array([before <= a < n - after and arrived[a - before:a + after].all() for a in local], bool)
         keep |= here
-        placed[here] = local[here] + sum(part.n_times for part in parts)
+        placed[here] = local[here] + offset
         parts.append(mne.io.RawArray(data[:, :n], info, verbose=False))
+        offset += n
     if not parts:
         raise RecordingError(f"no whole second of EEG in it ({sum(d.shape[1] for _, _, d in chunks)} samples)")
     raw = mne.concatenate_raws(parts, verbose=False) if len(parts) > 1 else parts[0]
