@@ -25,9 +25,16 @@ sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure r
 from bci_learning.mcap_log import is_finished, recover  # noqa: E402
 from bci_learning.run_summary import NotMcapError, load_run, summarize, to_json  # noqa: E402
 
-SCALARS = ("seed", "duration_s", "messages", "steps", "queries", "revisit_queries", "labels", "label_budget", "timeouts",
-           "queries_per_step", "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl",
-           "rl_spl", "rl_steps", "rl_rollouts", "purified_size", "purified_accuracy")
+# The summary's figures by the part of the run they describe: "episodes" and "goals" are the
+# HF phase's (the graph's own sim); the RL phase's episodes come from the actors' sims.
+GROUPS = {
+    "run": ("seed", "duration_s", "messages"),
+    "HF phase": ("steps", "queries", "revisit_queries", "labels", "label_budget", "timeouts", "queries_per_step",
+                 "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl", "purified_size",
+                 "purified_accuracy"),
+    "RL phase": ("rl_steps", "rl_updates", "rl_episodes", "rl_goals", "rl_spl", "rl_rollouts"),
+}
+SCALARS = tuple(k for keys in GROUPS.values() for k in keys)
 
 
 def fmt(v) -> str:
@@ -41,7 +48,9 @@ TRUNCATED = "   (TRUNCATED: the run is still going, or its recorder did not fini
 
 def report(s: dict) -> str:
     lines = [f"run: {s['mcap']}" + (TRUNCATED if s["truncated"] else "")]
-    lines += [f"  {k:<18} {fmt(s[k])}" for k in SCALARS]
+    for group, keys in GROUPS.items():
+        lines += [f"{group}:"] if group != "run" else []  # the run's figures go under its path
+        lines += [f"  {k:<18} {fmt(s[k])}" for k in keys]
     lines.append("phases:")
     lines += [f"  {p['t_s']:8.2f} s  {p['phase']:<8} {p['reason']}" for p in s["phases"]] or ["  -"]
     lines.append("topics:")

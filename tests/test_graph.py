@@ -225,6 +225,13 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert (tmp_path / "view.png").stat().st_size > 10_000
     both = inspect("compare", run_dir, runs["fast"][0], "--json")
     assert set(json.loads(both.stdout)) == {"queries", "fast"}
+    rl_dir, _ = runs["rl"]  # the table puts the actors' episodes under the RL phase, not the HF phase's
+    rl_topics = read_topics(rl_dir)
+    table = inspect(rl_dir).stdout
+    rl_part = table[table.index("\nRL phase:\n"):table.index("\nphases:\n")]
+    actor_episodes = sum(len(rl_topics[t]) for t in rl_topics if t.endswith("/episode") and t != "episode")
+    assert actor_episodes > 0 and f"  rl_episodes        {actor_episodes}\n" in rl_part, table
+    assert f"  episodes           {len(rl_topics.get('episode', []))}\n" in table[:table.index("\nRL phase:\n")]
 
 
 def test_inspector_reads_a_truncated_log_and_refuses_other_files(runs, tmp_path):
