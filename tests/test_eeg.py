@@ -402,6 +402,43 @@ def test_online_decoder_equals_offline_and_rejects_broken_streams(sessions):
     assert {r.query_id for r in out if isinstance(r, Rejected) and r.counter == "rejected_epoch"} == {1, 2}
 
 
+def test_a_replayed_recording_restarts_the_decoders_filter_where_its_parts_join(tmp_path, sessions):
+    """Two sessions joined as MNE joins them (saved as FIF, first sample not 0), replayed as
+    eeg_source replays a file: each part's epochs decode as that session decodes alone, and those
+    within the filter's settling time after the join are refused, as after the stream's start."""
+    from bci_eeg.eeg_source_node import RecordingStream
+    decoder = calibrate(sessions[:3], kind="xdawn", folds=0)
+    parts = [sessions[3], sessions[4]]
+    joined = mne.concatenate_raws([r.copy() for r in parts], verbose=False).crop(tmin=0.5)
+    joined.save(tmp_path / "joined_raw.fif", verbose="error")
+    stream = RecordingStream(tmp_path / "joined_raw.fif")
+    n0 = parts[0].n_times - int(0.5 * SFREQ)  # the first part's samples after the crop
+    assert stream.joins == [n0] and stream.index(n0 - 1) == n0 - 1 and stream.index(n0) == n0 + stream.JOIN_GAP
+    onsets = [(sample, d) for sample, d, _ in stream.markers if d in EVENT_ID]
+    online = OnlineDecoder(decoder, buffer_s=140)
+    out = [r for k, (sample, _) in enumerate(onsets) for r in online.on_query(k, sample)]
+    while (first := stream.next_index, data := stream.read(32))[1].shape[1]:
+        out += online.on_chunk(first, data.astype(np.float32))
+    results = {r.query_id: r for r in out if r.query_id >= 0}
+    assert [r.counter for r in out if isinstance(r, Rejected) and r.query_id < 0] == ["gap"]
+
+    offline = []  # each part's epochs as MNE makes them from that part alone, onsets from the part's start
+    for part, crop in zip(parts, (0.5, 0.0)):
+        alone = part.copy().crop(tmin=crop)
+        events, _ = mne.events_from_annotations(alone, event_id=EVENT_ID, verbose=False)
+        X, _, _, _ = epochs_from_recordings([alone])
+        offline += list(zip(events[:, 0] - alone.first_samp, decoder.p_error(X)))
+    assert len(offline) == len(onsets)
+    settling = int(SETTLE_S * SFREQ) + PRE.samples_before(SFREQ)
+    early = {k for k, (onset, _) in enumerate(offline) if onset < settling}
+    assert any(sample > n0 for k, (sample, _) in enumerate(onsets) if k in early)  # some right after the join
+    decoded = decoded_p_error(results)
+    assert sorted(decoded) == sorted(set(range(len(onsets))) - early)
+    assert {results[k].counter for k in early} == {"rejected_epoch"}
+    np.testing.assert_allclose([decoded[k] for k in sorted(decoded)], [offline[k][1] for k in sorted(decoded)],
+                               atol=1e-4)
+
+
 def test_an_electrode_off_is_interpolated_from_its_neighbours_up_to_a_tenth_of_the_channels(tmp_path, sessions):
     """Cz flat for a whole session: its epochs decode from Cz interpolated by MNE's spherical
     splines nearly as from the real Cz, closer than from a flat Cz; with more channels off than

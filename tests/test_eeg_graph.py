@@ -177,15 +177,20 @@ def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named
 
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     """eeg_source in replay mode at 4x real time: every sample of the file, in order, and
-    every annotation at its sample."""
+    every annotation at its sample; where the file joins two sessions, the stream skips a
+    sample index (the decoder restarts its filter at a gap)."""
     import time
+
+    import mne
     import rclpy
     from ament_index_python.packages import get_package_prefix
     from bci_eeg.recordings import read_recording, simulate_session, write_bdf
     from bci_eeg.subjects import SUBJECTS
     from bci_msgs.msg import EegChunk, EegMarker
     from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS
-    path = write_bdf(simulate_session(SUBJECTS["S2"], 0, duration_s=8), tmp_path / "rec.bdf")
+    two = [simulate_session(SUBJECTS["S2"], k, duration_s=4) for k in (0, 1)]
+    join = two[0].n_times
+    path = write_bdf(mne.concatenate_raws(two, verbose=False), tmp_path / "rec.bdf")
     recording = read_recording(path)
     env = own_domain()
     rclpy.init()
@@ -206,10 +211,13 @@ def test_replay_streams_a_recording_and_its_annotations(tmp_path):
         node.destroy_node()
         rclpy.shutdown()
     assert chunks and chunks[0].first_sample == 0  # nothing published before the subscriber matched is lost
+    ends = [c.first_sample + c.n_samples for c in chunks]
+    assert [(end, c.first_sample) for end, c in zip(ends, chunks[1:]) if c.first_sample != end] == [(join, join + 1)]
     data = np.concatenate([np.asarray(c.data, np.float32).reshape(64, c.n_samples) for c in chunks], axis=1)
     np.testing.assert_allclose(data, recording.get_data()[:, :data.shape[1]], atol=1e-9)
     assert [m.description for m in markers] == [a["description"] for a in recording.annotations]
-    assert [m.sample for m in markers] == [round(a["onset"] * 2048) for a in recording.annotations]
+    at = [round(a["onset"] * 2048) for a in recording.annotations]
+    assert [m.sample for m in markers] == [a + (a >= join) for a in at] and join in at  # the boundary's own
 
 
 def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_path, decoder):

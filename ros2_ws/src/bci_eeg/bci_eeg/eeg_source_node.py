@@ -4,6 +4,8 @@ action and produces an ErrP when the ground truth says it was bad; mode "replay"
 recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`;
 mode "lsl": a live amplifier's Lab Streaming Layer stream (bci_eeg.lsl), as it comes, with
 every query's onset sent back to LSL as a marker stream "<stream>-markers" for LabRecorder."""
+import bisect
+
 import numpy as np
 from bci_msgs.msg import EegChunk, EegMarker, Query
 from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
@@ -27,18 +29,39 @@ BURST_CHUNKS = 8
 
 class RecordingStream:
     """A recording read chunk by chunk, in volts (the same read() as SimulatedAmplifier), with
-    its annotations as (sample, description, duration) in time order."""
+    its annotations as (stream sample, description, duration) in time order.
+
+    Where the recording joins two parts (MNE's "EDGE boundary": files concatenated, or a logged
+    session whose EEG stopped for a while), its stream skips JOIN_GAP samples, as a live stream
+    skips the samples that never came: the decoder restarts its filter there, as MNE's does
+    offline, and refuses the epochs that touch it."""
+
+    JOIN_GAP = 1  # any gap restarts the decoder's filter; one sample keeps the replay's timing
 
     def __init__(self, path, events: dict | None = None):
         raw = read_recording(path, events=events)
         self.data, self.sfreq, self.ch_names = raw.get_data(), raw.info["sfreq"], raw.ch_names
-        self.markers = sorted((int(round(a["onset"] * self.sfreq)), a["description"], float(a["duration"]))
-                              for a in raw.annotations)
-        self.sample = 0
+        at = np.round(raw.annotations.onset * self.sfreq).astype(int) - raw.first_samp  # as events_from_annotations
+        n = self.data.shape[1]
+        self.joins = sorted({int(a) for a, d in zip(at, raw.annotations.description)
+                             if d == "EDGE boundary" and 0 < a < n})
+        self.markers = sorted((self.index(int(a)), d, float(dur))
+                              for a, d, dur in zip(at, raw.annotations.description, raw.annotations.duration))
+        self.sample = 0  # the next sample of the recording to read
+
+    def index(self, sample: int) -> int:
+        """The stream's sample index of the recording's sample."""
+        return sample + self.JOIN_GAP * bisect.bisect_right(self.joins, sample)
+
+    @property
+    def next_index(self) -> int:
+        return self.index(self.sample)
 
     def read(self, n: int) -> np.ndarray:
-        out = self.data[:, self.sample:self.sample + n]
-        self.sample += out.shape[1]
+        """Up to n samples, never across a join."""
+        stop = min(self.sample + n, next((j for j in self.joins if j > self.sample), self.data.shape[1]))
+        out = self.data[:, self.sample:stop]
+        self.sample = stop
         return out
 
 
@@ -113,11 +136,12 @@ class EegSourceNode(BciNode):
         for _ in range(BURST_CHUNKS):
             if due - self.sent < self.chunk:
                 return
+            first = self.stream.next_index if self.mode == "replay" else self.sent  # a replay skips its joins
             data = self.stream.read(self.chunk)
             if data.shape[1] == 0:
                 return  # the recording ended
-            self.publish(self.sent, data, self.sample_time(self.sent))
-            self.sent += data.shape[1]
+            self.publish(first, data, self.sample_time(first))
+            self.sent = first + data.shape[1]
             while self.markers and self.markers[0][0] < self.sent:
                 sample, description, duration = self.markers.pop(0)
                 marker = EegMarker(sample=sample, description=description, duration_s=duration)
