@@ -5,9 +5,13 @@
 
 The outlet carries the channel labels, type EEG and unit microvolts as XDF metadata, so
 `launch.py --feedback eeg --eeg-lsl BCI-EEG` (or any LSL client) reads it as a live amplifier:
-a way to check the LSL path of a lab set-up before the amplifier is plugged in.
+a way to check the LSL path of a lab set-up before the amplifier is plugged in. Where the
+signal jumps (parts of a recording joined, the loop starting over) the stream goes silent for
+PAUSE_S, as an amplifier switched off and on: a client sees a gap there, and eeg_decoder
+restarts its band-pass.
 """
 import argparse
+import bisect
 import math
 import sys
 import time
@@ -21,7 +25,9 @@ def main(argv=None) -> int:
     import numpy as np
     import pylsl
     from bci_eeg.lsl import stream_info
-    from bci_eeg.recordings import RecordingError, read_recording
+    from bci_eeg.recordings import RecordingError, joins, read_recording
+    from bci_eeg.sample_clock import GAP_TOLERANCE_S
+    pause_s = 2 * GAP_TOLERANCE_S  # a jump in the stamps this long is a gap to any client of ours
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", help="BDF/EDF/FIF file")
     p.add_argument("--name", default="BCI-EEG", help="LSL stream name")
@@ -34,21 +40,31 @@ def main(argv=None) -> int:
         print(f"lsl_stream: {err}", file=sys.stderr)
         return 2
     data = (raw.get_data(picks="eeg") * 1e6).astype(np.float32).T  # samples x channels, microvolts
-    sfreq = raw.info["sfreq"]
+    sfreq, n, parts = raw.info["sfreq"], len(data), joins(raw)
     outlet = pylsl.StreamOutlet(stream_info(args.name, raw.ch_names, sfreq), chunk_size=args.chunk)
-    print(f"streaming {args.name!r}: {data.shape[1]} channels at {sfreq:g} Hz, {len(data) / sfreq:.1f} s"
-          f"{' in a loop' if args.loop else ''}", flush=True)
+    print(f"streaming {args.name!r}: {data.shape[1]} channels at {sfreq:g} Hz, {n / sfreq:.1f} s"
+          f"{f' in {len(parts) + 1} parts' if parts else ''}{' in a loop' if args.loop else ''}", flush=True)
+
+    def taken_s(k: int) -> float:
+        """When the k-th sample sent (counted over the loops) is taken, from the start."""
+        lap, i = divmod(k, n)
+        return (k + pause_s * sfreq * (lap * (len(parts) + 1) + bisect.bisect_right(parts, i))) / sfreq
+
+    def next_jump(k: int) -> int:
+        lap, i = divmod(k, n)
+        return lap * n + next((j for j in parts if j > i), n)
+
     start, sent = pylsl.local_clock(), 0
-    total = math.inf if args.loop else len(data)  # samples to send
+    total = math.inf if args.loop else n  # samples to send
     try:
         while sent < total:
-            due = min(int((pylsl.local_clock() - start) * sfreq), total)
-            while due - sent >= args.chunk or sent < due == total:  # whole chunks, then the file's tail
-                end = min(sent + args.chunk, total)
+            end = min(sent + args.chunk, next_jump(sent), total)  # a chunk never spans a jump
+            if start + taken_s(end - 1) <= pylsl.local_clock():
                 # stamped when taken, as an amplifier with its own clock does: a late push is not late data
-                outlet.push_chunk(data[np.arange(sent, end) % len(data)], timestamp=start + (end - 1) / sfreq)
+                outlet.push_chunk(data[np.arange(sent, end) % n], timestamp=start + taken_s(end - 1))
                 sent = end
-            time.sleep(args.chunk / sfreq / 2)
+            else:
+                time.sleep(args.chunk / sfreq / 2)
     except KeyboardInterrupt:
         pass
     return 0

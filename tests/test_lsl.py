@@ -1,12 +1,19 @@
 """The Lab Streaming Layer inlet (bci_eeg.lsl) against real LSL outlets on this machine."""
+import pathlib
+import subprocess
+import sys
 import time
 import uuid
+
+import mne
 
 import numpy as np
 import pylsl
 import pytest
 from bci_eeg.lsl import LslAmplifier, LslStreamError, channel_layout, connect, resolve, stream_info
-from bci_eeg.sample_clock import SampleCounter
+from bci_eeg.recordings import simulate_session, write_bdf
+from bci_eeg.sample_clock import GAP_TOLERANCE_S, SampleCounter
+from bci_eeg.subjects import SUBJECTS
 
 
 def described(channels, sfreq=256.0, name="test"):
@@ -109,3 +116,37 @@ def test_late_pushes_and_a_slow_amplifier_are_not_gaps_but_lost_samples_are():
     jumps = np.flatnonzero(steps != 1)
     assert jumps.tolist() == [2048 * 300 - 1]
     assert abs(steps[jumps[0]] - 1 - 2048) <= 0.02 * sfreq  # as long as the stamps say, within the pushes' jitter
+
+
+def test_a_recording_streamed_as_an_amplifier_falls_silent_where_its_parts_join_and_where_it_loops(tmp_path):
+    """scripts/lsl_stream.py on two 3-s sessions joined as MNE joins them, in a loop: the
+    samples come as the file holds them, numbered on, but for half a second's worth skipped
+    at the join and again where the loop starts over (a client sees a gap and restarts its filter)."""
+    two = [simulate_session(SUBJECTS["S2"], k, duration_s=3) for k in (0, 1)]
+    sfreq, join = two[0].info["sfreq"], two[0].n_times
+    path = write_bdf(mne.concatenate_raws(two, verbose=False), tmp_path / "joined.bdf")
+    signal = mne.io.read_raw_bdf(path, verbose="error").get_data(picks="eeg")
+    n = signal.shape[1]
+    name = f"file-{uuid.uuid4().hex[:8]}"
+    script = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "lsl_stream.py"
+    proc = subprocess.Popen([sys.executable, str(script), str(path), "--name", name, "--loop"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        amp = connect(name, timeout_s=30.0)
+        got, deadline = [], time.time() + 40
+        while sum(v.shape[1] for _, v, _ in got) < n + 64 and time.time() < deadline:  # a whole loop
+            got += amp.pull()
+            time.sleep(0.02)
+    finally:
+        proc.terminate()
+        out = proc.communicate(timeout=20)[0]
+    assert "in 2 parts in a loop" in out, out
+    volts = np.concatenate([v for _, v, _ in got], axis=1)
+    k0 = int(np.abs(signal - volts[:, :1]).sum(axis=0).argmin())  # the file's sample the client got first
+    file_sample = (k0 + np.arange(volts.shape[1])) % n
+    np.testing.assert_allclose(volts, signal[:, file_sample], atol=1e-9)  # float32 microvolts: within a nanovolt
+    index = np.concatenate([first + np.arange(v.shape[1]) for first, v, _ in got])
+    steps = np.diff(index)
+    jumps = np.flatnonzero(steps != 1)
+    assert jumps.tolist() == np.flatnonzero(np.isin(file_sample[1:], [join, 0])).tolist()  # the join, the loop's start
+    assert len(jumps) >= 2 and (np.abs(steps[jumps] - 1 - 2 * GAP_TOLERANCE_S * sfreq) <= 2).all()

@@ -16,7 +16,7 @@ from rclpy.time import Time
 
 from .events import parse_events
 from .lsl import TIMEOUT_S, LslAmplifier, MarkerOutlet, connect
-from .recordings import read_recording
+from .recordings import annotation_samples, joins, read_recording
 from .simulated_eeg import SimulatedAmplifier
 from .subjects import SUBJECTS
 
@@ -41,12 +41,9 @@ class RecordingStream:
     def __init__(self, path, events: dict | None = None):
         raw = read_recording(path, events=events)
         self.data, self.sfreq, self.ch_names = raw.get_data(), raw.info["sfreq"], raw.ch_names
-        at = np.round(raw.annotations.onset * self.sfreq).astype(int) - raw.first_samp  # as events_from_annotations
-        n = self.data.shape[1]
-        self.joins = sorted({int(a) for a, d in zip(at, raw.annotations.description)
-                             if d == "EDGE boundary" and 0 < a < n})
-        self.markers = sorted((self.index(int(a)), d, float(dur))
-                              for a, d, dur in zip(at, raw.annotations.description, raw.annotations.duration))
+        self.joins = joins(raw)
+        self.markers = sorted((self.index(int(a)), d, float(dur)) for a, d, dur in
+                              zip(annotation_samples(raw), raw.annotations.description, raw.annotations.duration))
         self.sample = 0  # the next sample of the recording to read
 
     def index(self, sample: int) -> int:

@@ -135,6 +135,19 @@ def read_recording(path, unit: str = "", events: dict | None = None) -> mne.io.B
     return with_montage(raw.pick("eeg"))
 
 
+def annotation_samples(raw: mne.io.BaseRaw) -> np.ndarray:
+    """Each annotation's onset as an index into the Raw's data, as mne.events_from_annotations
+    places it (less first_samp: a cropped FIF starts after its first sample's time)."""
+    return np.round(raw.annotations.onset * raw.info["sfreq"]).astype(int) - raw.first_samp
+
+
+def joins(raw: mne.io.BaseRaw) -> list:
+    """Where the Raw's parts join: the first sample of each part after the first, as
+    mne.concatenate_raws marks it ("EDGE boundary"; a log whose EEG stopped for a while too)."""
+    return sorted({int(a) for a, d in zip(annotation_samples(raw), raw.annotations.description)
+                   if d == "EDGE boundary" and 0 < a < raw.n_times})
+
+
 def label_onsets(raw: mne.io.BaseRaw, events: dict, path) -> None:
     """Annotate "correct" / "error" where the lab's codes (events.parse_events) mark an onset: trigger
     values on the stim channels (BioSemi's system bits masked off), annotations by their text."""
