@@ -26,7 +26,7 @@ reenter(__file__)
 def export(run: pathlib.Path, out: pathlib.Path) -> str:
     import numpy as np
     from bci_eeg.events import EVENT_ID
-    from bci_eeg.recordings import RecordingError, recording_from_log, write_bdf
+    from bci_eeg.recordings import RecordingError, joins, recording_from_log, write_bdf
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
     from bci_sim.tasks import make_env
@@ -52,7 +52,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     if not judged:
         raise ValueError(f"{run}: none of its {len(queries) + unseen} actions has a whole epoch in the EEG")
     path = write_bdf(raw, out / f"{run.name}.bdf")
-    cut = sum(a["description"] == "EDGE boundary" for a in raw.annotations)
+    cut = len(joins(raw))
     return (f"{path}: {raw.n_times / sfreq:.1f} s{f' in {cut + 1} parts' if cut else ''}, {len(judged)} actions "
             f"({judged.count('error')} bad); left out: {left_out} (epoch not all there), {unseen} (onset not seen)")
 

@@ -7,7 +7,7 @@ The outlet carries the channel labels, type EEG and unit microvolts as XDF metad
 `launch.py --feedback eeg --eeg-lsl BCI-EEG` (or any LSL client) reads it as a live amplifier:
 a way to check the LSL path of a lab set-up before the amplifier is plugged in. Where the
 signal jumps (parts of a recording joined, the loop starting over) the stream goes silent for
-PAUSE_S, as an amplifier switched off and on: a client sees a gap there, and eeg_decoder
+half a second, as an amplifier switched off and on: a client sees a gap there, and eeg_decoder
 restarts its band-pass.
 """
 import argparse
@@ -25,7 +25,7 @@ def main(argv=None) -> int:
     import numpy as np
     import pylsl
     from bci_eeg.lsl import stream_info
-    from bci_eeg.recordings import RecordingError, joins, read_recording
+    from bci_eeg.recordings import RecordingError, joins, part_end, read_recording
     from bci_eeg.sample_clock import GAP_TOLERANCE_S
     pause_s = 2 * GAP_TOLERANCE_S  # a jump in the stamps this long is a gap to any client of ours
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
 
     def next_jump(k: int) -> int:
         lap, i = divmod(k, n)
-        return lap * n + next((j for j in parts if j > i), n)
+        return lap * n + part_end(parts, i, n)
 
     start, sent = pylsl.local_clock(), 0
     total = math.inf if args.loop else n  # samples to send

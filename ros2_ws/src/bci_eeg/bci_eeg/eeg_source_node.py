@@ -16,7 +16,7 @@ from rclpy.time import Time
 
 from .events import parse_events
 from .lsl import TIMEOUT_S, LslAmplifier, MarkerOutlet, connect
-from .recordings import annotation_samples, joins, read_recording
+from .recordings import annotation_samples, joins, part_end, read_recording
 from .simulated_eeg import SimulatedAmplifier
 from .subjects import SUBJECTS
 
@@ -56,7 +56,7 @@ class RecordingStream:
 
     def read(self, n: int) -> np.ndarray:
         """Up to n samples, never across a join."""
-        stop = min(self.sample + n, next((j for j in self.joins if j > self.sample), self.data.shape[1]))
+        stop = min(self.sample + n, part_end(self.joins, self.sample, self.data.shape[1]))
         out = self.data[:, self.sample:stop]
         self.sample = stop
         return out
@@ -133,7 +133,7 @@ class EegSourceNode(BciNode):
         for _ in range(BURST_CHUNKS):
             if due - self.sent < self.chunk:
                 return
-            first = self.stream.next_index if self.mode == "replay" else self.sent  # a replay skips its joins
+            first = self.stream.next_index  # a replay skips an index at each join
             data = self.stream.read(self.chunk)
             if data.shape[1] == 0:
                 return  # the recording ended

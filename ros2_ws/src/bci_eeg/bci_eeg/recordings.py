@@ -6,6 +6,7 @@ EEG and the ground-truth judgement of every action are recorded (~600 labelled e
 as BioSemi writes them) whose annotations mark every action onset as "correct" or "error".
 A lab that records with LabRecorder trains on its XDF files as they are (read_xdf).
 """
+import bisect
 import pathlib
 import warnings
 
@@ -146,6 +147,12 @@ def joins(raw: mne.io.BaseRaw) -> list:
     mne.concatenate_raws marks it ("EDGE boundary"; a log whose EEG stopped for a while too)."""
     return sorted({int(a) for a, d in zip(annotation_samples(raw), raw.annotations.description)
                    if d == "EDGE boundary" and 0 < a < raw.n_times})
+
+
+def part_end(join_samples: list, sample: int, n_times: int) -> int:
+    """The end of the part that holds the sample: the next of joins() after it, else the recording's end."""
+    i = bisect.bisect_right(join_samples, sample)
+    return join_samples[i] if i < len(join_samples) else n_times
 
 
 def label_onsets(raw: mne.io.BaseRaw, events: dict, path) -> None:

@@ -71,6 +71,11 @@ class SimulatedAmplifier:
     def n_channels(self) -> int:
         return len(self.ch_names)
 
+    @property
+    def next_index(self) -> int:
+        """The stream's sample index of the next sample read (as RecordingStream's; no joins here)."""
+        return self.sample
+
     def mark(self, onset_sample: int, error: bool) -> None:
         s = self.subject
         rng = keyed_rng(s.seed, "errp", self.session, self.marked)
