@@ -2,12 +2,11 @@
 versioned pi_RL weights and ends the run at t_RL steps. All learning is ppo.PPOLearner."""
 import numpy as np
 import torch
-from bci_msgs.msg import LearnerStats, Phase, Rollout, Weights
-from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
-from bci_sim.tasks import make_env
+from bci_msgs.msg import LearnerStats, Phase, Rollout
+from bci_sim.node_utils import STREAM_QOS, run
 
-from .hf_learner_node import weights_message
-from .nets import claim_checkpoint, load_checkpoint, save_checkpoint
+from .learner_node import LearnerNode
+from .nets import load_checkpoint
 from .ppo import PPOConfig, PPOLearner
 from .rollouts import Segment, SegmentError
 
@@ -30,27 +29,17 @@ def segment_from_message(msg: Rollout) -> Segment:
                    last_observation=np.asarray(msg.last_observation, np.float32))
 
 
-class PPOLearnerNode(BciNode):
+class PPOLearnerNode(LearnerNode):
     def __init__(self):
-        super().__init__("ppo_learner", ["bad_rollout", "repeated_rollout", "checkpoint_failed"])
-        self.declare_parameter("task", "reaching")
-        self.declare_seed()
-        self.declare_parameter("run_dir", "")
-        self.declare_parameter("checkpoint_every", 20)  # updates
-        self.declare_parameter("resume", "")            # an rl_checkpoint.pt to continue from
+        super().__init__("ppo_learner", "rl", "rl_checkpoint.pt", checkpoint_every=20,  # updates
+                         counters=["bad_rollout", "repeated_rollout"])
         config = self.declare_config(PPOConfig)
-        claim_checkpoint(self.get_parameter("run_dir").value, "rl_checkpoint.pt", self.get_parameter("resume").value)
-        env = make_env(self.get_parameter("task").value)
-        self.learner = PPOLearner(config, *env.observation_bounds(), env.action_space.n, self.get_parameter("seed").value)
-        if self.get_parameter("resume").value:
-            self.learner.restore(load_checkpoint(self.get_parameter("resume").value))
+        self.learner = PPOLearner(config, *self.env.observation_bounds(), self.env.action_space.n,
+                                  self.get_parameter("seed").value)
+        if self.resume:
+            self.learner.restore(load_checkpoint(self.resume))
             self.get_logger().info(f"resumed at version {self.learner.version}, {self.learner.steps} steps")
-        self.run_dir = self.get_parameter("run_dir").value
-        self.checkpoint_every = self.get_parameter("checkpoint_every").value
         self.done = False
-        self.weights_pub = self.create_publisher(Weights, "rl/weights", LATCHED_QOS)
-        self.stats_pub = self.create_publisher(LearnerStats, "rl/stats", LATCHED_QOS)
-        self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)
         self.create_subscription(Rollout, "rollout", self.on_rollout, STREAM_QOS)
         self.publish()
 
@@ -73,9 +62,7 @@ class PPOLearnerNode(BciNode):
         if self.learner.version % self.checkpoint_every == 0 or self.done:
             self.save_checkpoint()
         if self.done:
-            phase = Phase(phase=Phase.PHASE_DONE, reason=f"t_RL of {self.learner.config.total_steps} steps reached")
-            phase.header.stamp = self.get_clock().now().to_msg()
-            self.phase_pub.publish(phase)
+            self.publish_phase(Phase.PHASE_DONE, f"t_RL of {self.learner.config.total_steps} steps reached")
 
     def publish(self) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -88,20 +75,7 @@ class PPOLearnerNode(BciNode):
                          sessions=[p.session for p in actors.values()], actor_steps=[p.steps for p in actors.values()])
         s.header.stamp = stamp
         self.stats_pub.publish(s)  # before the weights: the evaluator labels them with these steps
-        w = weights_message("rl", self.learner.version, self.learner.weights())
-        w.header.stamp = stamp
-        self.weights_pub.publish(w)
-
-    def save_checkpoint(self) -> None:
-        """A checkpoint that cannot be written (a full disk) is counted; learning goes on."""
-        try:
-            save_checkpoint(self.run_dir, "rl_checkpoint.pt", self.learner.checkpoint())
-        except OSError as err:
-            self.counters.fault("checkpoint_failed", str(err))
-
-    def on_shutdown(self) -> None:
-        self.save_checkpoint()  # first, so that the last diagnostics count a failure
-        super().on_shutdown()
+        self.publish_weights(stamp)
 
 
 def main(args=None):
