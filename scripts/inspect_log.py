@@ -23,7 +23,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
 from bci_learning.mcap_log import is_finished, recover  # noqa: E402
-from bci_learning.run_summary import NotMcapError, load_run, summarize, to_json  # noqa: E402
+from bci_learning.run_summary import NotMcapError, load_run, mcap_path, summarize, to_json  # noqa: E402
 
 # The summary's figures by the part of the run they describe: "episodes" and "goals" are the
 # HF phase's (the graph's own sim); the RL phase's episodes come from the actors' sims.
@@ -190,6 +190,11 @@ def main(argv=None) -> int:
     p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
     p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")
     args = p.parse_args(argv[1:] if compare else argv)
+    logs = [mcap_path(pathlib.Path(r).resolve()) for r in args.runs]
+    if len(set(logs)) < len(logs):  # a table of one run beside itself would hide that a column is missing
+        twice = sorted({str(q) for q in logs if logs.count(q) > 1})
+        print(f"inspect_log.py: error: the same log given twice: {', '.join(twice)}", file=sys.stderr)
+        return 2
     try:
         paths = [pathlib.Path(r).resolve() for r in args.runs]
         unique = len({q.name for q in paths}) == len(paths)

@@ -225,6 +225,8 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert (tmp_path / "view.png").stat().st_size > 10_000
     both = inspect("compare", run_dir, runs["fast"][0], "--json")
     assert set(json.loads(both.stdout)) == {"queries", "fast"}
+    twice = inspect("compare", run_dir, run_dir / "run.mcap")  # a directory and its own log: one run
+    assert twice.returncode == 2 and f"the same log given twice: {run_dir / 'run.mcap'}" in twice.stderr
     rl_dir, _ = runs["rl"]  # the table puts the actors' episodes under the RL phase, not the HF phase's
     rl_topics = read_topics(rl_dir)
     table = inspect(rl_dir).stdout
