@@ -63,13 +63,9 @@ def one_torch_thread(measure):
     thread count back (the EEGNet figure after it trains as train_eeg.py does)."""
     @functools.wraps(measure)
     def on_one_thread(*args, **kwargs):
-        import torch
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
+        from bci_learning.nets import one_thread  # torch is imported by the figures that need it
+        with one_thread():
             return measure(*args, **kwargs)
-        finally:
-            torch.set_num_threads(threads)
     return on_one_thread
 
 

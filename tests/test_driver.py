@@ -1,10 +1,13 @@
 """One seed through the real graph and through the in-process driver: the same decisions."""
 import subprocess
 
+import torch
+from bci_eeg.oracle import NoisyOracle
 from bci_learning.driver import HFRunConfig, run_hf
 from bci_learning.gating import GateConfig
 from bci_learning.hf_learning import HFConfig
 from bci_learning.run_summary import read_topics
+from bci_sim.tasks import make_env
 from graph_run import LAUNCH
 
 SEED, LABELS, EPS_AQ = 5, 12, 0.5
@@ -40,3 +43,19 @@ def test_graph_and_driver_make_the_same_decisions(tmp_path):
 def test_driver_is_deterministic():
     first, second = driver_decisions(), driver_decisions()
     assert first[:2] == second[:2]
+
+
+def test_driver_runs_torch_on_one_thread_as_the_learner_nodes_do():
+    """Two threads round F-hat's sums differently: a caller's thread count must not change a run."""
+    class CountingThreads(NoisyOracle):
+        def judge(self, query_id, state_id, action):
+            seen.add(torch.get_num_threads())
+            return super().judge(query_id, state_id, action)
+    seen, before = set(), torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        env = make_env("reaching")
+        run_hf(HFRunConfig(seed=SEED, hf=HFConfig(label_budget=3)), judge=CountingThreads(env.table.optimal, 0.7, SEED))
+        assert seen == {1} and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

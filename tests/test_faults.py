@@ -15,6 +15,7 @@ import torch
 import yaml
 from bci_learning.hf_learning import HFConfig, HFLearner
 from bci_learning.mcap_log import is_finished
+from bci_learning.nets import one_thread
 from bci_learning.run_summary import load_run, read_topics, summarize
 from bci_msgs.msg import Phase
 from bci_sim.tasks import make_env
@@ -150,13 +151,9 @@ def hf_learner_fed(run_dir, feedback) -> HFLearner:
     env = make_env(config["task"])
     learner = HFLearner(HFConfig(**{k: config[k] for k in HFConfig.__dataclass_fields__}),
                         *env.observation_bounds(), env.action_space.n, config["seed"], truth=env.table.optimal)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_thread():
         for f in feedback:
             learner.add_label(list(f.observation), f.action, f.label, f.state_id)
-    finally:
-        torch.set_num_threads(threads)
     return learner
 
 

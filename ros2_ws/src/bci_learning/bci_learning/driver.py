@@ -14,6 +14,7 @@ from bci_sim.tasks import make_env
 from . import gating
 from .akinola2019 import BaselineConfig, FeedbackLearner, MixturePolicy, rl_importance
 from .hf_learning import HFConfig, HFLearner
+from .nets import one_thread
 from .policies import HFPolicy, RLPolicy, UniformPolicy
 from .ppo import PPOConfig, PPOLearner
 from .rollouts import GuidedActor
@@ -48,6 +49,7 @@ class HFRunResult:
     policy: HFPolicy                # pi_HF with the last weights, as the actor holds it
 
 
+@one_thread()  # as the hf_learner node: the same seed gives the graph's decisions whatever the caller's threads
 def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
     """Stage 2 of Algorithm 1. judge: what answers the queries (default the noisy oracle at
     config.accuracy; bci_eeg.online.SimulatedEegJudge for the EEG path)."""
@@ -144,6 +146,7 @@ class RLRunResult:
     feedback_spl: float = float("nan")  # the baseline's feedback policy alone (argmax F), greedy, at the end
 
 
+@one_thread()  # as the ppo_learner node
 def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
     """Stage 3 of Algorithm 1 with K actors stepped in turn; hf_policy None: no guidance (RL sparse/rich,
     or the Akinola et al. 2019 baseline when config.akinola is set)."""

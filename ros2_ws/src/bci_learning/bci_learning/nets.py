@@ -1,6 +1,7 @@
 """The torch side of the networks' weights: input scaling kept as buffers, a module's
-state_dict as the named numpy arrays that weights.py puts on the wire, and the learners'
-checkpoint files (tensors and plain values, loaded with weights_only=True)."""
+state_dict as the named numpy arrays that weights.py puts on the wire, the learners'
+checkpoint files (tensors and plain values, loaded with weights_only=True), and torch on one
+thread as the learner nodes run it."""
 import contextlib
 import pathlib
 import shutil
@@ -8,6 +9,19 @@ import shutil
 import torch
 
 from .weights import flat
+
+
+@contextlib.contextmanager
+def one_thread():
+    """torch on one thread inside (as a context or a decorator), the caller's thread count after:
+    sums over two threads round differently, and thousands of updates then take another path
+    (on an AMD EPYC, seed 0 at C = 0.8 / 1000 ended at pi_HF SPL 0.556 on two, 0.935 on one)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def register_input_scaling(module: torch.nn.Module, obs_low, obs_high) -> None:
