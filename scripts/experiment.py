@@ -80,9 +80,7 @@ def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task=
 
 
 def one_run(job: dict) -> dict:
-    import torch
-    from bci_learning.driver import run_hf
-    torch.set_num_threads(1)
+    from bci_learning.driver import run_hf  # torch on one thread: the driver sees to it
     t0 = time.time()
     config = configs(**job)
     r = run_hf(config)
@@ -96,11 +94,9 @@ def one_run(job: dict) -> dict:
 def paper_run(job: dict) -> dict:
     """One line of the paper's figures: pi_HF (unless a baseline without it), then PPO + SIL; or
     the baseline of Akinola et al. 2019 (its feedback policy mixed into PPO, no SIL)."""
-    import torch
     from bci_learning.akinola2019 import BaselineConfig
     from bci_learning.driver import RLRunConfig, run_hf, run_rl
     from bci_learning.ppo import PPOConfig
-    torch.set_num_threads(1)
     t0 = time.time()
     method, hf, hf_spl, task = job["method"], None, float("nan"), job["task"]
     ppo, akinola = job["ppo"], None
