@@ -160,13 +160,13 @@ def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named
     raw = simulate_session(SUBJECTS["S1"], 5, duration_s=40)
     path = bdf_with_triggers(raw, tmp_path / "P01.bdf", {"correct": 11, "error": 12})
     p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--quiet", "--feedback", "eeg", "--eeg-file", path,
-               "--eeg-event", "correct=11", "--eeg-event", "error=12", "--eeg-model", decoder, "--labels", "4",
-               "--no-aq", "--rl-steps", "0", timeout=120)
+               "--eeg-event", "correct=11", "--eeg-event", "error=12", "--eeg-model", decoder, "--labels", "6",
+               "--no-aq", "--rl-steps", "0", timeout=120)  # 6 labels: long enough for 4 onsets (1 s, 3 s, ...)
     assert p.returncode == 0, p.stdout + p.stderr
     topics = read_topics(tmp_path / "eeg")
     marked = [m.description for _, m in topics["eeg/markers"]]
     assert marked == list(raw.annotations.description)[:len(marked)] and len(marked) >= 4
-    assert len([m for _, m in topics["feedback"] if m.label >= 0 and m.source == "eeg"]) == 4
+    assert len([m for _, m in topics["feedback"] if m.label >= 0 and m.source == "eeg"]) == 6
     p = script("launch.py", "--out", tmp_path, "--run-id", "uncoded", "--feedback", "eeg", "--eeg-file", path,
                "--eeg-model", decoder, "--labels", "4", "--no-aq", "--rl-steps", "0", timeout=120)
     assert p.returncode == 1 and "eeg_source" in p.stdout + p.stderr and "its trigger values: [11, 12]" in p.stdout + p.stderr

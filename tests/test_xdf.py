@@ -89,6 +89,28 @@ def test_a_file_whose_amplifier_stopped_for_an_hour_reads_as_the_two_parts_it_ho
         + [(10.0, "BAD boundary"), (10.0, "EDGE boundary")])
 
 
+def test_a_file_whose_amplifier_went_silent_for_half_a_second_keeps_its_onsets_on_their_samples(tmp_path, session):
+    """The second half stamped 0.5 s later (as lsl_stream.py pauses where --loop starts over):
+    1024 samples that never came, zeros in the recording; every onset kept on the sample its
+    EEG is at (pyxdf's smoothing across the pause had moved them by up to 0.36 s); those whose
+    epochs touch the pause (9 s, 11 s) or the start are left out."""
+    info, stamps, values = eeg_stream(session)
+    later = np.arange(len(stamps)) >= len(stamps) // 2
+    markers_info, marker_stamps, texts = marker_stream(session)
+    path = write_xdf(tmp_path / "s.xdf", [(info, stamps + 0.5 * later, values),
+                                         (markers_info, marker_stamps + 0.5 * (marker_stamps >= stamps[later][0]), texts)])
+    with pytest.warns(UserWarning, match="3 of 9 onsets left out"):
+        back = read_recording(path)
+    half, gap = len(stamps) // 2, int(0.5 * NOMINAL)
+    data, shown = back.get_data(), session.get_data()
+    np.testing.assert_allclose(data[:, :half], shown[:, :half], atol=1e-10)
+    assert not data[:, half:half + gap].any()
+    np.testing.assert_allclose(data[:, half + gap:], shown[:, half:back.n_times - gap], atol=1e-10)
+    assert [(a["onset"], a["description"]) for a in back.annotations] == [
+        (a["onset"] + 0.5 * (a["onset"] > 10), a["description"]) for a in session.annotations
+        if a["onset"] not in (1.0, 9.0, 11.0)]
+
+
 def test_an_eeg_stream_without_units_reads_with_the_unit_given(tmp_path, session):
     path = write_xdf(tmp_path / "s.xdf", [eeg_stream(session, unit=""), marker_stream(session)])
     with pytest.raises(RecordingError, match="channel Fp1: no unit in the metadata"):

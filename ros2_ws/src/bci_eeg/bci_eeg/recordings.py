@@ -20,7 +20,7 @@ from bci_sim.tasks import make_env
 from .lsl import LslStreamError, layout_of
 from .events import EVENT_ID
 from .preprocessing import SETTLE_S, Preprocessing
-from .sample_clock import SampleClock, SampleCounter
+from .sample_clock import GAP_TOLERANCE_S, SampleClock, SampleCounter
 from .simulated_eeg import MONTAGE, SFREQ, SimulatedAmplifier
 from .subjects import Subject
 
@@ -198,7 +198,11 @@ def read_xdf(path: pathlib.Path, unit: str = "") -> mne.io.BaseRaw:
     markers start with those words. pyxdf puts every stream on the recorder's clock and smooths
     the amplifier's timestamps; times then map to samples as eeg_decoder maps them online."""
     try:
-        streams, _ = pyxdf.load_xdf(str(path), verbose=False)
+        # pyxdf smooths the stamps by a line fitted between breaks, at gaps over 1 s by default: across
+        # a shorter silence (an amplifier off for half a second) the fit moved every onset by up to
+        # a third of a second. Breaks where the live stream's gap rule sees one (sample_clock).
+        streams, _ = pyxdf.load_xdf(str(path), verbose=False, jitter_break_threshold_seconds=GAP_TOLERANCE_S,
+                                    jitter_break_threshold_samples=0)
     except Exception as err:  # pyxdf raises several types for what is not XDF
         raise RecordingError(f"{path}: cannot be read as XDF ({type(err).__name__}: {err})") from None
     described = [f"{_field(s, 'name')} ({_field(s, 'type')})" for s in streams]
