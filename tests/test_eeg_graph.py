@@ -241,6 +241,7 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     recorder = None
     try:
         assert "streaming" in amp.stdout.readline()
+        streaming_since = time.time()
         run = launch(tmp_path, "lsl", "--feedback", "eeg", "--eeg-lsl", name, "--eeg-model", str(decoder),
                      "--labels", "6", "--no-aq", "--rl-steps", "0", "--seed", "3")
         assert pylsl.resolve_byprop("name", f"{name}-markers", timeout=30), "no marker stream"
@@ -254,6 +255,9 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
             started += line.startswith("Started data collection")
         run.wait(timeout=300)
         lsl_to_ros = time.time() - pylsl.local_clock()
+        # the file records past the stream's start-over and its half-second pause (as an amplifier
+        # switched off and on): its onsets must stay on their samples across that
+        time.sleep(max(0.0, streaming_since + raw.times[-1] + 2.0 - time.time()))
         recorder.communicate("\n", timeout=60)  # Enter stops LabRecorderCLI
     finally:
         amp.terminate()
