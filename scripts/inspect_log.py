@@ -190,13 +190,13 @@ def main(argv=None) -> int:
     p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
     p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")
     args = p.parse_args(argv[1:] if compare else argv)
-    logs = [mcap_path(pathlib.Path(r).resolve()) for r in args.runs]
+    paths = [pathlib.Path(r).resolve() for r in args.runs]
+    logs = [mcap_path(q) for q in paths]
     if len(set(logs)) < len(logs):  # a table of one run beside itself would hide that a column is missing
         twice = sorted({str(q) for q in logs if logs.count(q) > 1})
         print(f"inspect_log.py: error: the same log given twice: {', '.join(twice)}", file=sys.stderr)
         return 2
     try:
-        paths = [pathlib.Path(r).resolve() for r in args.runs]
         unique = len({q.name for q in paths}) == len(paths)
         summaries = {(q.name if unique else str(q)): summarize(q) for q in paths}
     except (NotMcapError, FileNotFoundError, IsADirectoryError) as err:
