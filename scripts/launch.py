@@ -674,11 +674,11 @@ def main(argv=None) -> int:
             t_start, last_print, last_look, disk_looked = time.time(), 0.0, time.monotonic(), 0.0
             expecting_since, hinted = None, False
             while True:
+                for change in monitor.status_changes():  # before the stop: a status that came with it is shown
+                    print(f"[launch] {change}", flush=True)
                 if monitor.done_reason:
                     reason = monitor.done_reason
                     break
-                for change in monitor.status_changes():
-                    print(f"[launch] {change}", flush=True)
                 failed = graph.dead()[:1] or None
                 if failed:
                     break
@@ -726,7 +726,9 @@ def main(argv=None) -> int:
         deadline = time.time() + 2.0  # a finished run's last stats can trail its DONE on a loaded machine
         while monitor.done_reason and not monitor.final_stats_seen() and time.time() < deadline:
             monitor.wait(0.05)
-        time.sleep(0.3)  # in-flight messages reach the recorder
+        monitor.wait(0.3)  # in-flight messages reach the recorder
+        for change in monitor.status_changes():  # what the nodes said while the run was ending
+            print(f"[launch] {change}", flush=True)
         monitor.close()
         graph.stop([key for key in graph.procs if key != "recorder"])
         graph.stop([key for key in graph.procs if key == "recorder"])

@@ -488,11 +488,12 @@ def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goe
             x[int(start_s * sfreq):int(stop_s * sfreq)] = 0.0
             return x
         return flat
-    # late enough that a slow start (the graph is up 8-10 s after the stream here) misses neither
+    # late enough that a slow start (the graph is up 7-10 s after the stream here) misses neither; the
+    # 50 labels end the run some 8 labels after the seven are back (one after, on a fast start, raced their OK)
     raw.apply_function(off(20, 32), picks=["Cz"]).apply_function(off(40, 52), picks=seven)
     path = write_bdf(raw, tmp_path / "electrodes_off.bdf")
     p = script("launch.py", "--out", tmp_path, "--run-id", "eeg", "--feedback", "eeg", "--eeg-file", path,
-               "--eeg-model", decoder, "--labels", "42", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
+               "--eeg-model", decoder, "--labels", "50", "--no-aq", "--rl-steps", "0", "--human-pace", "1.0",
                "--timeout", "150", timeout=210)
     assert p.returncode == 0, p.stdout + p.stderr
     said = [line for line in p.stdout.splitlines() if "/bci/eeg_decoder says" in line]
@@ -501,7 +502,7 @@ def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goe
     assert f"says WARN: channels {seven} flat or saturated in 3 epochs or more in a row: their queries time out" \
         in said[2] and "says OK" in said[1] and "says OK" in said[3]
     topics = read_topics(tmp_path / "eeg")
-    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 42
+    assert len([m for _, m in topics["feedback"] if m.label >= 0]) == 50
     counters = last_counters(topics, "eeg_decoder")
     assert counters["interpolated_epochs"] >= 3 and counters["rejected_epoch"] >= 3
     statuses = json.loads((tmp_path / "eeg" / "summary.json").read_text())["statuses"]  # what inspect_log shows
