@@ -630,6 +630,11 @@ def main(argv=None) -> int:
     graph = Graph(config, dict(os.environ))
     run_nodes = {f"{ns}/{name}": key for key, ns, name, _, _ in node_specs(config)}  # every part, wherever it runs
     monitor = Monitor(sorted({path.rsplit("/", 1)[0] for path in run_nodes}))
+
+    def announce_status_changes():
+        for change in monitor.status_changes():
+            print(f"[launch] {change}", flush=True)
+
     interrupted = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
@@ -674,8 +679,7 @@ def main(argv=None) -> int:
             t_start, last_print, last_look, disk_looked = time.time(), 0.0, time.monotonic(), 0.0
             expecting_since, hinted = None, False
             while True:
-                for change in monitor.status_changes():  # before the stop: a status that came with it is shown
-                    print(f"[launch] {change}", flush=True)
+                announce_status_changes()  # before the stop: a status that came with it is shown
                 if monitor.done_reason:
                     reason = monitor.done_reason
                     break
@@ -727,8 +731,7 @@ def main(argv=None) -> int:
         while monitor.done_reason and not monitor.final_stats_seen() and time.time() < deadline:
             monitor.wait(0.05)
         monitor.wait(0.3)  # in-flight messages reach the recorder
-        for change in monitor.status_changes():  # what the nodes said while the run was ending
-            print(f"[launch] {change}", flush=True)
+        announce_status_changes()  # what the nodes said while the run was ending
         monitor.close()
         graph.stop([key for key in graph.procs if key != "recorder"])
         graph.stop([key for key in graph.procs if key == "recorder"])
