@@ -293,8 +293,11 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     lab = read_recording(tmp_path / "lab.xdf")
     in_file = lab.get_data()
     # where the file's first sample lies in eeg/raw (before its first logged chunk when LabRecorder
-    # started first): near where the clocks put it, exactly where the data does
-    guess = round((recorded[name]["time_stamps"][0] - (stamp(chunks[0]) - lsl_to_ros)) * 2048)
+    # started first): near where the clocks put it, exactly where the data does. Samples LabRecorder
+    # wrote before the stream's first timestamp get pyxdf's stamps counted from 0 s, and read_xdf
+    # leaves them out: the file's EEG begins at its first sample on the LSL clock (the markers' clock)
+    first = recorded[name]["time_stamps"][recorded[name]["time_stamps"] > markers["time_stamps"][0] - 600][0]
+    guess = round((first - (stamp(chunks[0]) - lsl_to_ros)) * 2048)
     lags = [k for k in range(max(guess - 2048, 1 - in_file.shape[1]), min(guess + 2048, data.shape[1]))
             if np.abs(data[:, max(k, 0)] - in_file[:, max(-k, 0)]).max() < 1e-9]
     assert lags, f"the XDF's EEG is not the stream's within a second of sample {guess}"
