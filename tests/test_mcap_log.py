@@ -1,14 +1,17 @@
+import io
 import pathlib
 import re
 import shutil
 
 import pytest
 import yaml
-from bci_learning.mcap_log import SEPARATOR, RunLog, field_types, is_finished, message_definition, recover, type_hash
+from bci_learning.mcap_log import (MAGIC, SEPARATOR, RunLog, field_types, flushed_records, is_finished,
+                                   message_definition, recover, type_hash)
 from bci_learning.run_summary import load_run, read_topics, summarize
 from bci_msgs.msg import Query, State
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
+from mcap.records import Message
 from rclpy.serialization import serialize_message
 
 FOREVER = {"sec": 2147483647, "nsec": 4294967295}
@@ -100,6 +103,32 @@ def test_a_killed_recorders_log_is_recovered_as_a_bag_up_to_its_last_flush(tmp_p
         recovered = load_run(run)
         assert not recovered.truncated and recovered.metadata["bci_run"] == {"config_yaml": "run: {}"}
         assert [m.step for _, m in recovered.topics["state"]] == list(range(4))
+
+
+def test_a_log_cut_at_any_byte_reads_and_recovers_as_the_messages_before_the_cut(tmp_path):
+    """The last bytes of a cut log can look like any record (a footer, a Schema with a name that
+    is not UTF-8, a chunk of the wrong length): none of them may stop the reader."""
+    log = write_log(tmp_path / "live", 6, close=False)
+    log.flush()  # two chunks, so that some cuts fall between them
+    log.write("/bci/state", serialize_message(State(step=6)), 3_000)
+    log.close()
+    data = (tmp_path / "live" / "run.mcap").read_bytes()
+    whole = [m.log_time for m in flushed_records(io.BytesIO(data)) if isinstance(m, Message)]
+    assert len(whole) == 8
+    for cut in range(len(MAGIC), len(data) - len(MAGIC)):
+        times = [m.log_time for m in flushed_records(io.BytesIO(data[:cut])) if isinstance(m, Message)]
+        assert times == whole[:len(times)], cut
+        if cut % 97 and len(MAGIC) * 8 < cut < len(data) - 512:
+            continue  # decoding is slow: every cut in the header and in the summary, where the footer is sought
+        run_dir = tmp_path / f"cut{cut}"
+        run_dir.mkdir()
+        (run_dir / "run.mcap").write_bytes(data[:cut])
+        run = load_run(run_dir)
+        steps = [m.step for _, m in run.topics.get("state", [])]
+        assert run.truncated and len(steps) + len(run.topics.get("query", [])) == len(times), cut
+        if cut % 97 == 0 or cut == len(data) - len(MAGIC) - 1:  # the last: the whole summary repeats the channels
+            assert recover(run_dir) == len(times)
+            assert [m.step for _, m in load_run(run_dir).topics.get("state", [])] == steps == list(range(len(steps)))
 
 
 def test_a_node_is_silent_when_it_stops_reporting_before_the_others_not_before_the_recorder(tmp_path):

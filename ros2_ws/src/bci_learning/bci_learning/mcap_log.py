@@ -8,6 +8,7 @@ beside it so that rosbag2-compatible readers open the run folder as a bag.
 A log whose recorder was killed lacks its summary; `recover` rewrites what it flushed.
 """
 import contextlib
+import io
 import json
 import os
 import pathlib
@@ -190,6 +191,26 @@ class RunLog:
         os.replace(tmp, self.dir / "metadata.yaml")
 
 
+RECORD_PREFIX = struct.Struct("<BQ")  # every MCAP record starts with its opcode and its length
+
+
+def flushed_records(f):
+    """The records of an MCAP file, up to the end of its last whole record: what a killed
+    writer had flushed. The torn record after it is never parsed, since its bytes can read
+    as any record (a cut log once read as a Schema whose name was not UTF-8)."""
+    data = f.read()
+    end = len(MAGIC)
+    while end + RECORD_PREFIX.size <= len(data):
+        _, length = RECORD_PREFIX.unpack_from(data, end)
+        if end + RECORD_PREFIX.size + length > len(data):
+            break
+        end += RECORD_PREFIX.size + length
+    try:
+        yield from StreamReader(io.BytesIO(data[:end]), skip_magic=False).records
+    except McapError:
+        return  # the last whole record read (EndOfFile), or not even the magic was flushed
+
+
 def is_finished(path) -> bool:
     """An MCAP whose writer finished ends with the magic bytes (after its summary and footer)."""
     with open(path, "rb") as f:
@@ -226,19 +247,16 @@ def recover(run_dir, name: str = "run.mcap") -> int:
 def _copy_records(killed: pathlib.Path, log: RunLog) -> None:
     schemas, topics = {}, {}
     with open(killed, "rb") as f:
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel) and record.schema_id in schemas:
-                    schema = schemas[record.schema_id]
-                    log.add_channel(record.topic, schema.name, schema.data.decode(),
-                                    record.metadata.get("offered_qos_profiles", ""),
-                                    record.metadata.get("topic_type_hash", ""))
-                    topics[record.id] = record.topic
-                elif isinstance(record, Message) and record.channel_id in topics:
-                    log.write(topics[record.channel_id], record.data, record.log_time, record.publish_time)
-                elif isinstance(record, Metadata) and record.name != "rosbag2":
-                    log.add_metadata(record.name, dict(record.metadata))
-        except (McapError, struct.error):
-            pass  # the file ends inside a record: keep everything before it
+        for record in flushed_records(f):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel) and record.schema_id in schemas and record.id not in topics:
+                schema = schemas[record.schema_id]
+                log.add_channel(record.topic, schema.name, schema.data.decode(),
+                                record.metadata.get("offered_qos_profiles", ""),
+                                record.metadata.get("topic_type_hash", ""))
+                topics[record.id] = record.topic
+            elif isinstance(record, Message) and record.channel_id in topics:
+                log.write(topics[record.channel_id], record.data, record.log_time, record.publish_time)
+            elif isinstance(record, Metadata) and record.name != "rosbag2":
+                log.add_metadata(record.name, dict(record.metadata))

@@ -6,16 +6,13 @@ from dataclasses import dataclass, field
 import json
 import math
 import pathlib
-import struct
 
 import yaml
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from .mcap_log import MAGIC
+from .mcap_log import MAGIC, flushed_records, is_finished
 PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}  # diagnostic_msgs/DiagnosticStatus levels (bytes live: ord())
 ROLLOUT_FIGURES = ("rollouts_lost", "rollouts_stale", "actor_restarts")  # from the PPO learner's last stats
@@ -51,15 +48,13 @@ def load_run(run, namespace: str = "/bci") -> Run:
         if f.read(len(MAGIC)) != MAGIC:
             raise NotMcapError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
         f.seek(0)
-        out = Run(path)
-        try:
+        out = Run(path, truncated=not is_finished(path))
+        if out.truncated:
+            records, out.metadata = _read_unfinished(f)
+        else:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
             records = list(reader.iter_decoded_messages(log_time_order=True))
             out.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except McapError:
-            f.seek(0)
-            records, out.metadata = _read_unfinished(f)
-            out.truncated = True
     for schema, channel, message, decoded in records:
         topic = channel.topic
         name = topic[len(namespace) + 1:] if topic.startswith(namespace + "/") else topic
@@ -71,22 +66,19 @@ def load_run(run, namespace: str = "/bci") -> Run:
 def _read_unfinished(f) -> tuple:
     """(records, metadata) of an MCAP without a summary, read until the file ends."""
     factory, schemas, channels, decoders, records, metadata = DecoderFactory(), {}, {}, {}, [], {}
-    try:
-        for record in StreamReader(f, skip_magic=False).records:
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Metadata):
-                metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Message) and record.channel_id in channels:
-                channel = channels[record.channel_id]
-                schema = schemas[channel.schema_id]
-                if channel.id not in decoders:
-                    decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
-                records.append((schema, channel, record, decoders[channel.id](record.data)))
-    except (McapError, struct.error):
-        pass  # the file ends inside a record: keep everything before it
+    for record in flushed_records(f):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Metadata):
+            metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Message) and record.channel_id in channels:
+            channel = channels[record.channel_id]
+            schema = schemas[channel.schema_id]
+            if channel.id not in decoders:
+                decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+            records.append((schema, channel, record, decoders[channel.id](record.data)))
     return records, metadata
 
 
