@@ -30,7 +30,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
     from bci_sim.tasks import make_env
-    log = load_run(run)
+    log = load_run(run, topics=("eeg/raw", "query"))
     chunks = [m for _, m in log.topics.get("eeg/raw", [])]
     if not chunks:
         raise ValueError(f"{run}: no EEG in the log (a run with --calibrate or --feedback eeg has it)")

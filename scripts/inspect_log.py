@@ -107,10 +107,10 @@ def view(run_path: pathlib.Path, path: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    run = load_run(run_path)
+    run = load_run(run_path, topics=("feedback", "scene", "state", "query", "phase"))
     labels = {m.query_id: m.label for _, m in run.topics.get("feedback", [])}
     colour = {1: "tab:green", 0: "tab:red", -1: "tab:gray"}
-    t0 = min(t for msgs in run.topics.values() for t, _ in msgs[:1])
+    t0 = run.span_ns[0]
     fig = plt.figure(figsize=(12, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     for _, markers in run.topics.get("scene", [])[-1:]:

@@ -338,7 +338,7 @@ def resumed_config(args) -> dict:
     config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old))
     config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
     config["ppo_learner"]["run_dir"] = config["recorder"]["run_dir"] = run_dir
-    topics = read_topics(old) if (old / "run.mcap").is_file() else {}
+    topics = read_topics(old, topics=("feedback", "phase", "query", "state")) if (old / "run.mcap").is_file() else {}
     labels = sum(f.label >= 0 for _, f in topics.get("feedback", []))
     budget = config["hf_learner"]["label_budget"]
     hf_over = any(m.phase > 1 for _, m in topics.get("phase", [])) or (budget and labels >= budget)

@@ -7,8 +7,8 @@ import pytest
 import yaml
 from bci_learning.mcap_log import (MAGIC, SEPARATOR, RunLog, field_types, flushed_records, is_finished,
                                    message_definition, recover, type_hash)
-from bci_learning.run_summary import load_run, read_topics, summarize
-from bci_msgs.msg import Query, State
+from bci_learning.run_summary import SUMMARY_TOPICS, load_run, read_topics, summarize, to_json
+from bci_msgs.msg import EegChunk, Feedback, Query, State
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap.records import Message
@@ -129,6 +129,37 @@ def test_a_log_cut_at_any_byte_reads_and_recovers_as_the_messages_before_the_cut
         if cut % 97 == 0 or cut == len(data) - len(MAGIC) - 1:  # the last: the whole summary repeats the channels
             assert recover(run_dir) == len(times)
             assert [m.step for _, m in load_run(run_dir).topics.get("state", [])] == steps == list(range(len(steps)))
+
+
+def test_a_summary_decodes_only_what_it_reports_and_counts_the_eeg(tmp_path):
+    """An hour of 64-channel EEG is 470 million samples: as Python floats, 15 GB. The summary
+    reads the small topics and counts the bulk, and says the same as from every message."""
+    log = RunLog(tmp_path / "live")
+    for topic, type_name in (("/bci/eeg/raw", "bci_msgs/msg/EegChunk"), ("/bci/query", "bci_msgs/msg/Query"),
+                             ("/bci/feedback", "bci_msgs/msg/Feedback"), ("/bci/state", "bci_msgs/msg/State")):
+        log.add_topic(topic, type_name, QOS)
+    for i in range(40):
+        chunk = EegChunk(first_sample=32 * i, sfreq=2048.0, ch_names=[f"E{c}" for c in range(64)], n_samples=32,
+                         data=[1e-6] * 64 * 32)
+        log.write("/bci/eeg/raw", serialize_message(chunk), 10_000 + i)
+        if i % 10 == 0:
+            log.write("/bci/state", serialize_message(State(step=i)), 10_000 + i)
+            log.write("/bci/query", serialize_message(Query(query_id=i)), 10_000 + i)
+            log.write("/bci/feedback", serialize_message(Feedback(query_id=i, label=int(i % 20 == 0))), 10_001 + i)
+    log.flush()
+    shutil.copy(tmp_path / "live" / "run.mcap", tmp_path / "cut.mcap")  # as if the recorder were killed here
+    log.close()
+    for path in (tmp_path / "live", tmp_path / "cut.mcap"):
+        run = load_run(path, topics=SUMMARY_TOPICS)
+        assert set(run.topics) == {"query", "feedback"}  # state is not in a summary either
+        assert run.counts == {"eeg/raw": 40, "query": 4, "feedback": 4, "state": 4}
+        assert run.span_ns == (10_000, 10_039) and run.types["eeg/raw"] == "bci_msgs/msg/EegChunk"
+        s = summarize(path)
+        assert to_json(s) == to_json(summarize(load_run(path)))  # every message decoded
+        assert s["messages"] == 52 and s["topics"]["eeg/raw"]["count"] == 40 and s["labels"] == 4
+        assert s["labels_good"] == 2
+    assert [c.first_sample for _, c in read_topics(tmp_path / "live", topics=("eeg/*",))["eeg/raw"]] == list(
+        range(0, 1280, 32))
 
 
 def test_a_node_is_silent_when_it_stops_reporting_before_the_others_not_before_the_recorder(tmp_path):

@@ -39,7 +39,7 @@ class HFLearnerNode(LearnerNode):
 
     def replay(self, mcap: str) -> None:
         before = self.learner.labels
-        for _, f in read_topics(mcap).get("feedback", []):
+        for _, f in read_topics(mcap, topics=("feedback",)).get("feedback", []):
             if f.label == Feedback.LABEL_NONE or f.query_id not in self.seen_queries:
                 self.take(f)
         self.save_checkpoint()

@@ -194,19 +194,38 @@ class RunLog:
 RECORD_PREFIX = struct.Struct("<BQ")  # every MCAP record starts with its opcode and its length
 
 
+class _Upto(io.RawIOBase):
+    """The first `end` bytes of a file, read through without loading it."""
+
+    def __init__(self, f, end: int):
+        self.f, self.left = f, end
+        f.seek(0)
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        data = self.f.read(min(len(buffer), self.left))
+        buffer[:len(data)] = data
+        self.left -= len(data)
+        return len(data)
+
+
 def flushed_records(f):
     """The records of an MCAP file, up to the end of its last whole record: what a killed
     writer had flushed. The torn record after it is never parsed, since its bytes can read
-    as any record (a cut log once read as a Schema whose name was not UTF-8)."""
-    data = f.read()
+    as any record (a cut log once read as a Schema whose name was not UTF-8). Reads a
+    chunk at a time: an hour of 64-channel EEG is gigabytes."""
+    size = f.seek(0, os.SEEK_END)
     end = len(MAGIC)
-    while end + RECORD_PREFIX.size <= len(data):
-        _, length = RECORD_PREFIX.unpack_from(data, end)
-        if end + RECORD_PREFIX.size + length > len(data):
+    while end + RECORD_PREFIX.size <= size:
+        f.seek(end)
+        _, length = RECORD_PREFIX.unpack(f.read(RECORD_PREFIX.size))
+        if end + RECORD_PREFIX.size + length > size:
             break
         end += RECORD_PREFIX.size + length
     try:
-        yield from StreamReader(io.BytesIO(data[:end]), skip_magic=False).records
+        yield from StreamReader(_Upto(f, end), skip_magic=False).records
     except McapError:
         return  # the last whole record read (EndOfFile), or not even the magic was flushed
 

@@ -3,6 +3,7 @@
 Needs only the mcap libraries, so scripts/inspect_log.py runs without a ROS environment.
 """
 from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 import json
 import math
 import pathlib
@@ -17,6 +18,9 @@ PHASES = {0: "waiting", 1: "hf", 2: "rl", 3: "done"}
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}  # diagnostic_msgs/DiagnosticStatus levels (bytes live: ord())
 ROLLOUT_FIGURES = ("rollouts_lost", "rollouts_stale", "actor_restarts")  # from the PPO learner's last stats
 SILENCE_S = 2.5  # nodes report each second: this much quiet is a node that died or hung
+# what a summary reads; the bulk (eeg/raw, rollouts, weights, camera frames) is only counted
+SUMMARY_TOPICS = ("action", "query", "feedback", "episode", "*/episode", "eval", "phase", "hf/stats", "rl/stats",
+                  "arbiter/stats", "diagnostics", "*/diagnostics")
 
 
 class NotMcapError(ValueError):
@@ -26,8 +30,10 @@ class NotMcapError(ValueError):
 @dataclass
 class Run:
     path: pathlib.Path
-    topics: dict = field(default_factory=dict)    # relative topic -> [(log_time_ns, message)]
-    types: dict = field(default_factory=dict)     # relative topic -> schema name
+    topics: dict = field(default_factory=dict)    # relative topic -> [(log_time_ns, message)], the decoded ones
+    types: dict = field(default_factory=dict)     # relative topic -> schema name, every topic
+    counts: dict = field(default_factory=dict)    # relative topic -> messages, decoded or not
+    span_ns: tuple = (0, 0)                       # log times of the first and last message of any topic
     metadata: dict = field(default_factory=dict)  # MCAP metadata records by name
     truncated: bool = False                       # no summary section: still going, or the recorder died
 
@@ -37,11 +43,14 @@ def mcap_path(run) -> pathlib.Path:
     return path / "run.mcap" if path.is_dir() else path
 
 
-def load_run(run, namespace: str = "/bci") -> Run:
-    """Every message of a run folder or .mcap file, by topic, in log-time order.
+def load_run(run, namespace: str = "/bci", topics=None) -> Run:
+    """The messages of a run folder or .mcap file, by topic, in log-time order.
 
-    A log whose recorder was killed has no summary; then the records it flushed are read
-    in file order, up to where the file ends, and the run is marked truncated.
+    `topics`: glob patterns of the relative topics to decode (None: all). The others are
+    only counted, so a summary of an hour of 64-channel EEG never turns its samples into
+    Python floats (32 bytes each). A log whose recorder was killed has no summary; then the
+    records it flushed are read in file order, up to where the file ends, and the run is
+    marked truncated.
     """
     path = mcap_path(run)
     with open(path, "rb") as f:
@@ -50,22 +59,32 @@ def load_run(run, namespace: str = "/bci") -> Run:
         f.seek(0)
         out = Run(path, truncated=not is_finished(path))
         if out.truncated:
-            records, out.metadata = _read_unfinished(f)
+            messages = _flushed_messages(f, out.metadata)
         else:
-            reader = make_reader(f, decoder_factories=[DecoderFactory()])
-            records = list(reader.iter_decoded_messages(log_time_order=True))
+            reader = make_reader(f)
             out.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    for schema, channel, message, decoded in records:
-        topic = channel.topic
-        name = topic[len(namespace) + 1:] if topic.startswith(namespace + "/") else topic
-        out.topics.setdefault(name, []).append((message.log_time, decoded))
-        out.types[name] = schema.name
+            messages = reader.iter_messages(log_time_order=True)
+        factory, channels, first, last = DecoderFactory(), {}, None, None
+        for schema, channel, message in messages:
+            if channel.id not in channels:  # its relative name, and its decoder if it is read
+                name = channel.topic[len(namespace) + 1:] if channel.topic.startswith(namespace + "/") else channel.topic
+                wanted = topics is None or any(fnmatchcase(name, pattern) for pattern in topics)
+                channels[channel.id] = name, factory.decoder_for(channel.message_encoding, schema) if wanted else None
+                out.types[name] = schema.name
+            name, decode = channels[channel.id]
+            out.counts[name] = out.counts.get(name, 0) + 1
+            first = message.log_time if first is None else min(first, message.log_time)
+            last = message.log_time if last is None else max(last, message.log_time)
+            if decode:
+                out.topics.setdefault(name, []).append((message.log_time, decode(message.data)))
+        out.span_ns = (first, last) if first is not None else (0, 0)
     return out
 
 
-def _read_unfinished(f) -> tuple:
-    """(records, metadata) of an MCAP without a summary, read until the file ends."""
-    factory, schemas, channels, decoders, records, metadata = DecoderFactory(), {}, {}, {}, [], {}
+def _flushed_messages(f, metadata: dict):
+    """(schema, channel, message) of an MCAP without a summary, in file order, until the file
+    ends; its metadata records go into `metadata`."""
+    schemas, channels = {}, {}
     for record in flushed_records(f):
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -75,16 +94,13 @@ def _read_unfinished(f) -> tuple:
             metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Message) and record.channel_id in channels:
             channel = channels[record.channel_id]
-            schema = schemas[channel.schema_id]
-            if channel.id not in decoders:
-                decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
-            records.append((schema, channel, record, decoders[channel.id](record.data)))
-    return records, metadata
+            yield schemas[channel.schema_id], channel, record
 
 
-def read_topics(run, namespace: str = "/bci") -> dict:
-    """{relative topic: [(log_time_ns, message), ...]} for every topic of the run."""
-    return load_run(run, namespace).topics
+def read_topics(run, namespace: str = "/bci", topics=None) -> dict:
+    """{relative topic: [(log_time_ns, message), ...]} for the run's topics that match `topics`
+    (glob patterns; None: all)."""
+    return load_run(run, namespace, topics).topics
 
 
 def run_config(run: Run) -> dict:
@@ -144,10 +160,9 @@ def _silent(counters: dict) -> list:
 
 
 def summarize(run, namespace: str = "/bci") -> dict:
-    run = run if isinstance(run, Run) else load_run(run, namespace)
+    run = run if isinstance(run, Run) else load_run(run, namespace, SUMMARY_TOPICS)
     topics = run.topics
-    times = [t for msgs in topics.values() for t, _ in msgs]
-    t0, t1 = (min(times), max(times)) if times else (0, 0)
+    t0, t1 = run.span_ns
     duration = (t1 - t0) * 1e-9
     episodes = [m for _, m in topics.get("episode", [])]
     feedback = [m for _, m in topics.get("feedback", [])]
@@ -165,7 +180,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "mcap": str(run.path),
         "truncated": run.truncated,
         "seed": config.get("sim", {}).get("seed"),
-        "messages": len(times),
+        "messages": sum(run.counts.values()),
         "duration_s": duration,
         "steps": len(actions),
         "queries": len(topics.get("query", [])),
@@ -204,8 +219,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "counters": {node: {k: v for k, v in c.items() if k != "last_report_ns" and v}
                      for node, c in counters.items()},
         "silent_nodes": _silent(counters),
-        "topics": {k: {"type": run.types[k], "count": len(v), "rate_hz": len(v) / duration if duration else 0.0}
-                   for k, v in sorted(topics.items())},
+        "topics": {k: {"type": run.types[k], "count": n, "rate_hz": n / duration if duration else 0.0}
+                   for k, n in sorted(run.counts.items())},
     }
 
 
