@@ -456,6 +456,52 @@ def soak(seconds: float, actors: int = 4, warmup_s: float = 120.0, sample_s: flo
             "soak_rollouts_stale": int(stats.values[stats.names.index("rollouts_stale")])}
 
 
+# VmHWM, not ru_maxrss: a child's ru_maxrss starts from its parent's high-water mark at the fork
+READ_LOG = """
+import pathlib, re, sys, time
+from bci_learning.run_summary import load_run, summarize
+t0 = time.perf_counter()
+summarize(sys.argv[2]) if sys.argv[1] == "summary" else load_run(sys.argv[2])
+print(time.perf_counter() - t0, re.search(r"VmHWM:\\s+(\\d+)", pathlib.Path("/proc/self/status").read_text())[1])
+"""
+
+
+def log_reading_figures(minutes: float, channels: int = 64, sfreq: int = 2048, chunk: int = 32) -> dict:
+    """A lab session's log: `minutes` of EEG in the eeg_source's chunks beside a query and its
+    label every 3 s. Read back in a fresh process each: the summary, finished and as a killed
+    recorder leaves it, and every message decoded (load_run without topics, as before)."""
+    from bci_learning.mcap_log import RunLog
+    from bci_msgs.msg import EegChunk, Feedback, Query
+    from rclpy.serialization import serialize_message
+    qos = [{"history": "keep_last", "depth": 10, "reliability": "reliable", "durability": "volatile"}]
+    rng, names = np.random.default_rng(0), [f"E{c}" for c in range(channels)]
+    figures = {"log_eeg_minutes": minutes}
+    with tempfile.TemporaryDirectory() as out:
+        log = RunLog(pathlib.Path(out, "finished"))
+        for topic, type_name in (("eeg/raw", "EegChunk"), ("query", "Query"), ("feedback", "Feedback")):
+            log.add_topic(f"/bci/{topic}", f"bci_msgs/msg/{type_name}", qos)
+        for i in range(int(minutes * 60 * sfreq / chunk)):
+            t = i * chunk * 10 ** 9 // sfreq
+            data = rng.normal(0.0, 1e-5, channels * chunk).astype(np.float32)
+            log.write("/bci/eeg/raw", serialize_message(EegChunk(first_sample=i * chunk, sfreq=float(sfreq),
+                                                                 ch_names=names, n_samples=chunk, data=data)), t)
+            if i % (3 * sfreq // chunk) == 0:
+                log.write("/bci/query", serialize_message(Query(query_id=i)), t)
+                log.write("/bci/feedback", serialize_message(Feedback(query_id=i, label=1)), t + 10 ** 9)
+        log.flush()
+        cut = pathlib.Path(out, "killed.mcap")
+        shutil.copy(log.path, cut)
+        log.close()
+        figures["log_mib"] = log.path.stat().st_size / 2 ** 20
+        for name, how, path in (("summary", "summary", log.path), ("summary_killed", "summary", cut),
+                                ("every_message", "all", log.path)):
+            done = subprocess.run([sys.executable, "-c", READ_LOG, how, str(path)], capture_output=True, text=True,
+                                  check=True)
+            seconds_taken, peak_kib = done.stdout.split()
+            figures[f"log_{name}_s"], figures[f"log_{name}_peak_mib"] = float(seconds_taken), int(peak_kib) / 1024
+    return figures
+
+
 def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
                platform.processor())
@@ -473,6 +519,7 @@ def main() -> int:
     p.add_argument("--stream-s", type=float, default=600.0, help="seconds of EEG streamed through DDS")
     p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
     p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
+    p.add_argument("--log-minutes", type=float, default=10.0, help="minutes of 64 x 2048 Hz EEG in the log read back")
     args = p.parse_args()
     not_positive = [f"--{name.replace('_', '-')} {value:g}" for name, value in vars(args).items()
                     if name != "json" and value <= 0]
@@ -496,6 +543,7 @@ def main() -> int:
     figures.update(eeg_figures(args.stream_s, args.eeg_labels))
     figures.update(subject_view_figures(args.onset_queries))
     figures.update(soak(args.soak_s))
+    figures.update(log_reading_figures(args.log_minutes))
     lower_is_better = {"graph_step_latency_p50_ms", "eeg_decode_latency_p99_ms", "eegnet_train_s"}
     met = {k: (figures[k] <= v if k in lower_is_better else figures[k] >= v) for k, v in TARGETS.items()}
     met["eeg_stream_lost"] = figures["eeg_stream_lost"] == 0 and figures["eeg_stream_out_of_order"] == 0
@@ -571,6 +619,11 @@ def main() -> int:
          f"{figures['soak_rollouts_cut']:,} cut, {figures['soak_rollouts_logged']:,} logged, "
          f"{figures['soak_rollouts_lost']} lost, {figures['soak_rollouts_stale']} stale", "0 lost",
          met["soak_rollouts_lost"]),
+        (f"summary of a log with {figures['log_eeg_minutes']:g} min of 64 x 2048 Hz EEG ({figures['log_mib']:,.0f} MiB): "
+         "finished / recorder killed", f"{figures['log_summary_s']:.1f} / {figures['log_summary_killed_s']:.1f} s, "
+         f"{figures['log_summary_peak_mib']:,.0f} / {figures['log_summary_killed_peak_mib']:,.0f} MiB peak", "-", None),
+        ("... every message of it decoded (`load_run` without `topics`)",
+         f"{figures['log_every_message_s']:.1f} s, {figures['log_every_message_peak_mib']:,.0f} MiB peak", "-", None),
     ]
     table = "\n".join(f"| {name} | {value} | {target} | {'' if ok is None else ('yes' if ok else 'NO')} |"
                       for name, value, target, ok in rows)
@@ -639,6 +692,11 @@ Machine: {machine()}.
   "stale" those whose pi_RL steps were more than `max_staleness` versions behind: kept out of
   PPO's batch, still in B_RL and t_RL (counted, not lost; pi_HF's guided segments are never
   stale).
+- Log reading: a log written by `RunLog` as the recorder writes (zstd chunks of 256 KiB) with
+  random 32-sample chunks of 64 channels at 2048 Hz and a query and its label every 3 s, read
+  in a fresh Python process each (`summarize`, as `inspect_log.py` does; `load_run(path)`, which
+  decodes every float of the EEG into a Python float); peak: that process's maximum resident
+  memory. "Recorder killed": the same log copied before its summary was written.
 """
     path = ROOT / "docs" / "BENCHMARKS.md"
     path.parent.mkdir(exist_ok=True)
