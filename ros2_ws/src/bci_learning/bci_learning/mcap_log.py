@@ -195,11 +195,10 @@ RECORD_PREFIX = struct.Struct("<BQ")  # every MCAP record starts with its opcode
 
 
 class _Upto(io.RawIOBase):
-    """The first `end` bytes of a file, read through without loading it."""
+    """The next `end` bytes of a file, read through without loading them."""
 
     def __init__(self, f, end: int):
         self.f, self.left = f, end
-        f.seek(0)
 
     def readable(self) -> bool:
         return True
@@ -224,6 +223,7 @@ def flushed_records(f):
         if end + RECORD_PREFIX.size + length > size:
             break
         end += RECORD_PREFIX.size + length
+    f.seek(0)
     try:
         yield from StreamReader(_Upto(f, end), skip_magic=False).records
     except McapError:
