@@ -30,13 +30,21 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
     from bci_sim.tasks import make_env
-    log = load_run(run, topics=("eeg/raw", "query"))
-    chunks = [m for _, m in log.topics.get("eeg/raw", [])]
-    if not chunks:
+    layout = {}  # the first chunk's (channel names, rate): every chunk after it must have the same
+
+    def block(chunk):  # an array as each chunk is read: its list of floats would take 32 bytes a sample
+        names = tuple(chunk.ch_names)
+        if layout.setdefault("eeg", (names, chunk.sfreq)) != (names, chunk.sfreq):
+            raise ValueError(f"{run}: the EEG changed {changed(*layout['eeg'], names, chunk.sfreq)} at sample "
+                             f"{chunk.first_sample}; a BDF holds one layout")
+        return chunk.first_sample, seconds(chunk.header.stamp), np.asarray(chunk.data, np.float32).reshape(
+            len(names), -1)
+
+    log = load_run(run, topics=("eeg/raw", "query"), convert={"eeg/raw": block})
+    blocks = [b for _, b in log.topics.get("eeg/raw", [])]
+    if not blocks:
         raise ValueError(f"{run}: no EEG in the log (a run with --calibrate or --feedback eeg has it)")
-    ch_names, sfreq = list(chunks[0].ch_names), float(chunks[0].sfreq)
-    blocks = [(m.first_sample, seconds(m.header.stamp), np.asarray(m.data, np.float64).reshape(len(ch_names), -1))
-              for m in chunks]
+    ch_names, sfreq = list(layout["eeg"][0]), float(layout["eeg"][1])
     queries = [q for _, q in log.topics.get("query", []) if q.onset_source in ("screen", "joint_states", "pose")]
     unseen = len(log.topics.get("query", [])) - len(queries)
     task = run_config(log).get("sim", {}).get("task")
@@ -55,6 +63,15 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     cut = len(joins(raw))
     return (f"{path}: {raw.n_times / sfreq:.1f} s{f' in {cut + 1} parts' if cut else ''}, {len(judged)} actions "
             f"({judged.count('error')} bad); left out: {left_out} (epoch not all there), {unseen} (onset not seen)")
+
+
+def changed(names, sfreq, new_names, new_sfreq) -> str:
+    if new_sfreq != sfreq:
+        return f"its rate from {sfreq:g} to {new_sfreq:g} Hz"
+    came, went = [n for n in new_names if n not in names], [n for n in names if n not in new_names]
+    if not came and not went:
+        return "the order of its channels"
+    return f"its channels from {len(names)} to {len(new_names)} (new: {came or 'none'}, gone: {went or 'none'})"
 
 
 def main(argv=None) -> int:

@@ -474,6 +474,22 @@ def test_a_run_without_eeg_is_not_exported(tmp_path):
     assert p.returncode == 2 and "no EEG in the log" in p.stderr
 
 
+def test_a_log_whose_eeg_changes_its_channels_is_not_exported(tmp_path):
+    """A BDF has one set of channels: an amplifier reconfigured mid-run is named, not reshaped."""
+    from bci_learning.mcap_log import RunLog
+    from bci_msgs.msg import EegChunk
+    from rclpy.serialization import serialize_message
+    log = RunLog(tmp_path / "changed")
+    log.add_topic("/bci/eeg/raw", "bci_msgs/msg/EegChunk", [{"history": "keep_last", "depth": 10}])
+    for i, names in enumerate((["Fz", "Cz", "Pz"], ["Fz", "Cz", "Pz"], ["Fz", "Cz", "Pz", "Oz"])):
+        chunk = EegChunk(first_sample=32 * i, sfreq=2048.0, ch_names=names, n_samples=32, data=[0.0] * 32 * len(names))
+        log.write("/bci/eeg/raw", serialize_message(chunk), i)
+    log.close()
+    p = script("export_calibration.py", tmp_path / "changed", "--out", tmp_path / "data")
+    assert p.returncode == 2, p.stderr
+    assert "the EEG changed its channels from 3 to 4 (new: ['Oz'], gone: none) at sample 64" in p.stderr
+
+
 def test_electrodes_that_come_off_are_interpolated_or_reported_while_the_run_goes_on(tmp_path, decoder):
     """A recording whose Cz goes flat for 12 s, then seven channels for 12 s, replayed: Cz is
     interpolated from its neighbours (its queries answered), the seven are more than a tenth of

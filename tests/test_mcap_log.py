@@ -160,6 +160,9 @@ def test_a_summary_decodes_only_what_it_reports_and_counts_the_eeg(tmp_path):
         assert s["labels_good"] == 2
     assert [c.first_sample for _, c in read_topics(tmp_path / "live", topics=("eeg/*",))["eeg/raw"]] == list(
         range(0, 1280, 32))
+    held = load_run(tmp_path / "cut.mcap", topics=("eeg/raw", "query"), convert={"eeg/raw": lambda c: c.n_samples})
+    assert held.topics["eeg/raw"] == [(10_000 + i, 32) for i in range(40)]  # only what convert returned
+    assert [q.query_id for _, q in held.topics["query"]] == [0, 10, 20, 30]  # the others as they were
 
 
 def test_a_node_is_silent_when_it_stops_reporting_before_the_others_not_before_the_recorder(tmp_path):

@@ -43,12 +43,14 @@ def mcap_path(run) -> pathlib.Path:
     return path / "run.mcap" if path.is_dir() else path
 
 
-def load_run(run, namespace: str = "/bci", topics=None) -> Run:
+def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
     """The messages of a run folder or .mcap file, by topic, in log-time order.
 
     `topics`: glob patterns of the relative topics to decode (None: all). The others are
     only counted, so a summary of an hour of 64-channel EEG never turns its samples into
-    Python floats (32 bytes each). A log whose recorder was killed has no summary; then the
+    Python floats (32 bytes each). `convert`: {relative topic: function}, applied to each
+    decoded message of that topic as it is read, so that only what it returns is held (an
+    EEG chunk's samples as a float32 array, 4 bytes each). A log whose recorder was killed has no summary; then the
     records it flushed are read in file order, up to where the file ends, and the run is
     marked truncated.
     """
@@ -69,7 +71,10 @@ def load_run(run, namespace: str = "/bci", topics=None) -> Run:
             if channel.id not in channels:  # its relative name, and its decoder if it is read
                 name = channel.topic[len(namespace) + 1:] if channel.topic.startswith(namespace + "/") else channel.topic
                 wanted = topics is None or any(fnmatchcase(name, pattern) for pattern in topics)
-                channels[channel.id] = name, factory.decoder_for(channel.message_encoding, schema) if wanted else None
+                decode = factory.decoder_for(channel.message_encoding, schema) if wanted else None
+                if decode and convert and name in convert:
+                    decode = lambda data, decode=decode, then=convert[name]: then(decode(data))
+                channels[channel.id] = name, decode
                 out.types[name] = schema.name
             name, decode = channels[channel.id]
             out.counts[name] = out.counts.get(name, 0) + 1
