@@ -64,12 +64,13 @@ def write_bdf(raw: mne.io.BaseRaw, path) -> pathlib.Path:
     """Raw (volts) -> BDF of its EEG channels in microvolts with the annotations; written whole
     or not at all (a file that does not fit raises OSError naming it, and leaves nothing)."""
     path = pathlib.Path(path)
-    eeg = raw.copy().pick("eeg")
-    data = eeg.get_data() * 1e6
-    limit = float(np.ceil(np.abs(data).max() * 1.1 + 1))
-    signals = [edfio.BdfSignal(row, raw.info["sfreq"], label=name, physical_dimension="uV",
+    picks = mne.pick_types(raw.info, eeg=True, exclude=())
+    data = raw.get_data(picks)  # one copy of the samples, scaled in place: a session's EEG is gigabytes
+    data *= 1e6
+    limit = float(np.ceil(max(data.max(), -data.min()) * 1.1 + 1))
+    signals = [edfio.BdfSignal(row, raw.info["sfreq"], label=raw.ch_names[i], physical_dimension="uV",
                                physical_range=(-limit, limit), prefiltering="none")
-               for name, row in zip(eeg.ch_names, data)]
+               for i, row in zip(picks, data)]
     annotations = [edfio.EdfAnnotation(float(a["onset"]), None, a["description"]) for a in raw.annotations]
     tmp = path.with_suffix(".part")
     try:
