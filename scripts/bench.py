@@ -438,14 +438,15 @@ def soak(seconds: float, actors: int = 4, warmup_s: float = 120.0, sample_s: flo
             samples.append((time.time() - t0, {k: resident_kib(pid) for k, pid in pids.items()}))
             time.sleep(sample_s)
         proc.communicate(timeout=120)
-        topics = read_topics(pathlib.Path(out, "soak"))
+        topics = read_topics(pathlib.Path(out, "soak"), topics=("rl/stats", "rollout"),
+                             convert={"rollout": lambda m: (m.actor_id, m.sequence)})  # not the steps' floats
     warm = next(s for t, s in samples if t >= warmup_s)
     end = samples[-1][1]
     growth = {k: end[k] / warm[k] - 1 for k in warm if warm[k]}
     stats = topics["rl/stats"][-1][1]
     cut = {}
-    for _, m in topics["rollout"]:
-        cut[m.actor_id] = max(cut.get(m.actor_id, -1), m.sequence)
+    for _, (actor, sequence) in topics["rollout"]:
+        cut[actor] = max(cut.get(actor, -1), sequence)
     return {"soak_s": seconds, "soak_actors": actors, "soak_rl_steps": stats.steps,
             "soak_rss_warm_mib": sum(warm.values()) / 1024, "soak_rss_end_mib": sum(end.values()) / 1024,
             "soak_rss_growth": sum(end.values()) / sum(warm.values()) - 1,
@@ -458,10 +459,19 @@ def soak(seconds: float, actors: int = 4, warmup_s: float = 120.0, sample_s: flo
 
 # VmHWM, not ru_maxrss: a child's ru_maxrss starts from its parent's high-water mark at the fork
 READ_LOG = """
-import pathlib, re, sys, time
+import os, pathlib, re, sys, time
 from bci_learning.run_summary import load_run, summarize
+how, path = sys.argv[1], pathlib.Path(sys.argv[2])
 t0 = time.perf_counter()
-summarize(sys.argv[2]) if sys.argv[1] == "summary" else load_run(sys.argv[2])
+if how == "summary":
+    summarize(path)
+elif how == "all":
+    load_run(path)
+else:
+    os.environ["BCI_ENV"] = "1"  # the bench runs in the workspace: the script must not re-execute itself
+    sys.path.insert(0, sys.argv[3])
+    from export_calibration import export
+    export(path, path.parent)  # the BDF beside the run folder, in the bench's temporary directory
 print(time.perf_counter() - t0, re.search(r"VmHWM:\\s+(\\d+)", pathlib.Path("/proc/self/status").read_text())[1])
 """
 
@@ -469,24 +479,32 @@ print(time.perf_counter() - t0, re.search(r"VmHWM:\\s+(\\d+)", pathlib.Path("/pr
 def log_reading_figures(minutes: float, channels: int = 64, sfreq: int = 2048, chunk: int = 32) -> dict:
     """A lab session's log: `minutes` of EEG in the eeg_source's chunks beside a query and its
     label every 3 s. Read back in a fresh process each: the summary, finished and as a killed
-    recorder leaves it, and every message decoded (load_run without topics, as before)."""
+    recorder leaves it, every message decoded (load_run without topics, as before), and its
+    export to a BDF (export_calibration.py)."""
+    import mne
+    import yaml
     from bci_learning.mcap_log import RunLog
     from bci_msgs.msg import EegChunk, Feedback, Query
+    from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
     qos = [{"history": "keep_last", "depth": 10, "reliability": "reliable", "durability": "volatile"}]
-    rng, names = np.random.default_rng(0), [f"E{c}" for c in range(channels)]
+    rng, names = np.random.default_rng(0), mne.channels.make_standard_montage("biosemi64").ch_names[:channels]
     figures = {"log_eeg_minutes": minutes}
     with tempfile.TemporaryDirectory() as out:
         log = RunLog(pathlib.Path(out, "finished"))
+        log.add_metadata("bci_run", {"config_yaml": yaml.safe_dump({"sim": {"task": "reaching"}})})
         for topic, type_name in (("eeg/raw", "EegChunk"), ("query", "Query"), ("feedback", "Feedback")):
             log.add_topic(f"/bci/{topic}", f"bci_msgs/msg/{type_name}", qos)
         for i in range(int(minutes * 60 * sfreq / chunk)):
             t = i * chunk * 10 ** 9 // sfreq
+            stamp = Time(sec=t // 10 ** 9, nanosec=t % 10 ** 9)
             data = rng.normal(0.0, 1e-5, channels * chunk).astype(np.float32)
-            log.write("/bci/eeg/raw", serialize_message(EegChunk(first_sample=i * chunk, sfreq=float(sfreq),
-                                                                 ch_names=names, n_samples=chunk, data=data)), t)
+            log.write("/bci/eeg/raw", serialize_message(EegChunk(
+                header=Header(stamp=stamp), first_sample=i * chunk, sfreq=float(sfreq), ch_names=names,
+                n_samples=chunk, data=data)), t)
             if i % (3 * sfreq // chunk) == 0:
-                log.write("/bci/query", serialize_message(Query(query_id=i)), t)
+                log.write("/bci/query", serialize_message(Query(query_id=i, onset=stamp, onset_source="screen")), t)
                 log.write("/bci/feedback", serialize_message(Feedback(query_id=i, label=1)), t + 10 ** 9)
         log.flush()
         cut = pathlib.Path(out, "killed.mcap")
@@ -494,9 +512,9 @@ def log_reading_figures(minutes: float, channels: int = 64, sfreq: int = 2048, c
         log.close()
         figures["log_mib"] = log.path.stat().st_size / 2 ** 20
         for name, how, path in (("summary", "summary", log.path), ("summary_killed", "summary", cut),
-                                ("every_message", "all", log.path)):
-            done = subprocess.run([sys.executable, "-c", READ_LOG, how, str(path)], capture_output=True, text=True,
-                                  check=True)
+                                ("every_message", "all", log.path), ("export", "export", log.path.parent)):
+            done = subprocess.run([sys.executable, "-c", READ_LOG, how, str(path), str(ROOT / "scripts")],
+                                  capture_output=True, text=True, check=True)
             seconds_taken, peak_kib = done.stdout.split()
             figures[f"log_{name}_s"], figures[f"log_{name}_peak_mib"] = float(seconds_taken), int(peak_kib) / 1024
     return figures
@@ -624,6 +642,8 @@ def main() -> int:
          f"{figures['log_summary_peak_mib']:,.0f} / {figures['log_summary_killed_peak_mib']:,.0f} MiB peak", "-", None),
         ("... every message of it decoded (`load_run` without `topics`)",
          f"{figures['log_every_message_s']:.1f} s, {figures['log_every_message_peak_mib']:,.0f} MiB peak", "-", None),
+        ("... exported to a BDF (`export_calibration.py`)",
+         f"{figures['log_export_s']:.1f} s, {figures['log_export_peak_mib']:,.0f} MiB peak", "-", None),
     ]
     table = "\n".join(f"| {name} | {value} | {target} | {'' if ok is None else ('yes' if ok else 'NO')} |"
                       for name, value, target, ok in rows)
@@ -695,8 +715,9 @@ Machine: {machine()}.
 - Log reading: a log written by `RunLog` as the recorder writes (zstd chunks of 256 KiB) with
   random 32-sample chunks of 64 channels at 2048 Hz and a query and its label every 3 s, read
   in a fresh Python process each (`summarize`, as `inspect_log.py` does; `load_run(path)`, which
-  decodes every float of the EEG into a Python float); peak: that process's maximum resident
-  memory. "Recorder killed": the same log copied before its summary was written.
+  decodes every float of the EEG into a Python float; `export_calibration.export`, which writes
+  the BDF of a calibration run); peak: that process's maximum resident memory. "Recorder
+  killed": the same log copied before its summary was written.
 """
     path = ROOT / "docs" / "BENCHMARKS.md"
     path.parent.mkdir(exist_ok=True)

@@ -73,7 +73,7 @@ def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
                 wanted = topics is None or any(fnmatchcase(name, pattern) for pattern in topics)
                 decode = factory.decoder_for(channel.message_encoding, schema) if wanted else None
                 if decode and convert and name in convert:
-                    decode = lambda data, decode=decode, then=convert[name]: then(decode(data))
+                    decode = _then(decode, convert[name])
                 channels[channel.id] = name, decode
                 out.types[name] = schema.name
             name, decode = channels[channel.id]
@@ -84,6 +84,10 @@ def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
                 out.topics.setdefault(name, []).append((message.log_time, decode(message.data)))
         out.span_ns = (first, last) if first is not None else (0, 0)
     return out
+
+
+def _then(decode, convert):
+    return lambda data: convert(decode(data))
 
 
 def _flushed_messages(f, metadata: dict):
@@ -102,10 +106,10 @@ def _flushed_messages(f, metadata: dict):
             yield schemas[channel.schema_id], channel, record
 
 
-def read_topics(run, namespace: str = "/bci", topics=None) -> dict:
+def read_topics(run, namespace: str = "/bci", topics=None, convert=None) -> dict:
     """{relative topic: [(log_time_ns, message), ...]} for the run's topics that match `topics`
-    (glob patterns; None: all)."""
-    return load_run(run, namespace, topics).topics
+    (glob patterns; None: all), each message through `convert` where it names the topic."""
+    return load_run(run, namespace, topics, convert).topics
 
 
 def run_config(run: Run) -> dict:
