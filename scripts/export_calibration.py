@@ -30,12 +30,15 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
     from bci_sim.tasks import make_env
-    layout = {}  # the first chunk's (channel names, rate): every chunk after it must have the same
+    layout = None  # the first chunk's (channel names, rate): every chunk after it must have the same
 
     def block(chunk):  # an array as each chunk is read: its list of floats would take 32 bytes a sample
+        nonlocal layout
         names = tuple(chunk.ch_names)
-        if layout.setdefault("eeg", (names, chunk.sfreq)) != (names, chunk.sfreq):
-            raise ValueError(f"{run}: the EEG changed {changed(*layout['eeg'], names, chunk.sfreq)} at sample "
+        if layout is None:
+            layout = names, chunk.sfreq
+        elif layout != (names, chunk.sfreq):
+            raise ValueError(f"{run}: the EEG changed {layout_change(*layout, names, chunk.sfreq)} at sample "
                              f"{chunk.first_sample}; a BDF holds one layout")
         return chunk.first_sample, seconds(chunk.header.stamp), np.asarray(chunk.data, np.float32).reshape(
             len(names), -1)
@@ -44,7 +47,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     blocks = [b for _, b in log.topics.get("eeg/raw", [])]
     if not blocks:
         raise ValueError(f"{run}: no EEG in the log (a run with --calibrate or --feedback eeg has it)")
-    ch_names, sfreq = list(layout["eeg"][0]), float(layout["eeg"][1])
+    ch_names, sfreq = list(layout[0]), float(layout[1])
     queries = [q for _, q in log.topics.get("query", []) if q.onset_source in ("screen", "joint_states", "pose")]
     unseen = len(log.topics.get("query", [])) - len(queries)
     task = run_config(log).get("sim", {}).get("task")
@@ -65,7 +68,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
             f"({judged.count('error')} bad); left out: {left_out} (epoch not all there), {unseen} (onset not seen)")
 
 
-def changed(names, sfreq, new_names, new_sfreq) -> str:
+def layout_change(names, sfreq, new_names, new_sfreq) -> str:
     if new_sfreq != sfreq:
         return f"its rate from {sfreq:g} to {new_sfreq:g} Hz"
     came, went = [n for n in new_names if n not in names], [n for n in names if n not in new_names]

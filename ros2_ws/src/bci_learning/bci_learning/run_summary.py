@@ -50,9 +50,9 @@ def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
     only counted, so a summary of an hour of 64-channel EEG never turns its samples into
     Python floats (32 bytes each). `convert`: {relative topic: function}, applied to each
     decoded message of that topic as it is read, so that only what it returns is held (an
-    EEG chunk's samples as a float32 array, 4 bytes each). A log whose recorder was killed has no summary; then the
-    records it flushed are read in file order, up to where the file ends, and the run is
-    marked truncated.
+    EEG chunk's samples as a float32 array, 4 bytes each). A log whose recorder was killed
+    has no summary; then the records it flushed are read in file order, up to where the file
+    ends, and the run is marked truncated.
     """
     path = mcap_path(run)
     with open(path, "rb") as f:
