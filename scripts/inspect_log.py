@@ -22,7 +22,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
-from bci_learning.mcap_log import is_finished, recover  # noqa: E402
+from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
 from bci_learning.run_summary import NotMcapError, load_run, mcap_path, summarize, to_json  # noqa: E402
 
 # The summary's figures by the part of the run they describe: "episodes" and "goals" are the
@@ -46,8 +46,16 @@ def fmt(v) -> str:
 TRUNCATED = "   (TRUNCATED: the run is still going, or its recorder did not finish; read what is there)"
 
 
+def damage(d: dict) -> str:
+    if d["offset"] is None:
+        return d["error"]
+    logged = "" if d["from_s"] is None else f" (the messages logged {d['from_s']:.2f}-{d['to_s']:.2f} s)"
+    return f"the record at byte {d['offset']:,} does not read, left out{logged}: {d['error']}"
+
+
 def report(s: dict) -> str:
     lines = [f"run: {s['mcap']}" + (TRUNCATED if s["truncated"] else "")]
+    lines += [f"  DAMAGED: {damage(d)}" for d in s["damaged"]]
     for group, keys in GROUPS.items():
         lines += [f"{group}:"] if group != "run" else []  # the run's figures go under its path
         lines += [f"  {k:<18} {fmt(s[k])}" for k in keys]
@@ -168,12 +176,14 @@ def recover_run(argv) -> int:
     if is_finished(mcap):
         print(f"{mcap} is a finished log: nothing to do")
         return 0
+    damaged = []
     try:
-        count = recover(mcap.parent)
+        count = recover(mcap.parent, damaged=damaged)
     except OSError as err:
         print(f"inspect_log.py recover: error: {err} ({mcap} is as it was)", file=sys.stderr)
         return 1
-    print(f"rewrote the {count} messages of {mcap} as a finished bag (the torn file is kept as run.mcap.killed)")
+    print(f"rewrote the {count} messages of {mcap} as a finished bag (the torn file is kept as run.mcap.killed)"
+          f"{left_out(damaged)}")
     return 0
 
 

@@ -747,15 +747,16 @@ def main(argv=None) -> int:
     if not home:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
         return exit_code
-    from bci_learning.mcap_log import is_finished, recover
+    from bci_learning.mcap_log import is_finished, left_out, recover
     from bci_learning.run_summary import summarize, to_json
     mcap = run_dir / "run.mcap"
     recovered = mcap.exists() and not is_finished(mcap)
     if recovered:
+        damaged = []
         try:
-            count = recover(run_dir)
+            count = recover(run_dir, damaged=damaged)
             print(f"[launch] the recorder did not finish {mcap}: rewrote the {count} messages it had flushed "
-                  f"(the torn file is kept as run.mcap.killed)", file=sys.stderr)
+                  f"(the torn file is kept as run.mcap.killed){left_out(damaged)}", file=sys.stderr)
         except OSError as err:
             recovered, exit_code = False, 1
             print(f"[launch] the recorder did not finish {mcap}, and it could not be rewritten as a finished bag "

@@ -165,6 +165,57 @@ def test_a_summary_decodes_only_what_it_reports_and_counts_the_eeg(tmp_path):
     assert [q.query_id for _, q in held.topics["query"]] == [0, 10, 20, 30]  # the others as they were
 
 
+def test_a_damaged_chunk_is_left_out_and_named_and_every_other_record_reads(tmp_path):
+    """Bytes gone bad on a disk or in a copy: the chunk they hit is left out, named by its byte
+    offset and the log times it held, and the rest of the log reads, finished or cut short.
+    A damaged record length loses what follows it, and says so."""
+    import subprocess
+    import sys
+    write_log(tmp_path / "good", 9000)
+    data = (tmp_path / "good" / "run.mcap").read_bytes()
+    with open(tmp_path / "good" / "run.mcap", "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 4
+    hit, last = chunks[1], chunks[-1]
+    bad = bytearray(data)
+    middle = hit.chunk_start_offset + hit.chunk_length // 2
+    bad[middle:middle + 16] = bytes(16)  # zeros, as a block the disk never wrote reads
+
+    def held(chunk):
+        return range(chunk.message_start_time - 1000, chunk.message_end_time - 1000 + 1)
+    for name, body, lost in (("finished", bad, held(hit)),
+                             ("cut", bad[:last.chunk_start_offset + 100],  # torn in the last chunk: it is lost too
+                              [*held(hit), *range(chunks[-2].message_end_time - 1000 + 1, 9000)])):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "run.mcap").write_bytes(body)
+        run = load_run(tmp_path / name)
+        assert [d[:3] for d in run.damaged] == [(hit.chunk_start_offset, hit.message_start_time,
+                                                 hit.message_end_time)], run.damaged
+        assert [m.step for _, m in run.topics["state"]] == [i for i in range(9000) if i not in lost]
+    shutil.copytree(tmp_path / "cut", tmp_path / "recovered")
+    inspect = [sys.executable, str(pathlib.Path(__file__).parent.parent / "scripts" / "inspect_log.py")]
+    done = subprocess.run([*inspect, "recover", str(tmp_path / "recovered")], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and f"left out 1 record(s) whose bytes do not read, at byte {hit.chunk_start_offset:,}" \
+        in done.stdout, done.stdout + done.stderr
+    recovered, cut = load_run(tmp_path / "recovered"), load_run(tmp_path / "cut")
+    assert not recovered.truncated and recovered.counts == cut.counts and not recovered.damaged  # a finished bag
+    assert [m.step for _, m in recovered.topics["state"]] == [m.step for _, m in cut.topics["state"]]
+    s = summarize(tmp_path / "finished")
+    assert [d["offset"] for d in s["damaged"]] == [hit.chunk_start_offset] and s["messages"] == 9001 - len(held(hit))
+    done = subprocess.run([*inspect, str(tmp_path / "finished")], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert f"DAMAGED: the record at byte {hit.chunk_start_offset:,} does not read, left out" in done.stdout
+    cut_length = bytearray(data)
+    cut_length[chunks[2].chunk_start_offset + 1:chunks[2].chunk_start_offset + 9] = (2 ** 60).to_bytes(8, "little")
+    (tmp_path / "length").mkdir()
+    (tmp_path / "length" / "run.mcap").write_bytes(cut_length)
+    run = load_run(tmp_path / "length")
+    assert [m.step for _, m in run.topics["state"]] == list(range(chunks[2].message_start_time - 1000))
+    assert [d[3] for d in run.damaged] == [
+        "the log's end does not read: a record's length is damaged, the records after it are lost"]
+
+
 def test_a_node_is_silent_when_it_stops_reporting_before_the_others_not_before_the_recorder(tmp_path):
     """A clean stop: every node stops reporting together and the recorder logs on for seconds
     while they shut down. A hung node went quiet long before the others."""

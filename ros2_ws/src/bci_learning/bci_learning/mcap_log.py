@@ -16,9 +16,9 @@ import re
 import struct
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
@@ -192,42 +192,43 @@ class RunLog:
 
 
 RECORD_PREFIX = struct.Struct("<BQ")  # every MCAP record starts with its opcode and its length
+KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
 
 
-class _Upto(io.RawIOBase):
-    """The next `end` bytes of a file, read through without loading them."""
-
-    def __init__(self, f, end: int):
-        self.f, self.left = f, end
-
-    def readable(self) -> bool:
-        return True
-
-    def readinto(self, buffer) -> int:
-        data = self.f.read(min(len(buffer), self.left))
-        buffer[:len(data)] = data
-        self.left -= len(data)
-        return len(data)
-
-
-def flushed_records(f):
-    """The records of an MCAP file, up to the end of its last whole record: what a killed
-    writer had flushed. The torn record after it is never parsed, since its bytes can read
-    as any record (a cut log once read as a Schema whose name was not UTF-8). Reads a
-    chunk at a time: an hour of 64-channel EEG is gigabytes."""
+def flushed_records(f, damaged: list | None = None):
+    """The records of an MCAP file in file order, chunks broken up, up to the end of its last
+    whole record: all of a finished log, what a killed writer had flushed of another. The
+    torn record after it is never parsed, since its bytes can read as any record (a cut log
+    once read as a Schema whose name was not UTF-8). Reads a record at a time: an hour of
+    64-channel EEG is gigabytes. A record whose bytes are damaged (a chunk that fails its
+    CRC, a field that does not parse) raises; or, given `damaged`, is left out, and its
+    (byte offset, first and last log time or None, error) appended: each record's length is
+    in its prefix, so the records after it still read."""
     size = f.seek(0, os.SEEK_END)
-    end = len(MAGIC)
-    while end + RECORD_PREFIX.size <= size:
-        f.seek(end)
-        _, length = RECORD_PREFIX.unpack(f.read(RECORD_PREFIX.size))
-        if end + RECORD_PREFIX.size + length > size:
-            break
-        end += RECORD_PREFIX.size + length
     f.seek(0)
-    try:
-        yield from StreamReader(_Upto(f, end), skip_magic=False).records
-    except McapError:
-        return  # the last whole record read (EndOfFile), or not even the magic was flushed
+    if f.read(len(MAGIC)) != MAGIC:
+        return
+    at = len(MAGIC)
+    while at + RECORD_PREFIX.size <= size:
+        f.seek(at)
+        prefix = f.read(RECORD_PREFIX.size)
+        opcode, length = RECORD_PREFIX.unpack(prefix)
+        if at + RECORD_PREFIX.size + length > size:
+            break
+        offset, at, chunk = at, at + RECORD_PREFIX.size + length, None
+        if opcode not in KNOWN_OPCODES:  # a record type this reader does not know: skipped, as the MCAP spec says
+            continue
+        try:
+            record = next(StreamReader(io.BytesIO(prefix + f.read(length)), skip_magic=True, emit_chunks=True).records)
+            chunk = record if isinstance(record, Chunk) else None
+            records = breakup_chunk(chunk, validate_crc=True) if chunk else [record]
+        except Exception as err:  # damaged bytes can fail anywhere in the parser
+            if damaged is None:
+                raise
+            damaged.append((offset, chunk and chunk.message_start_time, chunk and chunk.message_end_time,
+                            f"{type(err).__name__}: {err}"))
+            continue
+        yield from records
 
 
 def is_finished(path) -> bool:
@@ -240,18 +241,19 @@ def is_finished(path) -> bool:
         return f.read() == MAGIC
 
 
-def recover(run_dir, name: str = "run.mcap") -> int:
+def recover(run_dir, name: str = "run.mcap", damaged: list | None = None) -> int:
     """Rewrite the log of a killed recorder (no summary, maybe a torn last record) as a
     finished bag: every record it flushed, a summary and metadata.yaml. The original is kept
     beside it as `run.mcap.killed`. Returns the number of messages recovered. Where the copy
-    cannot be written (a full disk) it raises OSError and leaves the log as it found it."""
+    cannot be written (a full disk) it raises OSError and leaves the log as it found it.
+    Records whose bytes are damaged are left out and listed in `damaged` (as flushed_records)."""
     path = pathlib.Path(run_dir, name)
     killed = path.with_name(path.name + ".killed")
     os.replace(path, killed)
     log = None
     try:
         log = RunLog(run_dir, name)
-        _copy_records(killed, log)
+        _copy_records(killed, log, damaged)
         log.close()
     except OSError:
         if log is not None:
@@ -263,10 +265,18 @@ def recover(run_dir, name: str = "run.mcap") -> int:
     return sum(t["count"] for t in log.topics.values())
 
 
-def _copy_records(killed: pathlib.Path, log: RunLog) -> None:
+def left_out(damaged: list) -> str:
+    """What recover() left out, for its caller's message ("" when nothing)."""
+    if not damaged:
+        return ""
+    return (f"; left out {len(damaged)} record(s) whose bytes do not read, at byte "
+            f"{', '.join(f'{offset:,}' for offset, *_ in damaged)} ({damaged[0][3]})")
+
+
+def _copy_records(killed: pathlib.Path, log: RunLog, damaged: list | None) -> None:
     schemas, topics = {}, {}
     with open(killed, "rb") as f:
-        for record in flushed_records(f):
+        for record in flushed_records(f, damaged):
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel) and record.schema_id in schemas and record.id not in topics:

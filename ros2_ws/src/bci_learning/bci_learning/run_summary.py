@@ -10,7 +10,7 @@ import pathlib
 
 import yaml
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from .mcap_log import MAGIC, flushed_records, is_finished
@@ -36,6 +36,8 @@ class Run:
     span_ns: tuple = (0, 0)                       # log times of the first and last message of any topic
     metadata: dict = field(default_factory=dict)  # MCAP metadata records by name
     truncated: bool = False                       # no summary section: still going, or the recorder died
+    damaged: list = field(default_factory=list)   # (byte offset, first and last log time ns or None, error)
+                                                  # of each record left out: its bytes do not read
 
 
 def mcap_path(run) -> pathlib.Path:
@@ -50,24 +52,17 @@ def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
     only counted, so a summary of an hour of 64-channel EEG never turns its samples into
     Python floats (32 bytes each). `convert`: {relative topic: function}, applied to each
     decoded message of that topic as it is read, so that only what it returns is held (an
-    EEG chunk's samples as a float32 array, 4 bytes each). A log whose recorder was killed
-    has no summary; then the records it flushed are read in file order, up to where the file
-    ends, and the run is marked truncated.
+    EEG chunk's samples as a float32 array, 4 bytes each). The records are read in file
+    order, up to where the file ends: a log whose recorder was killed has no summary, and is
+    marked truncated. A chunk whose bytes are damaged is left out and listed in `damaged`.
     """
     path = mcap_path(run)
     with open(path, "rb") as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise NotMcapError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
-        f.seek(0)
         out = Run(path, truncated=not is_finished(path))
-        if out.truncated:
-            messages = _flushed_messages(f, out.metadata)
-        else:
-            reader = make_reader(f)
-            out.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            messages = reader.iter_messages(log_time_order=True)
         factory, channels, first, last = DecoderFactory(), {}, None, None
-        for schema, channel, message in messages:
+        for schema, channel, message in _file_messages(f, out.metadata, out.damaged, not out.truncated):
             if channel.id not in channels:  # its relative name, and its decoder if it is read
                 name = channel.topic[len(namespace) + 1:] if channel.topic.startswith(namespace + "/") else channel.topic
                 wanted = topics is None or any(fnmatchcase(name, pattern) for pattern in topics)
@@ -83,6 +78,8 @@ def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
             if decode:
                 out.topics.setdefault(name, []).append((message.log_time, decode(message.data)))
         out.span_ns = (first, last) if first is not None else (0, 0)
+    for messages in out.topics.values():
+        messages.sort(key=lambda m: m[0])  # chunks are written in log-time order, so this is near free
     return out
 
 
@@ -90,11 +87,19 @@ def _then(decode, convert):
     return lambda data: convert(decode(data))
 
 
-def _flushed_messages(f, metadata: dict):
-    """(schema, channel, message) of an MCAP without a summary, in file order, until the file
-    ends; its metadata records go into `metadata`."""
-    schemas, channels = {}, {}
-    for record in flushed_records(f):
+def _file_messages(f, metadata: dict, damaged: list, finished: bool):
+    """(schema, channel, message) of an MCAP in file order, until the file ends; its metadata
+    records go into `metadata`, its damaged records into `damaged`. A finished log's channels
+    come from its summary first, in case the chunk that defined one is the damaged one."""
+    schemas, channels, footer_due = {}, {}, finished
+    if finished:
+        try:
+            summary = make_reader(f).get_summary()
+        except Exception:  # a damaged summary: the data section defines every channel too
+            summary = None
+        if summary is not None:
+            schemas, channels = dict(summary.schemas), dict(summary.channels)
+    for record in flushed_records(f, damaged):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -104,6 +109,11 @@ def _flushed_messages(f, metadata: dict):
         elif isinstance(record, Message) and record.channel_id in channels:
             channel = channels[record.channel_id]
             yield schemas[channel.schema_id], channel, record
+        elif isinstance(record, Footer):
+            footer_due = False
+    if footer_due:
+        damaged.append((None, None, None, "the log's end does not read: a record's length is damaged, the "
+                                          "records after it are lost"))
 
 
 def read_topics(run, namespace: str = "/bci", topics=None, convert=None) -> dict:
@@ -188,6 +198,9 @@ def summarize(run, namespace: str = "/bci") -> dict:
     return {
         "mcap": str(run.path),
         "truncated": run.truncated,
+        "damaged": [{"offset": offset, "from_s": None if a is None else (a - t0) * 1e-9,
+                     "to_s": None if b is None else (b - t0) * 1e-9, "error": error}
+                    for offset, a, b, error in run.damaged],
         "seed": config.get("sim", {}).get("seed"),
         "messages": sum(run.counts.values()),
         "duration_s": duration,
