@@ -201,6 +201,12 @@ def test_a_damaged_chunk_is_left_out_and_named_and_every_other_record_reads(tmp_
     recovered, cut = load_run(tmp_path / "recovered"), load_run(tmp_path / "cut")
     assert not recovered.truncated and recovered.counts == cut.counts and not recovered.damaged  # a finished bag
     assert [m.step for _, m in recovered.topics["state"]] == [m.step for _, m in cut.topics["state"]]
+    first = bytearray(data)  # the chunk that defines the state topic: the summary defines it again
+    first[chunks[0].chunk_start_offset + 100:chunks[0].chunk_start_offset + 116] = bytes(16)
+    (tmp_path / "first").mkdir()
+    (tmp_path / "first" / "run.mcap").write_bytes(first)
+    assert [m.step for _, m in load_run(tmp_path / "first").topics["state"]] == [
+        i for i in range(9000) if i not in held(chunks[0])]
     s = summarize(tmp_path / "finished")
     assert [d["offset"] for d in s["damaged"]] == [hit.chunk_start_offset] and s["messages"] == 9001 - len(held(hit))
     done = subprocess.run([*inspect, str(tmp_path / "finished")], capture_output=True, text=True, timeout=60)

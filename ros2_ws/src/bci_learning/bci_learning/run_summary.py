@@ -94,6 +94,7 @@ def _file_messages(f, metadata: dict, damaged: list, finished: bool):
     schemas, channels, footer_due = {}, {}, finished
     if finished:
         try:
+            f.seek(0)
             summary = make_reader(f).get_summary()
         except Exception:  # a damaged summary: the data section defines every channel too
             summary = None
