@@ -246,7 +246,7 @@ def recover(run_dir, name: str = "run.mcap", damaged: list | None = None) -> int
     finished bag: every record it flushed, a summary and metadata.yaml. The original is kept
     beside it as `run.mcap.killed`. Returns the number of messages recovered. Where the copy
     cannot be written (a full disk) it raises OSError and leaves the log as it found it.
-    Records whose bytes are damaged are left out and listed in `damaged` (as flushed_records)."""
+    Records whose bytes are damaged are left out and listed in `damaged`, or raise without it."""
     path = pathlib.Path(run_dir, name)
     killed = path.with_name(path.name + ".killed")
     os.replace(path, killed)

@@ -54,7 +54,7 @@ def load_run(run, namespace: str = "/bci", topics=None, convert=None) -> Run:
     decoded message of that topic as it is read, so that only what it returns is held (an
     EEG chunk's samples as a float32 array, 4 bytes each). The records are read in file
     order, up to where the file ends: a log whose recorder was killed has no summary, and is
-    marked truncated. A chunk whose bytes are damaged is left out and listed in `damaged`.
+    marked truncated. A record whose bytes are damaged is left out and listed in `damaged`.
     """
     path = mcap_path(run)
     with open(path, "rb") as f:
