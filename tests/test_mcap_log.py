@@ -207,6 +207,12 @@ def test_a_damaged_chunk_is_left_out_and_named_and_every_other_record_reads(tmp_
     (tmp_path / "first" / "run.mcap").write_bytes(first)
     assert [m.step for _, m in load_run(tmp_path / "first").topics["state"]] == [
         i for i in range(9000) if i not in held(chunks[0])]
+    (tmp_path / "first_cut").mkdir()  # no summary to define it again: the topic's other messages are counted lost
+    (tmp_path / "first_cut" / "run.mcap").write_bytes(first[:last.chunk_start_offset + 100])
+    run = load_run(tmp_path / "first_cut")
+    assert "state" not in run.counts and [d[3] for d in run.damaged][1:] == [
+        f"{chunks[-2].message_end_time - chunks[1].message_start_time + 1} messages left out: the record that "
+        "defined their topic does not read"]
     s = summarize(tmp_path / "finished")
     assert [d["offset"] for d in s["damaged"]] == [hit.chunk_start_offset] and s["messages"] == 9001 - len(held(hit))
     done = subprocess.run([*inspect, str(tmp_path / "finished")], capture_output=True, text=True, timeout=60)

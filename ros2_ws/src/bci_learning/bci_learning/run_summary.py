@@ -90,8 +90,9 @@ def _then(decode, convert):
 def _file_messages(f, metadata: dict, damaged: list, finished: bool):
     """(schema, channel, message) of an MCAP in file order, until the file ends; its metadata
     records go into `metadata`, its damaged records into `damaged`. A finished log's channels
-    come from its summary first, in case the chunk that defined one is the damaged one."""
-    schemas, channels, footer_due = {}, {}, finished
+    come from its summary first, in case the chunk that defined one is the damaged one; in a
+    killed log, the messages of such a channel are counted as lost."""
+    schemas, channels, footer_due, orphans = {}, {}, finished, 0
     if finished:
         try:
             f.seek(0)
@@ -110,8 +111,13 @@ def _file_messages(f, metadata: dict, damaged: list, finished: bool):
         elif isinstance(record, Message) and record.channel_id in channels:
             channel = channels[record.channel_id]
             yield schemas[channel.schema_id], channel, record
+        elif isinstance(record, Message):
+            orphans += 1
         elif isinstance(record, Footer):
             footer_due = False
+    if orphans:
+        damaged.append((None, None, None, f"{orphans} messages left out: the record that defined their topic "
+                                          "does not read"))
     if footer_due:
         damaged.append((None, None, None, "the log's end does not read: a record's length is damaged, the "
                                           "records after it are lost"))
