@@ -141,13 +141,11 @@ def subject_run(job: dict) -> dict:
     truth = make_env("reaching").table.optimal
     judge = SimulatedEegJudge(truth, subject, decoder)
     hf = run_hf(configs(0.0, job["labels"], "full", job["seed"], job["eps_aq"], job["eps_pb"], 1.0), judge)
-    labelled = hf.learner.buffer
-    online_accuracy = float(np.mean(labelled.labels == truth[labelled.state_ids, labelled.actions]))
     rl = run_rl(RLRunConfig(seed=job["seed"], ppo=PPOConfig(total_steps=job["rl_steps"]),
                             eval_every=max(job["rl_steps"] // 10, 512)), hf.policy)
     return {**job, "errp_uv": subject.errp_uv, "epochs": len(y), "decoder": kind,
             **{f"{m}_{k}": v for m, scores in cv.items() for k, v in scores.items() if k != "train_s_per_fold"},
-            "online_label_accuracy": online_accuracy, "hf_spl": hf.spl, "purified_accuracy": hf.purified_accuracy,
+            "online_label_accuracy": hf.label_accuracy, "hf_spl": hf.spl, "purified_accuracy": hf.purified_accuracy,
             "rl_spl": rl.spl, "guided_goals": rl.guided_goals, "wall_s": time.time() - t0}
 
 

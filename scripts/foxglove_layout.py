@@ -22,7 +22,7 @@ NS = "/bci"
 SPL = [(f'{NS}/eval{{policy_id=="hf"}}.spl', "pi_HF SPL"), (f'{NS}/eval{{policy_id=="rl"}}.spl', "pi_RL SPL")]
 LABELS = [(f"{NS}/hf/stats.labels", "labels"), (f"{NS}/hf/stats.purified_size", "B_PB size"),
           (f"{NS}/arbiter/stats.queries", "queries")]
-PURITY = [(f"{NS}/hf/stats.purified_accuracy", "B_PB accuracy")]
+PURITY = [(f"{NS}/hf/stats.purified_accuracy", "B_PB accuracy"), (f"{NS}/hf/stats.label_accuracy", "label accuracy")]
 TIMELINE = [(f"{NS}/phase.phase", "phase"), (f"{NS}/query.action", "queried action"),
             (f"{NS}/feedback.label", "feedback label")]
 TOPIC_PATHS = [path for path, _ in SPL + LABELS + PURITY + TIMELINE]
@@ -57,7 +57,7 @@ def layout() -> fl.Layout:
     curves = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=1, content=plot("greedy SPL over the start set", SPL, "SPL")),
         fl.SplitItem(proportion=1, content=plot("labels, queries and the purified buffer", LABELS, "count")),
-        fl.SplitItem(proportion=1, content=plot("purified-buffer accuracy", PURITY, "accuracy")),
+        fl.SplitItem(proportion=1, content=plot("labels and purified buffer vs ground truth", PURITY, "accuracy")),
     ])
     left = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=3, content=fl.SplitContainer(direction="row", items=[

@@ -14,6 +14,7 @@ needed (the .venv has them): the messages are decoded from the schemas inside th
 """
 import argparse
 import csv
+import math
 import pathlib
 import sys
 
@@ -30,8 +31,8 @@ from bci_learning.run_summary import NotMcapError, load_run, mcap_path, summariz
 GROUPS = {
     "run": ("seed", "duration_s", "messages"),
     "HF phase": ("steps", "queries", "revisit_queries", "labels", "label_budget", "timeouts", "queries_per_step",
-                 "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl", "purified_size",
-                 "purified_accuracy"),
+                 "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl", "label_accuracy",
+                 "purified_size", "purified_accuracy"),
     "RL phase": ("rl_steps", "rl_updates", "rl_episodes", "rl_goals", "rl_spl", "rl_rollouts"),
 }
 SCALARS = tuple(k for keys in GROUPS.values() for k in keys)
@@ -87,11 +88,15 @@ def plot(summaries: dict, path: str) -> None:
             if pts:
                 ax_spl.plot(*zip(*pts), marker=".", label=f"{name} pi_{policy.upper()}")
         pb = [(c["labels"], c["accuracy"]) for c in s["curves"]["purified"] if c["size"]]
+        labelled = [(c["labels"], c["accuracy"]) for c in s["curves"]["label_accuracy"] if math.isfinite(c["accuracy"])]
+        color = None  # one colour per run: B_PB solid, every label dashed
         if pb:
-            ax_pb.plot(*zip(*pb), label=name)
+            color = ax_pb.plot(*zip(*pb), label=f"{name} B_PB")[0].get_color()
+        if labelled:
+            ax_pb.plot(*zip(*labelled), linestyle="--", color=color, label=f"{name} every label")
     ax_spl.set(title="greedy SPL over the start set", xlabel="labels (pi_HF) / steps (pi_RL)", ylabel="SPL",
                ylim=(-0.02, 1.02))
-    ax_pb.set(title="purified buffer accuracy", xlabel="labels", ylabel="accuracy vs ground truth", ylim=(0, 1.02))
+    ax_pb.set(title="labels and purified buffer", xlabel="labels", ylabel="accuracy vs ground truth", ylim=(0, 1.02))
     for ax in (ax_spl, ax_pb):
         if ax.get_legend_handles_labels()[0]:
             ax.legend()
@@ -195,7 +200,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="inspect_log.py" + (" compare" if compare else ""), description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN", help="a run directory or a .mcap file")
-    p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and purified-buffer accuracy, every run in one figure")
+    p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and the accuracy of the labels and of "
+                        "B_PB, every run in one figure")
     p.add_argument("--view", metavar="FILE.png", help="the arm's path and the queries (one run)")
     p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
     p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")

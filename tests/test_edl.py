@@ -79,14 +79,16 @@ def test_purified_buffer_keeps_only_confident_agreeing_labels():
     assert len(off.purify()) == 0
 
 
-def test_purified_accuracy_uses_the_ground_truth():
+def test_label_and_purified_accuracy_use_the_ground_truth():
     truth = np.zeros((1, 6), bool)
     truth[0, 2] = True
     learner = HFLearner(HFConfig(updates_per_label=1), LOW, HIGH, 6, seed=0, truth=truth)
-    learner.buffer.add(np.zeros(9), 2, 1, 0)
-    learner.buffer.add(np.zeros(9), 3, 1, 0)
-    learner.purified = np.array([0, 1])
-    assert learner.purified_accuracy() == 0.5
+    assert np.isnan(learner.label_accuracy()) and np.isnan(learner.purified_accuracy())
+    for action, label in ((2, 1), (3, 1), (4, 0), (2, 0)):  # right, wrong, right, wrong
+        learner.buffer.add(np.zeros(9), action, label, 0)
+    learner.purified = np.array([0, 1, 2])
+    assert learner.label_accuracy() == 0.5 and learner.purified_accuracy() == 2 / 3
+    assert np.isnan(HFLearner(HFConfig(), LOW, HIGH, 6, seed=0).label_accuracy())  # no truth: unknown
 
 
 def test_learning_is_deterministic_per_seed():

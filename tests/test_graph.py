@@ -1,4 +1,5 @@
 """The real graph: every node its own process over Fast DDS, checked from its MCAP alone."""
+import csv
 import io
 import json
 import os
@@ -63,6 +64,9 @@ def test_every_step_a_query_run(runs):
     summary = strict_json((run_dir / "summary.json").read_text())
     assert summary["mean_spl"] is None  # no episode ended: no mean, and the file stays standard JSON
     assert summary["labels"] == 6 and summary["stop_reason"] == "label budget of 6 reached"
+    truth = ReachingEnv().table.optimal  # the hf_learner's account of the labels, checked from the log
+    right = [truth[f.state_id, f.action] == f.label for f in feedback if f.label >= 0]
+    assert summary["label_accuracy"] == pytest.approx(np.mean(right))
     assert summary["silent_nodes"] == []  # every node reported until the run stopped
     assert "MCAP log:" in log
 
@@ -222,6 +226,9 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert [p["phase"] for p in s["phases"]] == ["hf", "done"]
     assert s["human_time_s"] == pytest.approx(6 * 0.3)
     assert (tmp_path / "figs" / "run.png").stat().st_size > 10_000 and (tmp_path / "csv" / "spl.csv").exists()
+    with open(tmp_path / "csv" / "label_accuracy.csv") as f:  # the labels' accuracy as the run went
+        last = list(csv.DictReader(f))[-1]
+    assert int(last["labels"]) == 6 and float(last["accuracy"]) == pytest.approx(s["label_accuracy"])
     assert (tmp_path / "view.png").stat().st_size > 10_000
     both = inspect("compare", run_dir, runs["fast"][0], "--json")
     assert set(json.loads(both.stdout)) == {"queries", "fast"}

@@ -102,7 +102,8 @@ class ArbiterNode(BciNode):
     def publish_stats(self) -> None:
         g = self.gate
         msg = LearnerStats(learner="arbiter", labels=g.labels, queries=g.queries, steps=g.steps, loss=math.nan,
-                           purified_accuracy=math.nan, names=["timeouts", "onsets_missed", "revisit_queries"],
+                           purified_accuracy=math.nan, label_accuracy=math.nan,
+                           names=["timeouts", "onsets_missed", "revisit_queries"],
                            values=[float(g.timeouts), float(g.onsets_missed), float(g.revisit_queries)])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.stats_pub.publish(msg)

@@ -43,6 +43,7 @@ class HFRunResult:
     episodes: int                   # episodes begun
     purified_size: int
     purified_accuracy: float
+    label_accuracy: float           # the labels' accuracy against the ground truth (all of B_HF)
     spl: float                      # final greedy pi_HF SPL over the start set
     goal_rate: float                # episodes pi_HF reaches the goal in acting as it does in RL's guided steps
     learner: HFLearner
@@ -100,7 +101,7 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
     spl, _ = _evaluate(env, policy)
     return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.revisit_queries, gate.steps, episodes,
                        len(learner.purified),
-                       learner.purified_accuracy(), spl, behaviour_goal_rate(env, policy, config.seed),
+                       learner.purified_accuracy(), learner.label_accuracy(), spl, behaviour_goal_rate(env, policy, config.seed),
                        learner, policy)
 
 

@@ -86,6 +86,7 @@ class HFLearnerNode(LearnerNode):
         L = self.learner
         s = LearnerStats(learner="hf", version=L.version, labels=L.labels, loss=L.last_loss, done=self.done,
                          purified_size=len(L.purified), purified_accuracy=L.purified_accuracy(),
+                         label_accuracy=L.label_accuracy(),
                          names=["timeouts", "labels_good"], values=[float(self.timeouts), float(L.buffer.labels.sum())])
         s.header.stamp = stamp
         self.stats_pub.publish(s)

@@ -131,11 +131,18 @@ class HFLearner:
             self.optimizer.step()
         return float(loss.detach())
 
+    def label_accuracy(self) -> float:
+        """Fraction of B_HF whose label matches the ground truth: the feedback's accuracy C as this
+        run's oracle or decoder gave it (NaN when empty or unknown)."""
+        return self._accuracy(np.arange(len(self.buffer)))
+
     def purified_accuracy(self) -> float:
         """Fraction of B_PB whose label matches the ground truth (NaN when empty or unknown)."""
-        if self.truth is None or not len(self.purified):
+        return self._accuracy(self.purified)
+
+    def _accuracy(self, idx: np.ndarray) -> float:
+        if self.truth is None or not len(idx):
             return float("nan")
-        idx = self.purified
         truth = self.truth[self.buffer.state_ids[idx], self.buffer.actions[idx]]
         return float(np.mean(truth == self.buffer.labels[idx].astype(bool)))
 

@@ -70,6 +70,7 @@ class PPOLearnerNode(LearnerNode):
         actors = self.learner.actors
         s = LearnerStats(learner="rl", version=self.learner.version, steps=self.learner.steps, done=self.done,
                          loss=float(self.learner.stats.get("policy_loss", float("nan"))),
+                         purified_accuracy=float("nan"), label_accuracy=float("nan"),
                          names=names, values=[float(self.learner.stats[n]) for n in names],
                          actor_ids=list(actors), received=[p.sequence for p in actors.values()],
                          sessions=[p.session for p in actors.values()], actor_steps=[p.steps for p in actors.values()])

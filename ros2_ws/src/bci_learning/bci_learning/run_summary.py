@@ -148,6 +148,11 @@ def _rollout_figures(stats) -> dict:
     return {k: int(named[k]) for k in ROLLOUT_FIGURES if k in named}
 
 
+def _label_accuracy(stats) -> float:
+    """The labels' accuracy an hf/stats message reports; NaN in a log from before the field."""
+    return getattr(stats, "label_accuracy", math.nan)
+
+
 def _counters(run: Run) -> dict:
     """The last rejection counters each node published, and when it last reported."""
     out = {}
@@ -236,6 +241,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "rl_goals": {p: sum(e.outcome == 1 for e in rl_episodes if e.policy_id == p) for p in ("hf", "rl")},
         "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
         "purified_accuracy": hf_stats[-1].purified_accuracy if hf_stats else math.nan,
+        "label_accuracy": _label_accuracy(hf_stats[-1]) if hf_stats else math.nan,
         "phases": [{"t_s": (t - t0) * 1e-9, "phase": PHASES.get(m.phase, str(m.phase)), "reason": m.reason}
                    for t, m in topics.get("phase", [])],
         "curves": {
@@ -243,6 +249,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
                      "success_rate": m.success_rate} for _, m in evals],
             "purified": [{"labels": s.labels, "size": s.purified_size, "accuracy": s.purified_accuracy}
                          for s in hf_stats],
+            "label_accuracy": [{"labels": s.labels, "accuracy": _label_accuracy(s)} for s in hf_stats],
         },
         "statuses": _statuses(run, t0),
         "counters": {node: {k: v for k, v in c.items() if k != "last_report_ns" and v}

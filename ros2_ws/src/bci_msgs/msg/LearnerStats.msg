@@ -8,6 +8,7 @@ uint64 steps                  # environment steps seen
 float32 loss                  # last loss value (NaN when none)
 uint32 purified_size          # size of the purified buffer B_PB
 float32 purified_accuracy     # accuracy of B_PB against the ground truth (NaN when empty)
+float32 label_accuracy        # accuracy of every label applied (B_HF) against the ground truth (NaN when none)
 bool done                     # this update ended the learner's phase (its budget is used up)
 string[] names                # further named figures (counters of rejected input, ...)
 float64[] values
