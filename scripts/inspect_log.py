@@ -2,7 +2,7 @@
 """Summarise, plot and compare runs from their MCAP logs (no ROS environment needed).
 
     python scripts/inspect_log.py runs/<id>                 # a table of everything in the log
-    python scripts/inspect_log.py runs/<id> --plot run.png  # SPL and purified-buffer curves
+    python scripts/inspect_log.py runs/<id> --plot run.png  # SPL, label and purified-buffer accuracy
     python scripts/inspect_log.py runs/<id> --view view.png # the arm's path among the scene boxes, the queries
     python scripts/inspect_log.py runs/<id> --csv out/      # the curves as CSV
     python scripts/inspect_log.py runs/<id> --json          # the summary as JSON
@@ -200,8 +200,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="inspect_log.py" + (" compare" if compare else ""), description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN", help="a run directory or a .mcap file")
-    p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and the accuracy of the labels and of "
-                        "B_PB, every run in one figure")
+    p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and the "
+                        "accuracy of the labels and of B_PB, every run in one figure")
     p.add_argument("--view", metavar="FILE.png", help="the arm's path and the queries (one run)")
     p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
     p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")

@@ -100,9 +100,8 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
             break
     spl, _ = _evaluate(env, policy)
     return HFRunResult(gate.log, curve, learner.labels, gate.queries, gate.revisit_queries, gate.steps, episodes,
-                       len(learner.purified),
-                       learner.purified_accuracy(), learner.label_accuracy(), spl, behaviour_goal_rate(env, policy, config.seed),
-                       learner, policy)
+                       len(learner.purified), learner.purified_accuracy(), learner.label_accuracy(), spl,
+                       behaviour_goal_rate(env, policy, config.seed), learner, policy)
 
 
 def behaviour_goal_rate(env, policy, seed: int, episodes: int = 100) -> float:
