@@ -326,7 +326,8 @@ def resumed_config(args) -> dict:
     """The configuration of the run in --resume, moved to a new run directory. An HF phase that
     did not end goes on: F-hat from its checkpoint plus the labels of the first run's MCAP that
     the checkpoint lacks, queries and episodes numbered on from the first run. A run whose HF
-    phase ended starts in the RL phase from its checkpoints (F-hat's for the guided steps left)."""
+    phase ended starts in the RL phase from its checkpoints (F-hat's for the guided steps left), each
+    actor's episodes numbered on from the first run."""
     from bci_learning.run_summary import read_topics
     old = pathlib.Path(args.resume).resolve()
     if not (old / "config.yaml").is_file():
@@ -338,7 +339,8 @@ def resumed_config(args) -> dict:
     config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old))
     config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
     config["ppo_learner"]["run_dir"] = config["recorder"]["run_dir"] = run_dir
-    topics = read_topics(old, topics=("feedback", "phase", "query", "state")) if (old / "run.mcap").is_file() else {}
+    log = old / "run.mcap"
+    topics = read_topics(old, topics=("feedback", "phase", "query", "state")) if log.is_file() else {}
     labels = sum(f.label >= 0 for _, f in topics.get("feedback", []))
     budget = config["hf_learner"]["label_budget"]
     hf_over = any(m.phase > 1 for _, m in topics.get("phase", [])) or (budget and labels >= budget)
@@ -346,7 +348,7 @@ def resumed_config(args) -> dict:
         queried = [q.query_id for _, q in topics.get("query", [])]
         if hf.is_file():
             queried += load_checkpoint(hf, "query_ids")["query_ids"].tolist()
-        config["hf_learner"]["resume_log"] = str(old / "run.mcap") if topics else ""
+        config["hf_learner"]["resume_log"] = str(log) if topics else ""
         config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
         config["sim"]["first_episode"] = max((m.episode for _, m in topics.get("state", [])), default=-1) + 1
         return config
@@ -361,9 +363,14 @@ def resumed_config(args) -> dict:
     config["run"].update(hf_phase=False, serve_hf=hf.is_file())
     config["hf_learner"]["resume_log"] = ""
     config["ppo_learner"]["resume"] = str(rl) if rl.is_file() else ""
-    for key, params in config.items():
-        if key.endswith("/actor"):
-            params["start_steps"] = start
+    pairs = [key.removesuffix("/actor") for key in config if key.endswith("/actor")]
+    # each actor's sim numbers its episodes on from the first run's, so that its start cells and
+    # its actor's draws (keyed by episode, bci_sim/seeding.py) are not the first run's again
+    episodes = read_topics(old, topics=[f"{a}/state" for a in pairs],
+                           convert={f"{a}/state": lambda m: m.episode for a in pairs}) if log.is_file() else {}
+    for a in pairs:
+        config[f"{a}/actor"]["start_steps"] = start
+        config[f"{a}/sim"]["first_episode"] = max((e for _, e in episodes.get(f"{a}/state", [])), default=-1) + 1
     return config
 
 

@@ -242,6 +242,8 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
     behaviour = [b for _, m in topics["rollout"] for b in m.behaviour]
     guided_left = max(0, 1600 - done_before)  # 20% of t_RL, less what the first run did
     assert behaviour[:guided_left] == ["hf"] * guided_left and set(behaviour[guided_left:]) <= {"rl"}
+    before = read_topics(tmp_path / "first", topics=("actor_0/state",))["actor_0/state"]
+    assert topics["actor_0/state"][0][1].episode == max(s.episode for _, s in before) + 1  # new start cells
     runs = sorted(tmp_path.iterdir())
     again = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--quiet", "--resume", str(tmp_path / "second")],
                            capture_output=True, text=True, timeout=60)
