@@ -582,11 +582,10 @@ class Monitor:
             return "waiting for the first step"
         timeouts = int(s.values[0]) if len(s.values) else 0
         labels = hf.labels if hf else s.labels  # the learner's count includes a resumed run's earlier labels
-        if hf and hf.labels:
-            labels = f"{labels} (acc {hf.label_accuracy:.2f})"  # the oracle's or decoder's, against the truth
+        right = f" (acc {hf.label_accuracy:.2f})" if hf and hf.labels else ""  # the oracle's or decoder's
         pb = f"B_PB {hf.purified_size} (acc {hf.purified_accuracy:.2f})" if hf and hf.purified_size else "B_PB 0"
         spl = f"pi_HF SPL {ev.spl:.2f} @ {ev.labels}" if ev else "pi_HF SPL -"
-        return f"labels {labels}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
+        return f"labels {labels}{right}  queries {s.queries}  timeouts {timeouts}  steps {s.steps}  {pb}  {spl}"
 
     def wait(self, seconds: float) -> None:
         """Take the graph's messages for `seconds`. The launcher's one thread does its ROS work between
