@@ -340,7 +340,16 @@ def resumed_config(args) -> dict:
     config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
     config["ppo_learner"]["run_dir"] = config["recorder"]["run_dir"] = run_dir
     log = old / "run.mcap"
-    topics = read_topics(old, topics=("feedback", "phase", "query", "state")) if log.is_file() else {}
+    pairs = [key.removesuffix("/actor") for key in config if key.endswith("/actor")]
+    # each sim numbers its episodes on from its own in the first run, so that its start cells and
+    # the draws keyed by episode (bci_sim/seeding.py) are not the first run's again
+    sims = ("state", *(f"{a}/state" for a in pairs))
+    topics = read_topics(old, topics=("feedback", "phase", "query", *sims),
+                         convert={t: lambda m: m.episode for t in sims}) if log.is_file() else {}
+
+    def next_episode(topic: str) -> int:
+        return max((e for _, e in topics.get(topic, [])), default=-1) + 1
+
     labels = sum(f.label >= 0 for _, f in topics.get("feedback", []))
     budget = config["hf_learner"]["label_budget"]
     hf_over = any(m.phase > 1 for _, m in topics.get("phase", [])) or (budget and labels >= budget)
@@ -350,7 +359,7 @@ def resumed_config(args) -> dict:
             queried += load_checkpoint(hf, "query_ids")["query_ids"].tolist()
         config["hf_learner"]["resume_log"] = str(log) if topics else ""
         config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
-        config["sim"]["first_episode"] = max((m.episode for _, m in topics.get("state", [])), default=-1) + 1
+        config["sim"]["first_episode"] = next_episode("state")
         return config
     if not config["run"]["rl_steps"]:
         raise ConfigError(f"--resume {args.resume}: its HF phase ended and it had no RL phase: nothing to resume")
@@ -363,14 +372,9 @@ def resumed_config(args) -> dict:
     config["run"].update(hf_phase=False, serve_hf=hf.is_file())
     config["hf_learner"]["resume_log"] = ""
     config["ppo_learner"]["resume"] = str(rl) if rl.is_file() else ""
-    pairs = [key.removesuffix("/actor") for key in config if key.endswith("/actor")]
-    # each actor's sim numbers its episodes on from the first run's, so that its start cells and
-    # its actor's draws (keyed by episode, bci_sim/seeding.py) are not the first run's again
-    episodes = read_topics(old, topics=[f"{a}/state" for a in pairs],
-                           convert={f"{a}/state": lambda m: m.episode for a in pairs}) if log.is_file() else {}
     for a in pairs:
         config[f"{a}/actor"]["start_steps"] = start
-        config[f"{a}/sim"]["first_episode"] = max((e for _, e in episodes.get(f"{a}/state", [])), default=-1) + 1
+        config[f"{a}/sim"]["first_episode"] = next_episode(f"{a}/state")
     return config
 
 
