@@ -88,7 +88,7 @@ def one_run(job: dict) -> dict:
             "revisit_queries": r.revisit_queries, "steps": r.steps, "episodes": r.episodes,
             "queries_per_step": r.queries / max(r.steps, 1), "human_time_s": r.queries * job["human_pace_s"],
             "purified_size": r.purified_size, "purified_accuracy": r.purified_accuracy,
-            "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
+            "label_accuracy": r.label_accuracy, "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in r.curve]}
 
 
 def paper_run(job: dict) -> dict:
@@ -98,7 +98,7 @@ def paper_run(job: dict) -> dict:
     from bci_learning.driver import RLRunConfig, run_hf, run_rl
     from bci_learning.ppo import PPOConfig
     t0 = time.time()
-    method, hf, hf_spl, task = job["method"], None, float("nan"), job["task"]
+    method, hf, hf_spl, label_accuracy, task = job["method"], None, float("nan"), float("nan"), job["task"]
     ppo, akinola = job["ppo"], None
     if method == "akinola2019":
         ppo, akinola = {**ppo, "sil_updates": 0}, BaselineConfig()
@@ -106,14 +106,14 @@ def paper_run(job: dict) -> dict:
         variant = {"active_hf_rl": "full"}.get(method, method)
         r = run_hf(configs(job["accuracy"], job["labels"], variant, job["seed"], job["eps_aq"], job["eps_pb"], 1.0,
                            task))
-        hf, hf_spl = r.policy, r.spl
+        hf, hf_spl, label_accuracy = r.policy, r.spl, r.label_accuracy
     rl = run_rl(RLRunConfig(task=task, seed=job["seed"], reward="rich" if method == "rl_rich" else "sparse",
                             ppo=PPOConfig(total_steps=job["rl_steps"], **ppo), eval_every=job["eval_every"],
                             akinola=akinola, accuracy=job["accuracy"] or 0.0), hf)
     if akinola is not None:  # its labels are one per step while the feedback policy acts; its "pi_HF" is argmax F
         job = {**job, "labels": rl.labels}
         hf_spl = rl.feedback_spl
-    return {**job, "hf_spl": hf_spl, "rl_spl": rl.spl, "rl_steps_used": rl.steps, "episodes": rl.episodes,
+    return {**job, "hf_spl": hf_spl, "label_accuracy": label_accuracy, "rl_spl": rl.spl, "rl_steps_used": rl.steps, "episodes": rl.episodes,
             "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
             "curve": [(n, s) for n, s, _ in rl.curve]}
 
@@ -479,8 +479,9 @@ def table(rows) -> list:
                 continue
             out.append({"accuracy": acc, "labels": group[0]["labels"], "variant": variant,
                         "success_seeds": sum(r["spl"] > 0 for r in group),
-                        **group_stats(group, ("spl", "goal_rate", "purified_accuracy", "queries", "revisit_queries",
-                                              "steps", "episodes", "queries_per_step", "human_time_s"))})
+                        **group_stats(group, ("spl", "goal_rate", "label_accuracy", "purified_accuracy", "queries",
+                                              "revisit_queries", "steps", "episodes", "queries_per_step",
+                                              "human_time_s"))})
     return out
 
 
@@ -562,10 +563,12 @@ def write_csv(rows, path):
 
 def markdown(summary, command, machine_s) -> str:
     header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "pi_HF goal rate (acting)",
-              "B_PB accuracy", "queries", "of them for a revisit", "steps", "episodes", "queries/step",
+              "labels right", "B_PB accuracy", "queries", "of them for a revisit", "steps", "episodes", "queries/step",
               "human time (s)"]
     body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
-             e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}", f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
+             e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}",
+             f"{e['label_accuracy']:.3f} ± {e['label_accuracy_std']:.3f}",
+             f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
              f"{e['queries']:.0f}", f"{e['revisit_queries']:.0f}", f"{e['steps']:.0f}", f"{e['episodes']:.0f}",
              f"{e['queries_per_step']:.3f}", f"{e['human_time_s']:.0f}"]
             for e in summary]
@@ -739,8 +742,9 @@ def main() -> int:
                     f"![SPL vs labels](results/{name}.png)\n\n"
                     f"{text}\nSPL of greedy pi_HF over {starts} after the last label (mean ± std over "
                     f"seeds); goal rate: the fraction of 100 episodes in which pi_HF, sampling its actions as "
-                    f"it does in RL's guided steps, reaches the goal; B_PB accuracy against the oracle's ground "
-                    f"truth; of them for a revisit: queries asked only because the episode had been in the "
+                    f"it does in RL's guided steps, reaches the goal; labels right: the share of the labels applied "
+                    f"that the oracle's ground truth agrees with (the feedback's realised accuracy, against C); "
+                    f"B_PB accuracy against the same ground truth; of them for a revisit: queries asked only because the episode had been in the "
                     f"state before (c_t >= eps_AQ; gating.py); episodes: begun in stage 2; human time = queries x "
                     f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "

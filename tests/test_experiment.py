@@ -21,6 +21,8 @@ def test_quick_hf_experiment_writes_its_artefacts(tmp_path):
     # every step asks without active query, so none is asked for a revisit alone
     assert all(int(r["revisit_queries"]) == 0 for r in rows if r["variant"] == "no_aq")
     assert all(0 <= int(r["revisit_queries"]) <= int(r["queries"]) and int(r["episodes"]) >= 1 for r in rows)
+    right = [float(r["label_accuracy"]) * int(r["labels_used"]) for r in rows]  # labels the truth agrees with
+    assert all(abs(n - round(n)) < 1e-6 and 0 <= n <= 30 for n in right)
     assert (tmp_path / "results" / "hf_quick.png").stat().st_size > 10_000
 
 
@@ -48,6 +50,9 @@ def test_quick_paper_experiment_writes_its_artefacts(tmp_path):
     assert all(e["seeds"] == 2 and e["rl_steps"] == 2048 for e in summary)
     rows = list(csv.DictReader(open(tmp_path / "results" / "paper_quick.csv")))
     assert len(rows) == 20 and all(int(r["rl_steps_used"]) >= 2048 for r in rows)
+    guided = [r for r in rows if r["method"] in ("active_hf_rl", "no_aq", "no_pb")]  # the rows with a pi_HF
+    assert all(0 <= float(r["label_accuracy"]) <= 1 for r in guided)
+    assert all(r["label_accuracy"] == "nan" for r in rows if r not in guided)
     assert (tmp_path / "results" / "paper_quick.png").stat().st_size > 10_000
     assert not (tmp_path / "RESULTS.md").exists()  # a quick run never overwrites the reported figures
 
