@@ -237,8 +237,6 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
     if args.only and args.domain_id is None:
         raise ConfigError("--only starts part of a run: give the run's --domain-id so the parts find each other")
-    if args.human_pace < 0.8:
-        print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
                       human_pace_s=args.human_pace,
                       feedback_timeout_s=args.feedback_timeout, step_budget=args.steps,
@@ -252,6 +250,8 @@ def resolve_config(args) -> dict:
             part.validate()
         except ValueError as err:
             raise ConfigError(f"{name}: {err}") from None
+    if args.human_pace < 0.8:
+        print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
     if not 0 <= args.camera_rate <= 30:
         raise ConfigError(f"--camera-rate {args.camera_rate:g}: must be in 0..30 Hz")
     if args.gui and not os.environ.get("DISPLAY"):
