@@ -113,8 +113,8 @@ def paper_run(job: dict) -> dict:
     if akinola is not None:  # its labels are one per step while the feedback policy acts; its "pi_HF" is argmax F
         job = {**job, "labels": rl.labels}
         hf_spl = rl.feedback_spl
-    return {**job, "hf_spl": hf_spl, "label_accuracy": label_accuracy, "rl_spl": rl.spl, "rl_steps_used": rl.steps, "episodes": rl.episodes,
-            "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
+    return {**job, "hf_spl": hf_spl, "label_accuracy": label_accuracy, "rl_spl": rl.spl, "rl_steps_used": rl.steps,
+            "episodes": rl.episodes, "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
             "curve": [(n, s) for n, s, _ in rl.curve]}
 
 
@@ -563,8 +563,8 @@ def write_csv(rows, path):
 
 def markdown(summary, command, machine_s) -> str:
     header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "pi_HF goal rate (acting)",
-              "labels right", "B_PB accuracy", "queries", "of them for a revisit", "steps", "episodes", "queries/step",
-              "human time (s)"]
+              "labels right", "B_PB accuracy", "queries", "of them for a revisit", "steps", "episodes",
+              "queries/step", "human time (s)"]
     body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
              e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}",
              f"{e['label_accuracy']:.3f} ± {e['label_accuracy_std']:.3f}",
@@ -744,8 +744,8 @@ def main() -> int:
                     f"seeds); goal rate: the fraction of 100 episodes in which pi_HF, sampling its actions as "
                     f"it does in RL's guided steps, reaches the goal; labels right: the share of the labels applied "
                     f"that the oracle's ground truth agrees with (the feedback's realised accuracy, against C); "
-                    f"B_PB accuracy against the same ground truth; of them for a revisit: queries asked only because the episode had been in the "
-                    f"state before (c_t >= eps_AQ; gating.py); episodes: begun in stage 2; human time = queries x "
+                    f"B_PB accuracy against the same ground truth; of them for a revisit: queries asked only "
+                    f"because the episode had been in the state before (c_t >= eps_AQ; gating.py); episodes: begun in stage 2; human time = queries x "
                     f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
                     f"its queries are below K. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), plot)

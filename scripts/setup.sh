@@ -15,7 +15,8 @@ if [[ ! -x "$VENV/bin/python" ]]; then
   # the pinned set is checked on CPython 3.11 only: step 2 rewrites the cp311 wheel builder's paths, and on 3.12
   # pip finds no wheel of pybullet 3.2.7 (it would compile it) nor a binary set of colcon's dependencies
   if ! "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' > /dev/null 2>&1; then
-    found=$("$PY" -c 'import sys; print("Python", sys.version.split()[0])' 2>/dev/null) || found="not found, or not a Python"
+    found=$("$PY" -c 'import sys; print("Python", sys.version.split()[0])' 2>/dev/null) \
+      || found="not found, or not a Python"
     say "needs Python 3.11 (the pinned wheels and the CMake fix-up are for CPython 3.11); $PY: $found"
     say "install it (your distribution's python3.11, or: uv python install 3.11) and run again with"
     say "PYTHON=/path/to/python3.11 if it is not python3.11 on PATH; with ROS 2 Jazzy from apt (Python 3.12),"

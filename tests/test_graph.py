@@ -115,9 +115,10 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
             assert counters["bad_action"] == counters["stale_action"] == counters["busy"] == 0, (name, sim, counters)
 
 
-@pytest.mark.parametrize("bad, named", [(["--accuracy", "1.7"], "--accuracy 1.7"),
-                                        (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0"),
-                                        (["--human-pace", "-1"], "arbiter: human_pace_s must be >= 0")])
+@pytest.mark.parametrize("bad, named", [
+    (["--accuracy", "1.7"], "--accuracy 1.7"),
+    (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0"),
+    (["--human-pace", "-1"], "arbiter: human_pace_s must be >= 0")])
 def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
     p = subprocess.run([*LAUNCH, "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and named in p.stderr
