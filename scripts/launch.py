@@ -10,7 +10,6 @@ or when any node dies (then it names the node, shows its last log lines, exits 1
 """
 import argparse
 import faulthandler
-import fcntl
 import os
 import pathlib
 import shutil
@@ -21,6 +20,7 @@ import threading
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+from domain_lease import DomainLease  # noqa: E402
 from workspace import reenter  # noqa: E402
 
 reenter(__file__)
@@ -400,27 +400,6 @@ def params_yaml(config: dict) -> dict:
             for key, ns, name, _, _ in node_specs(config)}
 
 
-class DomainLease:
-    """A ROS_DOMAIN_ID no other run on this machine holds (an flock per domain)."""
-
-    def __init__(self, wanted=None):
-        lock_dir = pathlib.Path("/tmp/bci-domains")
-        lock_dir.mkdir(exist_ok=True)
-        candidates = [wanted] if wanted is not None else list(range(100 + os.getpid() % 100, 233)) + list(range(1, 100))
-        for domain in candidates:
-            self.file = open(lock_dir / f"{domain}.lock", "w")
-            try:
-                fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                self.domain = domain
-                return
-            except BlockingIOError:
-                self.file.close()
-                if wanted is not None:  # joining a domain on purpose: sharing it is the point
-                    self.domain = domain
-                    return
-        raise RuntimeError("no free ROS domain id")
-
-
 def set_pdeathsig():
     """Children get SIGTERM if the launcher itself dies, so no node outlives its run."""
     import ctypes
@@ -619,7 +598,11 @@ def main(argv=None) -> int:
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2
-    lease = DomainLease(args.domain_id)
+    try:
+        lease = DomainLease(args.domain_id)
+    except (RuntimeError, OSError) as err:  # every domain taken, or a lock directory this user cannot use
+        print(f"launch.py: error: {err}", file=sys.stderr)
+        return 1
     config["run"]["domain_id"] = lease.domain
     run_dir = pathlib.Path(config["run"]["dir"])
     try:
