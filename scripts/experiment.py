@@ -114,8 +114,8 @@ def paper_run(job: dict) -> dict:
         job = {**job, "labels": rl.labels}
         hf_spl = rl.feedback_spl
     return {**job, "hf_spl": hf_spl, "label_accuracy": label_accuracy, "rl_spl": rl.spl, "rl_steps_used": rl.steps,
-            "episodes": rl.episodes, "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals, "wall_s": time.time() - t0,
-            "curve": [(n, s) for n, s, _ in rl.curve]}
+            "episodes": rl.episodes, "guided_goals": rl.guided_goals, "rl_goals": rl.rl_goals,
+            "wall_s": time.time() - t0, "curve": [(n, s) for n, s, _ in rl.curve]}
 
 
 def subject_run(job: dict) -> dict:
@@ -745,7 +745,8 @@ def main() -> int:
                     f"it does in RL's guided steps, reaches the goal; labels right: the share of the labels applied "
                     f"that the oracle's ground truth agrees with (the feedback's realised accuracy, against C); "
                     f"B_PB accuracy against the same ground truth; of them for a revisit: queries asked only "
-                    f"because the episode had been in the state before (c_t >= eps_AQ; gating.py); episodes: begun in stage 2; human time = queries x "
+                    f"because the episode had been in the state before (c_t >= eps_AQ; gating.py); episodes: "
+                    f"begun in stage 2; human time = queries x "
                     f"{args.human_pace:g} s. eps_AQ = {eps_aq}, eps_PB = {eps_pb}. A run that stops asking before "
                     f"K labels (pi_HF confident everywhere it goes) ends at the guard of 50 x K steps, so "
                     f"its queries are below K. Per-run figures: [results/{name}.csv](results/{name}.csv).\n"), plot)
