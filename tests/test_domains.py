@@ -1,6 +1,7 @@
 """Runs of different users on one machine take their ROS domains from one lock directory
 (scripts/domain_lease.py): localhost discovery crosses users, so two users' runs must not share a
 domain, and a second user must not fail where the first made the directory."""
+import functools
 import os
 import pathlib
 import pwd
@@ -22,16 +23,22 @@ DOMAINS = range(1, 233)
 PYTHONS = (os.path.realpath(sys.executable), "/usr/bin/python3")
 
 
-def as_nobody(code: str, python: str = None) -> subprocess.CompletedProcess:
-    python = python or next((p for p in PYTHONS if as_nobody("pass", p).returncode == 0), PYTHONS[0])
+def as_nobody(code: str, python: str) -> subprocess.CompletedProcess:
     return subprocess.run(["runuser", "-u", "nobody", "--", python, "-c", code], capture_output=True, text=True,
                           timeout=30, cwd="/")
+
+
+@functools.cache
+def nobody_python():
+    """The first of PYTHONS that user nobody can run (None: neither)."""
+    return next((p for p in PYTHONS if as_nobody("pass", p).returncode == 0), None)
 
 
 def lease_as_nobody(lock_dir: pathlib.Path) -> subprocess.CompletedProcess:
     """A lease taken by a process of user nobody (the module's text goes in as the code to run)."""
     return as_nobody(f"{(ROOT / 'scripts' / 'domain_lease.py').read_text()}\n"
-                     f"DomainLease.LOCK_DIR = pathlib.Path({str(lock_dir)!r})\nprint(DomainLease().domain)")
+                     f"DomainLease.LOCK_DIR = pathlib.Path({str(lock_dir)!r})\nprint(DomainLease().domain)",
+                     nobody_python())
 
 
 @pytest.fixture
@@ -40,7 +47,7 @@ def lock_dir(monkeypatch):
     if os.geteuid() != 0 or not shutil.which("runuser"):
         pytest.skip("needs root and runuser to act as a second user")
     pwd.getpwnam("nobody")
-    if as_nobody("pass").returncode:
+    if nobody_python() is None:
         pytest.skip(f"user nobody can run none of {PYTHONS}")
     path = pathlib.Path(f"/tmp/bci-domains-test-{os.getpid()}")  # where nobody can reach it
     path.mkdir(mode=0o755)
