@@ -8,6 +8,7 @@ import json
 import math
 import pathlib
 
+import numpy as np
 import yaml
 from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Message, Metadata, Schema
@@ -148,9 +149,15 @@ def _rollout_figures(stats) -> dict:
     return {k: int(named[k]) for k in ROLLOUT_FIGURES if k in named}
 
 
+def _f32(value: float) -> float:
+    """A float32 message field as the decimal it stands for: 0.85, not the 0.8500000238418579
+    that widening it to a Python float shows."""
+    return float(str(np.float32(value)))
+
+
 def _label_accuracy(stats) -> float:
     """The labels' accuracy an hf/stats message reports; NaN in a log from before the field."""
-    return getattr(stats, "label_accuracy", math.nan)
+    return _f32(getattr(stats, "label_accuracy", math.nan))
 
 
 def _counters(run: Run) -> dict:
@@ -225,29 +232,30 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "labels_good": sum(f.label == 1 for f in labelled),
         "timeouts": sum(f.label < 0 for f in feedback),
         "queries_per_step": len(topics.get("query", [])) / len(actions) if actions else math.nan,
-        "human_time_s": sum(a.pace_s for a in actions if a.queried),
+        # to the microsecond: six float32 paces of 0.3 s add up to 1.8000000715255737
+        "human_time_s": round(sum(a.pace_s for a in actions if a.queried), 6),
         "episodes": len(episodes),
         "goals": sum(e.outcome == 1 for e in episodes),
         "collisions": sum(e.outcome == 2 for e in episodes),
         "episode_timeouts": sum(e.outcome == 3 for e in episodes),
         "mean_spl": sum(e.spl for e in episodes) / len(episodes) if episodes else math.nan,
         "mean_spl_last_10": sum(e.spl for e in last) / len(last) if last else math.nan,
-        "hf_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "hf"), math.nan),
-        "rl_spl": next((m.spl for _, m in reversed(evals) if m.policy_id == "rl"), math.nan),
+        "hf_spl": next((_f32(m.spl) for _, m in reversed(evals) if m.policy_id == "hf"), math.nan),
+        "rl_spl": next((_f32(m.spl) for _, m in reversed(evals) if m.policy_id == "rl"), math.nan),
         "rl_steps": rl_stats[-1].steps if rl_stats else 0,
         "rl_updates": rl_stats[-1].version if rl_stats else 0,
         "rl_rollouts": _rollout_figures(rl_stats[-1]) if rl_stats else {},
         "rl_episodes": len(rl_episodes),
         "rl_goals": {p: sum(e.outcome == 1 for e in rl_episodes if e.policy_id == p) for p in ("hf", "rl")},
         "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
-        "purified_accuracy": hf_stats[-1].purified_accuracy if hf_stats else math.nan,
+        "purified_accuracy": _f32(hf_stats[-1].purified_accuracy) if hf_stats else math.nan,
         "label_accuracy": _label_accuracy(hf_stats[-1]) if hf_stats else math.nan,
         "phases": [{"t_s": (t - t0) * 1e-9, "phase": PHASES.get(m.phase, str(m.phase)), "reason": m.reason}
                    for t, m in topics.get("phase", [])],
         "curves": {
-            "spl": [{"policy": m.policy_id, "labels": m.labels, "steps": m.steps, "spl": m.spl,
-                     "success_rate": m.success_rate} for _, m in evals],
-            "purified": [{"labels": s.labels, "size": s.purified_size, "accuracy": s.purified_accuracy}
+            "spl": [{"policy": m.policy_id, "labels": m.labels, "steps": m.steps, "spl": _f32(m.spl),
+                     "success_rate": _f32(m.success_rate)} for _, m in evals],
+            "purified": [{"labels": s.labels, "size": s.purified_size, "accuracy": _f32(s.purified_accuracy)}
                          for s in hf_stats],
             "label_accuracy": [{"labels": s.labels, "accuracy": _label_accuracy(s)} for s in hf_stats],
         },
