@@ -28,6 +28,7 @@ from bci_sim.node_utils import seconds
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
+from workspace import HelpFormatter  # noqa: E402
 TARGETS = {"env_table_steps_per_s": 50_000, "graph_steps_per_s": 300, "graph_step_latency_p50_ms": 3.0,
            "ppo_vs_sb3": 1.0, "eeg_decode_latency_p99_ms": 50.0, "eegnet_train_s": 60.0}
 
@@ -527,11 +528,12 @@ def machine() -> str:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--json", action="store_true", help="print the figures as JSON, write nothing")
-    p.add_argument("--env-steps", type=int, default=200_000)
-    p.add_argument("--pybullet-steps", type=int, default=2_000)
-    p.add_argument("--graph-steps", type=int, default=3_000)
+    p.add_argument("--env-steps", type=int, default=200_000, help="env core steps timed from the cached table")
+    p.add_argument("--pybullet-steps", type=int, default=2_000,
+                   help="env core steps timed with pybullet asked at every step")
+    p.add_argument("--graph-steps", type=int, default=3_000, help="non-query steps of the graph run timed")
     p.add_argument("--rl-steps", type=int, default=20_000, help="graph RL steps per actor count")
     p.add_argument("--eeg-labels", type=int, default=40, help="queries decoded for the latency figure")
     p.add_argument("--stream-s", type=float, default=600.0, help="seconds of EEG streamed through DDS")

@@ -12,7 +12,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import reenter
+from workspace import HelpFormatter, reenter
 
 reenter(__file__)
 
@@ -22,12 +22,12 @@ def main(argv=None) -> int:
     from bci_eeg.preprocessing import Preprocessing
     from bci_eeg.simulated_eeg import SFREQ
     from bci_eeg.subjects import SUBJECTS
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--subject", default="S2", choices=sorted(SUBJECTS))
-    p.add_argument("--sessions", type=int, default=20)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--subject", default="S2", choices=sorted(SUBJECTS), help="the simulated subject who watches")
+    p.add_argument("--sessions", type=int, default=20, help="calibration sessions, one BDF file each")
     p.add_argument("--duration", type=float, default=60.0, help="seconds per session")
     p.add_argument("--period", type=float, default=2.0, help="seconds between actions")
-    p.add_argument("--task", default="reaching")
+    p.add_argument("--task", default="reaching", help="the task whose random actions the subject watches")
     p.add_argument("--sfreq", type=float, default=SFREQ,
                    help="sampling rate in Hz (BioSemi's 2048; 1000, 500 or 250 as other amplifiers record)")
     p.add_argument("--out", default=None, help="folder for the BDF files (default: data/<subject>)")

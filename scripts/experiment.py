@@ -45,7 +45,7 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-from workspace import reenter  # noqa: E402
+from workspace import HelpFormatter, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -639,7 +639,7 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "ceiling", "offline", "paper",
                                     "subjects", "random"], help="the experiment (above)")
     p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
@@ -660,7 +660,8 @@ def main() -> int:
                    help="paper: run only this line (repeatable; default: all of the task's)")
     p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
     p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
-    p.add_argument("--human-pace", type=float, default=1.0)
+    p.add_argument("--human-pace", type=float, default=1.0,
+                   help="seconds a queried action takes: the tables' human time (queries x this)")
     p.add_argument("--updates-per-label", type=int, default=None,
                    help="hf, budget, grid, coverage: F-hat updates after each label (default: the HFConfig default)")
     p.add_argument("--sil-updates", type=int, default=None, help="paper: imitation minibatches per PPO update "
@@ -669,8 +670,9 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes running the jobs; 1: this one")
     p.add_argument("--fresh", action="store_true",
                    help="run every job again, not taking finished ones from the cache (BCI_CACHE_DIR/experiments)")
-    p.add_argument("--out", default=str(ROOT / "docs"))
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--out", default=str(ROOT / "docs"),
+                   help="where RESULTS.md and results/ (CSV, PNG) are written")
+    p.add_argument("--json", action="store_true", help="print the table's figures as JSON instead of the table")
     args = p.parse_args()
     CACHE.fresh = args.fresh
     from bci_learning.gating import GateConfig

@@ -18,7 +18,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import reenter
+from workspace import HelpFormatter, reenter
 
 reenter(__file__)
 
@@ -78,7 +78,7 @@ def layout_change(names, sfreq, new_names, new_sfreq) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("runs", nargs="+", metavar="RUN", help="run directories")
     p.add_argument("--out", required=True, help="folder for the BDF files")
     args = p.parse_args(argv)

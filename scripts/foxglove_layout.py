@@ -14,6 +14,7 @@ import pathlib
 import sys
 
 import foxglove.layouts as fl
+from workspace import HelpFormatter
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "foxglove" / "bci_run.json"
@@ -68,7 +69,7 @@ def layout() -> fl.Layout:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--check", action="store_true", help="compare with the file in the repo instead of writing it")
     args = p.parse_args()
     text = layout().to_json() + "\n"

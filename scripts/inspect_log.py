@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure r
 
 from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
 from bci_learning.run_summary import NotMcapError, load_run, mcap_path, summarize, to_json  # noqa: E402
+from workspace import HelpFormatter  # noqa: E402
 
 # The summary's figures by the part of the run they describe: "episodes" and "goals" are the
 # HF phase's (the graph's own sim); the RL phase's episodes come from the actors' sims.
@@ -198,7 +199,7 @@ def main(argv=None) -> int:
         return recover_run(argv[1:])
     compare = bool(argv) and argv[0] == "compare"
     p = argparse.ArgumentParser(prog="inspect_log.py" + (" compare" if compare else ""), description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+                                formatter_class=HelpFormatter)
     p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN", help="a run directory or a .mcap file")
     p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and the "
                         "accuracy of the labels and of B_PB, every run in one figure")

@@ -21,7 +21,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 from domain_lease import DomainLease  # noqa: E402
-from workspace import reenter  # noqa: E402
+from workspace import HelpFormatter, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -80,7 +80,7 @@ def parse_args(argv):
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
     from bci_learning.rollouts import FlowControl
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
     p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")
@@ -127,7 +127,9 @@ def parse_args(argv):
     p.add_argument("--eval-every", type=int, default=10, help="evaluate greedy pi_HF every this many labels")
     p.add_argument("--human-pace", type=float, default=GateConfig.human_pace_s, help="seconds a queried action takes")
     p.add_argument("--feedback-timeout", type=float, default=GateConfig.feedback_timeout_s, help="seconds to wait for a label after the motion")
-    p.add_argument("--reward", default="sparse", choices=["sparse", "rich"])
+    p.add_argument("--reward", default="sparse", choices=["sparse", "rich"],
+                   help="sparse: a step cost and the goal's reward (the paper's RL sparse); rich adds a cost for "
+                        "the distance to the goal (RL rich)")
     p.add_argument("--urdf", default="", help="robot URDF (path, or relative to pybullet_data; default: the task's, "
                                             "xarm/xarm6_robot.urdf or husky/husky.urdf)")
     p.add_argument("--gui", action="store_true",
@@ -136,7 +138,7 @@ def parse_args(argv):
     p.add_argument("--camera-rate", type=float, default=0.0, metavar="HZ",
                    help="start the camera node: the scene as camera/image/compressed (JPEG) at up to this rate "
                         "(0: off)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the run's seed: the same seed and options, the same run")
     p.add_argument("--out", default=str(ROOT / "runs"), help="parent folder of run directories")
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
     p.add_argument("--domain-id", type=int, default=None, help="join this ROS domain (default: a free one)")

@@ -16,7 +16,7 @@ import math
 import sys
 import time
 
-from workspace import reenter
+from workspace import HelpFormatter, reenter
 
 reenter(__file__)
 
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     from bci_eeg.recordings import RecordingError, joins, part_end, read_recording
     from bci_eeg.sample_clock import GAP_TOLERANCE_S
     pause_s = 2 * GAP_TOLERANCE_S  # a jump in the stamps this long is a gap to any client of ours
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("recording", help="BDF/EDF/FIF file")
     p.add_argument("--name", default="BCI-EEG", help="LSL stream name")
     p.add_argument("--chunk", type=int, default=32, help="samples per push")

@@ -26,7 +26,7 @@ import json
 import pathlib
 import sys
 
-from workspace import reenter
+from workspace import HelpFormatter, reenter
 
 reenter(__file__)
 
@@ -47,13 +47,13 @@ def main(argv=None) -> int:
     from bci_eeg.preprocessing import REFERENCES, Preprocessing
     from bci_eeg.events import parse_events
     from bci_eeg.recordings import RecordingError, read_recording
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("inputs", nargs="+", help="recordings, or folders of them")
     p.add_argument("--out", required=True, help="model file to write (.pt)")
     p.add_argument("--classifier", default="eegnet", choices=CLASSIFIERS, help="the model the decoder runs")
     p.add_argument("--folds", type=int, default=5, help="cross-validation folds (0: none)")
     p.add_argument("--epochs", type=int, default=EEGNetConfig.epochs, help="EEGNet training epochs at most")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the folds and of the model's initial weights")
     p.add_argument("--channels", default="", metavar="NAME[,NAME...]",
                    help="train on these channels only (by name); the decoder then takes them from a stream "
                         "that has more, in any order")
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
                    help="correct=CODE or error=CODE, repeated: the lab's codes of the action onsets, a trigger "
                         "value on the stim channel or an annotation's text (default: the files' 'correct' and "
                         "'error' annotations)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the figures (epochs, channels, cross-validation) as JSON")
     args = p.parse_args(argv)
     try:
         events = parse_events(args.event) if args.event else None

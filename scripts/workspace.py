@@ -1,4 +1,6 @@
-"""Run a script inside the workspace environment (venv + built ros2_ws), sourcing it if needed."""
+"""What the scripts share: running inside the workspace environment (venv + built ros2_ws),
+sourcing it if needed, and the form of their --help."""
+import argparse
 import os
 import pathlib
 import sys
@@ -14,3 +16,14 @@ def reenter(script: str) -> None:
     path = pathlib.Path(script).resolve()
     cmd = f'source "{ROOT}/scripts/env.sh" && exec python "{path}" "$@"'
     os.execvp("bash", ["bash", "-c", cmd, path.name, *sys.argv[1:]])
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """--help with the docstring as written and each option's default where it has one."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        unset = action.default is None or action.default is False or action.default in ([], "", argparse.SUPPRESS)
+        if not action.option_strings or unset or "default" in text:
+            return text
+        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
