@@ -73,6 +73,14 @@ class ConfigError(ValueError):
     pass
 
 
+def run_directory(args, default_id: str) -> tuple:
+    """(run id, absolute run directory): --run-id names a folder of --out, it is not a path."""
+    run_id = default_id if args.run_id is None else args.run_id
+    if run_id in ("", ".", "..") or pathlib.PurePath(run_id).name != run_id:
+        raise ConfigError(f"--run-id {run_id!r}: a run directory's name in --out, not a path")
+    return run_id, str(pathlib.Path(args.out, run_id).resolve())
+
+
 def parse_args(argv):
     from bci_eeg.lsl import TIMEOUT_S
     from bci_eeg.electrodes import INTERPOLATE_BADS
@@ -252,8 +260,6 @@ def resolve_config(args) -> dict:
             part.validate()
         except ValueError as err:
             raise ConfigError(f"{name}: {err}") from None
-    if args.human_pace < 0.8:
-        print(f"[launch] note: --human-pace {args.human_pace} s is shorter than an ErrP epoch (0.8 s)")
     if not 0 <= args.camera_rate <= 30:
         raise ConfigError(f"--camera-rate {args.camera_rate:g}: must be in 0..30 Hz")
     if args.gui and not os.environ.get("DISPLAY"):
@@ -265,8 +271,7 @@ def resolve_config(args) -> dict:
                           f"{args.ack_timeout:g} positive")
     if min(args.eval_every, args.eval_every_rl, args.hf_checkpoint_every, args.rl_checkpoint_every) < 1:
         raise ConfigError("--eval-every, --eval-every-rl, --hf-checkpoint-every and --rl-checkpoint-every must be >= 1")
-    run_id = args.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}"
-    run_dir = str(pathlib.Path(args.out, run_id).resolve())
+    run_id, run_dir = run_directory(args, f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}")
     common = {"seed": args.seed, "task": args.task}
     rl_actor = {**common, "actors": args.actors, "hidden": hf.hidden, "temperature": hf.temperature,
                 "guided": not args.no_hf, "total_steps": ppo.total_steps, "guided_fraction": ppo.guided_fraction,
@@ -305,6 +310,17 @@ def resolve_config(args) -> dict:
     }
 
 
+def build_task_table(sim: dict) -> None:
+    """The task's pybullet table, built (or found cached) once here rather than by every node at
+    once; a robot the task cannot be built with is refused before anything starts."""
+    import pybullet
+    from bci_sim.tasks import make_env
+    try:
+        make_env(sim["task"], urdf=sim["urdf"]).close()
+    except (pybullet.error, OSError, ValueError) as err:
+        raise ConfigError(f"--urdf {sim['urdf']}: the {sim['task']} task cannot be built with it: {err}") from None
+
+
 def disk_low(path: pathlib.Path, min_free_mb: float) -> str:
     """What is left on the disk of path (or of its nearest existing parent) when that is below
     min_free_mb MiB; '' otherwise."""
@@ -336,8 +352,7 @@ def resumed_config(args) -> dict:
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
     config = yaml.safe_load((old / "config.yaml").read_text())
     hf, rl = old / "hf_checkpoint.pt", old / "rl_checkpoint.pt"
-    run_id = args.run_id or f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}"
-    run_dir = str(pathlib.Path(args.out, run_id).resolve())
+    run_id, run_dir = run_directory(args, f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}")
     config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old))
     config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
     config["ppo_learner"]["run_dir"] = config["recorder"]["run_dir"] = run_dir
@@ -597,9 +612,12 @@ def main(argv=None) -> int:
             raise ConfigError(f"{taken} already holds a run: give another --run-id (nothing was overwritten)")
         if short_of_room := disk_low(taken, args.min_free_mb):
             raise ConfigError(f"{short_of_room}: make room, or give another --out")
+        build_task_table(config["sim"])
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2
+    if (pace := config["arbiter"]["human_pace_s"]) < 0.8:
+        print(f"[launch] note: --human-pace {pace:g} s is shorter than an ErrP epoch (0.8 s)")
     try:
         lease = DomainLease(args.domain_id)
     except (RuntimeError, OSError) as err:  # every domain taken, or a lock directory this user cannot use
@@ -622,8 +640,6 @@ def main(argv=None) -> int:
     home = any(key == "recorder" for key, *_ in specs)  # the part that records the run also starts its phases
     print(f"[launch] run {config['run']['id']} in {run_dir} (ROS_DOMAIN_ID={lease.domain})")
 
-    from bci_sim.tasks import make_env
-    make_env(args.task, urdf=args.urdf).close()  # build the task's pybullet table once, before the nodes
     graph = Graph(config, dict(os.environ))
     run_nodes = {f"{ns}/{name}": key for key, ns, name, _, _ in node_specs(config)}  # every part, wherever it runs
     monitor = Monitor(sorted({path.rsplit("/", 1)[0] for path in run_nodes}))

@@ -118,12 +118,29 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
 @pytest.mark.parametrize("bad, named", [
     (["--accuracy", "1.7"], "--accuracy 1.7"),
     (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0"),
-    (["--human-pace", "-1"], "arbiter: human_pace_s must be >= 0")])
+    (["--human-pace", "-1"], "arbiter: human_pace_s must be >= 0"),
+    (["--human-pace", "0.1", "--camera-rate", "50"], "--camera-rate 50: must be in 0..30 Hz"),
+    (["--run-id", "../beside"], "--run-id '../beside': a run directory's name in --out, not a path"),
+    (["--run-id", "a/b"], "--run-id 'a/b': a run directory's name in --out, not a path"),
+    (["--urdf", "/no/such/robot.urdf"], "--urdf /no/such/robot.urdf: the reaching task cannot be built with it: "
+                                        "[Errno 2] No such file or directory")])
 def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
-    p = subprocess.run([*LAUNCH, "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
-    assert p.returncode == 2 and named in p.stderr
+    out = tmp_path / "runs"
+    p = subprocess.run([*LAUNCH, "--out", str(out), *bad], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and named in p.stderr, p.stderr
     assert "note:" not in p.stdout  # a value refused is not also remarked on
-    assert not list(tmp_path.iterdir())
+    assert not out.exists() and not (tmp_path / "beside").exists()
+
+
+@pytest.mark.parametrize("task", ["reaching", "navigation"])
+def test_a_robot_the_task_cannot_use_is_refused_before_any_node_starts(tmp_path, task):
+    urdf = tmp_path / "one_link.urdf"  # loads, but has no arm for IK to move, nor a base that drives
+    urdf.write_text('<robot name="one_link"><link name="base"/></robot>')
+    p = subprocess.run([*LAUNCH, "--task", task, "--out", str(tmp_path / "runs"), "--urdf", str(urdf)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert f"launch.py: error: --urdf {urdf}: the {task} task cannot be built with it: " in p.stderr
+    assert "Traceback" not in p.stderr and not (tmp_path / "runs").exists()
 
 
 def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):
