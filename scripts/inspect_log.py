@@ -10,7 +10,8 @@
     python scripts/inspect_log.py recover runs/<id>         # a log its recorder did not finish, as a finished bag
 
 RUN is a run directory or a .mcap file. Only the mcap and mcap-ros2-support libraries are
-needed (the .venv has them): the messages are decoded from the schemas inside the log.
+needed: the messages are decoded from the schemas inside the log. Started with another Python,
+the script runs itself again with the .venv's, which has them.
 """
 import argparse
 import csv
@@ -18,14 +19,17 @@ import math
 import pathlib
 import sys
 
-import numpy as np
+from workspace import HelpFormatter, reenter_venv
+
+reenter_venv()  # before the imports that only the venv has
+
+import numpy as np  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
 from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
 from bci_learning.run_summary import NotMcapError, load_run, mcap_path, summarize, to_json  # noqa: E402
-from workspace import HelpFormatter  # noqa: E402
 
 # The summary's figures by the part of the run they describe: "episodes" and "goals" are the
 # HF phase's (the graph's own sim); the RL phase's episodes come from the actors' sims.

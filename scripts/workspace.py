@@ -18,6 +18,17 @@ def reenter(script: str) -> None:
     os.execvp("bash", ["bash", "-c", cmd, path.name, *sys.argv[1:]])
 
 
+def reenter_venv() -> None:
+    """Re-execute the running script with the project's .venv Python, for a script that needs its
+    libraries but no ROS environment; a no-op inside the venv, and an error naming setup without one."""
+    venv = ROOT / ".venv"
+    if pathlib.Path(sys.prefix) == venv:
+        return
+    if not (venv / "bin" / "python").exists():
+        sys.exit(f"{pathlib.Path(sys.argv[0]).name}: error: no {venv}: run `bash scripts/setup.sh` (or `make setup`)")
+    os.execv(venv / "bin" / "python", [str(venv / "bin" / "python"), *sys.argv])
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """--help with the docstring as written and each option's default where it has one."""
 

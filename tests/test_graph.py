@@ -224,10 +224,10 @@ def test_nodes_started_by_hand_on_a_finished_run_keep_its_log_and_checkpoints(ru
     assert {name: (run_dir / name).read_bytes() for name in names} == kept
 
 
-def inspect(*args):
+def inspect(*args, python=sys.executable):
     """scripts/inspect_log.py with no ROS environment at all: only the venv's Python."""
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_log.py"), *map(str, args)],
+    return subprocess.run([python, str(ROOT / "scripts" / "inspect_log.py"), *map(str, args)],
                           capture_output=True, text=True, env=env, timeout=120)
 
 
@@ -261,6 +261,13 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     actor_episodes = sum(len(rl_topics[t]) for t in rl_topics if t.endswith("/episode") and t != "episode")
     assert actor_episodes > 0 and f"  rl_episodes        {actor_episodes}\n" in rl_part, table
     assert f"  episodes           {len(rl_topics.get('episode', []))}\n" in table[:table.index("\nRL phase:\n")]
+
+
+def test_inspector_started_by_another_python_runs_itself_with_the_venvs(runs):
+    base = pathlib.Path(sys.base_prefix, "bin", "python3")  # the venv's base: without the mcap libraries
+    p = inspect(runs["queries"][0], "--json", python=base)
+    assert p.returncode == 0, p.stderr
+    assert strict_json(p.stdout)["labels"] == 6
 
 
 def test_inspector_reads_a_truncated_log_and_refuses_other_files(runs, tmp_path):
