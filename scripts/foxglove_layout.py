@@ -13,8 +13,12 @@ import argparse
 import pathlib
 import sys
 
-import foxglove.layouts as fl
-from workspace import HelpFormatter
+from workspace import HelpFormatter, reenter
+
+if __name__ == "__main__":  # imported (by its test), it is in the workspace already
+    reenter(__file__)
+
+import foxglove.layouts as fl  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "foxglove" / "bci_run.json"

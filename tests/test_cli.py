@@ -1,4 +1,7 @@
-"""Every script's --help says what each option does and, where it has one, its default."""
+"""Every script starts from a plain shell, and its --help says what each option does and, where
+it has one, its default."""
+import os
+import pathlib
 import re
 import subprocess
 import sys
@@ -9,6 +12,14 @@ from graph_run import ROOT
 
 SCRIPTS = ["launch", "experiment", "inspect_log", "bench", "train_eeg", "collect_offline", "export_calibration",
            "lsl_stream", "foxglove_layout"]
+PLAIN_PYTHON = pathlib.Path(sys.base_prefix, "bin", "python3")  # the venv's base: none of its libraries
+
+
+def help_of(script: str) -> subprocess.CompletedProcess:
+    """`python3 scripts/<script>.py --help` from a shell with neither the venv nor ROS sourced."""
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
+    return subprocess.run([str(PLAIN_PYTHON), str(ROOT / "scripts" / f"{script}.py"), "--help"],
+                          capture_output=True, text=True, env=env, timeout=120)
 
 
 def option_entries(help_text: str) -> list:
@@ -23,9 +34,8 @@ def option_entries(help_text: str) -> list:
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
-def test_every_option_has_its_help(script):
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{script}.py"), "--help"], capture_output=True,
-                       text=True, timeout=120)
+def test_every_script_starts_and_every_option_has_its_help(script):
+    p = help_of(script)
     assert p.returncode == 0, p.stderr
     # an entry without help is its invocation alone: one line with no gap before a help text
     bare = [e[0].strip() for e in option_entries(p.stdout) if len(e) == 1 and "  " not in e[0].strip()]
@@ -33,8 +43,7 @@ def test_every_option_has_its_help(script):
 
 
 def test_the_launcher_help_gives_the_defaults():
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "launch.py"), "--help"], capture_output=True,
-                       text=True, timeout=120)
+    p = help_of("launch")
     entries = {e[0].split()[0]: " ".join(" ".join(e).split()) for e in option_entries(p.stdout)}
     assert entries["--accuracy"].endswith("simulated oracle accuracy C (default: 0.7)")
     assert entries["--steps"].endswith("(0: no limit) (default: 0)")  # a default of 0 is still one
