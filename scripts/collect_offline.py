@@ -12,7 +12,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import HelpFormatter, reenter
+from workspace import HelpFormatter, output_folder, reenter
 
 reenter(__file__)
 
@@ -36,8 +36,7 @@ def main(argv=None) -> int:
         p.error("need >= 1 session, >= 1 s between actions (an epoch spans 1 s), sessions longer than that")
     if args.sfreq < Preprocessing.target_sfreq:
         p.error(f"--sfreq {args.sfreq:g}: the decoder needs {Preprocessing.target_sfreq:g} Hz or more")
-    out = pathlib.Path(args.out or pathlib.Path("data", args.subject))
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(p, "--out", args.out or pathlib.Path("data", args.subject))
     subject = SUBJECTS[args.subject]
     for session in range(args.sessions):
         raw = simulate_session(subject, session, args.duration, args.period, args.task, sfreq=args.sfreq)

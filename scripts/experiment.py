@@ -45,7 +45,7 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-from workspace import HelpFormatter, reenter  # noqa: E402
+from workspace import HelpFormatter, output_folder, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -688,12 +688,7 @@ def main() -> int:
     starts = f"all {len(make_env(args.task).starts)} start states"
     settings = {acc: 30 for acc in chosen} if args.quick else chosen
     out = pathlib.Path(args.out)
-    try:  # refused before the jobs, not after them at the first CSV
-        (out / "results").mkdir(parents=True, exist_ok=True)
-        if not os.access(out / "results", os.W_OK):
-            raise PermissionError(f"{out / 'results'} is not writable")
-    except OSError as err:
-        p.error(f"--out {args.out}: cannot write there: {err}")
+    output_folder(p, "--out", out / "results")
     command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
     t0 = time.time()
 

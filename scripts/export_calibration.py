@@ -18,7 +18,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import HelpFormatter, reenter
+from workspace import HelpFormatter, output_folder, reenter
 
 reenter(__file__)
 
@@ -82,13 +82,12 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+", metavar="RUN", help="run directories")
     p.add_argument("--out", required=True, help="folder for the BDF files")
     args = p.parse_args(argv)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(p, "--out", args.out)
     for run in map(pathlib.Path, args.runs):
         try:
             print(export(run.resolve(), out), flush=True)
         except (ValueError, FileNotFoundError) as err:
-            print(f"export_calibration.py: {err}", file=sys.stderr)
+            print(f"export_calibration.py: error: {err}", file=sys.stderr)
             return 2
         except OSError as err:  # a full disk
             print(f"export_calibration.py: error: {err}", file=sys.stderr)

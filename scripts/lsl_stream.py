@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     try:
         raw = read_recording(args.recording)
     except RecordingError as err:
-        print(f"lsl_stream: {err}", file=sys.stderr)
+        print(f"lsl_stream.py: error: {err}", file=sys.stderr)
         return 2
     data = (raw.get_data(picks="eeg") * 1e6).astype(np.float32).T  # samples x channels, microvolts
     sfreq, n, parts = raw.info["sfreq"], len(data), joins(raw)

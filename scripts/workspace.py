@@ -29,6 +29,19 @@ def reenter_venv() -> None:
     os.execv(venv / "bin" / "python", [str(venv / "bin" / "python"), *sys.argv])
 
 
+def output_folder(p: argparse.ArgumentParser, flag: str, folder) -> pathlib.Path:
+    """The folder an option names, made if need be; one that cannot be written is a usage error
+    (exit 2) before any work, not a traceback after it."""
+    folder = pathlib.Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK):
+            raise PermissionError(f"{folder} is not writable")
+    except OSError as err:
+        p.error(f"{flag}: cannot write {folder}: {err}")
+    return folder
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """--help with the docstring as written and each option's default where it has one."""
 

@@ -49,3 +49,15 @@ def test_the_launcher_help_gives_the_defaults():
     assert entries["--steps"].endswith("(0: no limit) (default: 0)")  # a default of 0 is still one
     assert "default" not in entries["--gui"] and "default" not in entries["--eeg-file"]  # off, and none
     assert entries["--urdf"].count("default") == 1  # its own wording, not a second "(default: )"
+
+
+@pytest.mark.parametrize("script, args", [("collect_offline", ["--sessions", "1"]),
+                                          ("export_calibration", ["runs/none"]),
+                                          ("experiment", ["hf", "--quick"])])
+def test_an_output_folder_that_cannot_be_made_is_refused_before_any_work(tmp_path, script, args):
+    (tmp_path / "notes").write_text("a file where --out names a folder")
+    out = tmp_path / "notes" / "out"
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{script}.py"), *args, "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert f"{script}.py: error: --out: cannot write {out}" in p.stderr

@@ -182,11 +182,6 @@ def test_bad_options_are_refused_before_any_job_starts(tmp_path):
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and named in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not list(tmp_path.iterdir())
-    (tmp_path / "notes").write_text("a file where --out names a folder")
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "hf", "--quick",
-                        "--out", str(tmp_path / "notes" / "out")], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
-    assert f"--out {tmp_path / 'notes' / 'out'}: cannot write there: [Errno 20] Not a directory" in p.stderr
 
 
 def test_a_stopped_sweep_run_again_goes_on_from_the_runs_it_had_not_finished(tmp_path):
