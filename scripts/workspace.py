@@ -1,5 +1,5 @@
-"""What the scripts share: running inside the workspace environment (venv + built ros2_ws),
-sourcing it if needed, and the form of their --help."""
+"""What the scripts share: running inside the workspace environment (venv + built ros2_ws,
+sourced if needed, or the venv alone), the form of their --help, and their output folders."""
 import argparse
 import os
 import pathlib
@@ -46,8 +46,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """--help with the docstring as written and each option's default where it has one."""
 
     def _get_help_string(self, action):
-        text = action.help or ""
+        text = action.help
         unset = action.default is None or action.default is False or action.default in ([], "", argparse.SUPPRESS)
         if not action.option_strings or unset or "default" in text:
             return text
-        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
+        return f"{text} (default: %(default)s)"  # argparse asks only for an option with a help text
