@@ -32,6 +32,7 @@ if __name__ == "__main__":  # imported (by its tests), it is in the workspace al
 import numpy as np  # noqa: E402
 from bci_learning.run_summary import to_json  # noqa: E402
 from bci_sim.node_utils import seconds  # noqa: E402
+
 TARGETS = {"env_table_steps_per_s": 50_000, "graph_steps_per_s": 300, "graph_step_latency_p50_ms": 3.0,
            "ppo_vs_sb3": 1.0, "eeg_decode_latency_p99_ms": 50.0, "eegnet_train_s": 60.0}
 

@@ -14,6 +14,7 @@ from bci_sim.tasks import make_env
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
+BASE_PYTHON = pathlib.Path(sys.base_prefix, "bin", "python3")  # the venv's base: none of the venv's libraries
 
 
 LAUNCHED = []  # every launch a test started, so that none outlives its test (conftest.py)

@@ -1,24 +1,22 @@
 """Every script starts from a plain shell, and its --help says what each option does and, where
 it has one, its default."""
 import os
-import pathlib
 import re
 import subprocess
 import sys
 
 import pytest
 
-from graph_run import ROOT
+from graph_run import BASE_PYTHON, ROOT
 
 SCRIPTS = ["launch", "experiment", "inspect_log", "bench", "train_eeg", "collect_offline", "export_calibration",
            "lsl_stream", "foxglove_layout"]
-PLAIN_PYTHON = pathlib.Path(sys.base_prefix, "bin", "python3")  # the venv's base: none of its libraries
 
 
 def help_of(script: str) -> subprocess.CompletedProcess:
     """`python3 scripts/<script>.py --help` from a shell with neither the venv nor ROS sourced."""
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
-    return subprocess.run([str(PLAIN_PYTHON), str(ROOT / "scripts" / f"{script}.py"), "--help"],
+    return subprocess.run([str(BASE_PYTHON), str(ROOT / "scripts" / f"{script}.py"), "--help"],
                           capture_output=True, text=True, env=env, timeout=120)
 
 

@@ -16,7 +16,7 @@ from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
-from graph_run import LAUNCH, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
+from graph_run import BASE_PYTHON, LAUNCH, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
 
 
 @pytest.fixture(scope="module")
@@ -225,7 +225,7 @@ def test_nodes_started_by_hand_on_a_finished_run_keep_its_log_and_checkpoints(ru
 
 
 def inspect(*args, python=sys.executable):
-    """scripts/inspect_log.py with no ROS environment at all: only the venv's Python."""
+    """scripts/inspect_log.py with no ROS environment at all, run by the venv's Python unless told."""
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
     return subprocess.run([python, str(ROOT / "scripts" / "inspect_log.py"), *map(str, args)],
                           capture_output=True, text=True, env=env, timeout=120)
@@ -264,8 +264,7 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
 
 
 def test_inspector_started_by_another_python_runs_itself_with_the_venvs(runs):
-    base = pathlib.Path(sys.base_prefix, "bin", "python3")  # the venv's base: without the mcap libraries
-    p = inspect(runs["queries"][0], "--json", python=base)
+    p = inspect(runs["queries"][0], "--json", python=BASE_PYTHON)  # a Python without the mcap libraries
     assert p.returncode == 0, p.stderr
     assert strict_json(p.stdout)["labels"] == 6
 
