@@ -14,7 +14,8 @@ from bci_sim.tasks import make_env
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
-BASE_PYTHON = pathlib.Path(sys.base_prefix, "bin", "python3")  # the venv's base: none of the venv's libraries
+# the interpreter the venv was made from: none of the venv's libraries
+BASE_PYTHON = pathlib.Path(sys.base_prefix, "bin", f"python{sys.version_info.major}.{sys.version_info.minor}")
 
 
 LAUNCHED = []  # every launch a test started, so that none outlives its test (conftest.py)
