@@ -244,6 +244,7 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert s["steps"] == len(topics["action"]) and not s["truncated"] and s["seed"] == 3
     assert {k: v["count"] for k, v in s["topics"].items()} == {k: len(v) for k, v in topics.items()}
     assert [p["phase"] for p in s["phases"]] == ["hf", "done"]
+    assert all(p["t_s"] == round(p["t_s"], 9) for p in s["phases"])  # nanoseconds, not 5.6016608770000005
     assert s["human_time_s"] == 1.8  # the decimals of the float32 paces, not 1.8000000715255737
     assert (tmp_path / "figs" / "run.png").stat().st_size > 10_000 and (tmp_path / "csv" / "spl.csv").exists()
     with open(tmp_path / "csv" / "label_accuracy.csv") as f:  # the labels' accuracy as the run went

@@ -183,7 +183,7 @@ def _statuses(run: Run, t0: int) -> list:
                 node, now = prefix + status.name.split("/")[-1], (int(status.level), status.message)
                 if last.get(node) != now:
                     last[node] = now
-                    changes.append({"t_s": (t - t0) * 1e-9, "node": node, "level": LEVELS.get(now[0], str(now[0])),
+                    changes.append({"t_s": (t - t0) / 1e9, "node": node, "level": LEVELS.get(now[0], str(now[0])),
                                     "message": now[1]})
     troubled = {c["node"] for c in changes if c["level"] != "OK"}
     return sorted((c for c in changes if c["node"] in troubled), key=lambda c: c["t_s"])
@@ -194,14 +194,14 @@ def _silent(counters: dict) -> list:
     against the last report of any node but the recorder, which records the others' shutdown."""
     ends = [c["last_report_ns"] for name, c in counters.items() if name != "recorder"]
     end = max(ends, default=0)
-    return sorted(name for name, c in counters.items() if (end - c["last_report_ns"]) * 1e-9 > SILENCE_S)
+    return sorted(name for name, c in counters.items() if (end - c["last_report_ns"]) / 1e9 > SILENCE_S)
 
 
 def summarize(run, namespace: str = "/bci") -> dict:
     run = run if isinstance(run, Run) else load_run(run, namespace, SUMMARY_TOPICS)
     topics = run.topics
     t0, t1 = run.span_ns
-    duration = (t1 - t0) * 1e-9
+    duration = (t1 - t0) / 1e9
     episodes = [m for _, m in topics.get("episode", [])]
     feedback = [m for _, m in topics.get("feedback", [])]
     actions = [m for _, m in topics.get("action", [])]
@@ -217,8 +217,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
     return {
         "mcap": str(run.path),
         "truncated": run.truncated,
-        "damaged": [{"offset": offset, "from_s": None if a is None else (a - t0) * 1e-9,
-                     "to_s": None if b is None else (b - t0) * 1e-9, "error": error}
+        "damaged": [{"offset": offset, "from_s": None if a is None else (a - t0) / 1e9,
+                     "to_s": None if b is None else (b - t0) / 1e9, "error": error}
                     for offset, a, b, error in run.damaged],
         "seed": config.get("sim", {}).get("seed"),
         "messages": sum(run.counts.values()),
@@ -238,8 +238,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "goals": sum(e.outcome == 1 for e in episodes),
         "collisions": sum(e.outcome == 2 for e in episodes),
         "episode_timeouts": sum(e.outcome == 3 for e in episodes),
-        "mean_spl": sum(e.spl for e in episodes) / len(episodes) if episodes else math.nan,
-        "mean_spl_last_10": sum(e.spl for e in last) / len(last) if last else math.nan,
+        "mean_spl": sum(_f32(e.spl) for e in episodes) / len(episodes) if episodes else math.nan,
+        "mean_spl_last_10": sum(_f32(e.spl) for e in last) / len(last) if last else math.nan,
         "hf_spl": next((_f32(m.spl) for _, m in reversed(evals) if m.policy_id == "hf"), math.nan),
         "rl_spl": next((_f32(m.spl) for _, m in reversed(evals) if m.policy_id == "rl"), math.nan),
         "rl_steps": rl_stats[-1].steps if rl_stats else 0,
@@ -250,7 +250,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "purified_size": hf_stats[-1].purified_size if hf_stats else 0,
         "purified_accuracy": _f32(hf_stats[-1].purified_accuracy) if hf_stats else math.nan,
         "label_accuracy": _label_accuracy(hf_stats[-1]) if hf_stats else math.nan,
-        "phases": [{"t_s": (t - t0) * 1e-9, "phase": PHASES.get(m.phase, str(m.phase)), "reason": m.reason}
+        "phases": [{"t_s": (t - t0) / 1e9, "phase": PHASES.get(m.phase, str(m.phase)), "reason": m.reason}
                    for t, m in topics.get("phase", [])],
         "curves": {
             "spl": [{"policy": m.policy_id, "labels": m.labels, "steps": m.steps, "spl": _f32(m.spl),
