@@ -16,6 +16,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAUNCH = [sys.executable, str(ROOT / "scripts" / "launch.py")]
 # the interpreter the venv was made from: none of the venv's libraries
 BASE_PYTHON = pathlib.Path(sys.base_prefix, "bin", f"python{sys.version_info.major}.{sys.version_info.minor}")
+PLAIN_SHELL = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}  # neither the venv nor ROS sourced
 
 
 LAUNCHED = []  # every launch a test started, so that none outlives its test (conftest.py)

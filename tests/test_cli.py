@@ -1,13 +1,12 @@
 """Every script starts from a plain shell, and its --help says what each option does and, where
 it has one, its default."""
-import os
 import re
 import subprocess
 import sys
 
 import pytest
 
-from graph_run import BASE_PYTHON, ROOT
+from graph_run import BASE_PYTHON, PLAIN_SHELL, ROOT
 
 SCRIPTS = ["launch", "experiment", "inspect_log", "bench", "train_eeg", "collect_offline", "export_calibration",
            "lsl_stream", "foxglove_layout"]
@@ -15,9 +14,8 @@ SCRIPTS = ["launch", "experiment", "inspect_log", "bench", "train_eeg", "collect
 
 def help_of(script: str) -> subprocess.CompletedProcess:
     """`python3 scripts/<script>.py --help` from a shell with neither the venv nor ROS sourced."""
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
     return subprocess.run([str(BASE_PYTHON), str(ROOT / "scripts" / f"{script}.py"), "--help"],
-                          capture_output=True, text=True, env=env, timeout=120)
+                          capture_output=True, text=True, env=PLAIN_SHELL, timeout=120)
 
 
 def option_entries(help_text: str) -> list:

@@ -16,7 +16,7 @@ from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
-from graph_run import BASE_PYTHON, LAUNCH, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
+from graph_run import BASE_PYTHON, LAUNCH, PLAIN_SHELL, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
 
 
 @pytest.fixture(scope="module")
@@ -226,9 +226,8 @@ def test_nodes_started_by_hand_on_a_finished_run_keep_its_log_and_checkpoints(ru
 
 def inspect(*args, python=sys.executable):
     """scripts/inspect_log.py with no ROS environment at all, run by the venv's Python unless told."""
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
     return subprocess.run([python, str(ROOT / "scripts" / "inspect_log.py"), *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=120)
+                          capture_output=True, text=True, env=PLAIN_SHELL, timeout=120)
 
 
 def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
