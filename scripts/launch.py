@@ -174,7 +174,44 @@ def parse_args(argv):
     p.add_argument("--hf-checkpoint-every", type=int, default=50, help="labels between F-hat checkpoints")
     p.add_argument("--rl-checkpoint-every", type=int, default=20, help="PPO updates between RL checkpoints")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    args.given = {name for name, value in vars(args).items() if value != p.get_default(name)}
+    return args
+
+
+# Options that a kind of run does not use. Given anyway, they are refused: an option that is
+# silently ignored leaves the user believing in a run they did not get.
+HF_OPTIONS = ("feedback", "accuracy", "labels", "steps", "eps_aq", "no_aq", "no_revisit_query", "eps_pb", "no_pb",
+              "temperature", "eval_every", "human_pace", "feedback_timeout", "gui", "camera_rate", "calibrate",
+              "guided_fraction", "hf_checkpoint_every")
+RL_OPTIONS = ("actors", "guided_fraction", "rollout_window", "ack_timeout", "eval_every_rl", "rl_checkpoint_every")
+EEG_OPTIONS = ("subject", "eeg_model", "eeg_file", "eeg_event", "eeg_lsl", "eeg_unit", "eeg_lsl_timeout",
+               "interpolate_bads")
+RESUME_OPTIONS = ("resume", "out", "run_id", "domain_id", "network", "peers", "only", "timeout", "min_free_mb",
+                  "hung_after", "quiet")  # where and how long a resumed run runs; the rest is its config.yaml
+
+
+def refuse_unused(args) -> None:
+    """Refuse the options given that the run would not use, by the first rule that finds any."""
+    rules = (
+        (args.resume, "with --resume, which goes on with the run's own configuration (its config.yaml)",
+         set(vars(args)) - set(RESUME_OPTIONS)),
+        (args.no_hf, "with --no-hf: it has no HF phase", HF_OPTIONS),
+        (args.calibrate, "with --calibrate: the uniform policy, every action judged by the ground truth, no RL phase",
+         ("accuracy", "eps_aq", "no_aq", "no_revisit_query", "temperature", "eeg_model", "interpolate_bads",
+          "rl_steps", *RL_OPTIONS)),
+        (args.rl_steps == 0, "with --rl-steps 0: it has no RL phase", RL_OPTIONS),
+        (args.no_aq, "with --no-aq: every step is a query", ("eps_aq", "no_revisit_query")),
+        (args.no_pb, "with --no-pb: there is no purified buffer", ("eps_pb",)),
+        (args.feedback == "oracle" and not args.calibrate, "with --feedback oracle: the labels are simulated",
+         EEG_OPTIONS),
+        (args.feedback == "eeg", "with --feedback eeg: the labels are decoded from EEG", ("accuracy",)),
+        (args.eeg_file is None, "without --eeg-file: they name the onset codes of a recording", ("eeg_event",)),
+        (args.eeg_lsl is None, "without --eeg-lsl: they describe an LSL stream", ("eeg_unit", "eeg_lsl_timeout")),
+    )
+    for applies, why, options in rules:
+        if applies and (unused := [name for name in vars(args) if name in args.given and name in options]):
+            raise ConfigError(f"{', '.join('--' + name.replace('_', '-') for name in unused)}: not used {why}")
 
 
 def resolve_config(args) -> dict:
@@ -201,8 +238,6 @@ def resolve_config(args) -> dict:
             raise ConfigError(f"--subject {args.subject!r}: simulated subjects are {', '.join(sorted(SUBJECTS))}")
         if args.eeg_file is not None and not pathlib.Path(args.eeg_file).is_file():
             raise ConfigError(f"--eeg-file {args.eeg_file}: no such file")
-        if args.eeg_event and args.eeg_file is None:
-            raise ConfigError("--eeg-event names the onset codes of an --eeg-file recording: give the file")
         if args.eeg_event:
             from bci_eeg.events import parse_events
             try:
@@ -226,8 +261,6 @@ def resolve_config(args) -> dict:
                               "the model's channels)")
         eeg["eeg_decoder"] = {"model": str(model), "interpolate_bads": args.interpolate_bads}
     if args.calibrate:  # the paper's calibration: a random policy, every action judged by the ground truth
-        if args.no_hf:
-            raise ConfigError("--calibrate and --no-hf: a calibration session is all HF phase")
         args.feedback, args.accuracy, args.no_aq, args.rl_steps = "calibration", 1.0, True, 0
     if not 0.0 <= args.accuracy <= 1.0:
         raise ConfigError(f"--accuracy {args.accuracy}: must be in [0, 1]")
@@ -245,8 +278,6 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--actors {args.actors}: must be >= 1")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
-    if args.only and args.domain_id is None:
-        raise ConfigError("--only starts part of a run: give the run's --domain-id so the parts find each other")
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
                       human_pace_s=args.human_pace,
                       feedback_timeout_s=args.feedback_timeout, step_budget=args.steps,
@@ -351,6 +382,9 @@ def resumed_config(args) -> dict:
     if not (old / "config.yaml").is_file():
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
     config = yaml.safe_load((old / "config.yaml").read_text())
+    if args.only and args.only != config["run"].get("only", ""):
+        raise ConfigError(f"--only {args.only}: the run in --resume ran "
+                          + (f"--only {config['run']['only']}" if config["run"].get("only") else "whole"))
     hf, rl = old / "hf_checkpoint.pt", old / "rl_checkpoint.pt"
     run_id, run_dir = run_directory(args, f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}")
     config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old))
@@ -605,7 +639,10 @@ class Monitor:
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
+        refuse_unused(args)
         config = resumed_config(args) if args.resume else resolve_config(args)
+        if config["run"].get("only") and args.domain_id is None:
+            raise ConfigError("--only starts part of a run: give the run's --domain-id so the parts find each other")
         specs = selected(node_specs(config), config["run"].get("only", ""))
         taken = pathlib.Path(config["run"]["dir"])
         if taken.is_dir() and any(taken.iterdir()):

@@ -172,7 +172,7 @@ def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named
     assert p.returncode == 1 and "eeg_source" in p.stdout + p.stderr and "its trigger values: [11, 12]" in p.stdout + p.stderr
     p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-event", "correct=1",
                timeout=60)
-    assert p.returncode == 2 and "--eeg-event names the onset codes of an --eeg-file recording" in p.stderr
+    assert p.returncode == 2 and "--eeg-event: not used without --eeg-file" in p.stderr, p.stderr
 
 
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):

@@ -252,6 +252,11 @@ def test_a_killed_ppo_learner_stops_the_run_and_the_run_resumes_from_its_checkpo
     torn = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--quiet", "--resume", str(tmp_path / "first")],
                           capture_output=True, text=True, timeout=60)
     assert torn.returncode == 2 and "rl_checkpoint.pt is not a checkpoint (" in torn.stderr, torn.stderr
+    for changed, named in ((["--labels", "600", "--seed", "3"], "--labels, --seed: not used with --resume"),
+                           (["--only", "learners", "--domain-id", "5"], "--only learners: the run in --resume ran whole")):
+        p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--resume", str(tmp_path / "second"), *changed],
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2 and named in p.stderr, p.stderr  # its config.yaml decides
     assert sorted(tmp_path.iterdir()) == runs
 
 

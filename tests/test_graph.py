@@ -123,7 +123,15 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
     (["--run-id", "../beside"], "--run-id '../beside': a run directory's name in --out, not a path"),
     (["--run-id", "a/b"], "--run-id 'a/b': a run directory's name in --out, not a path"),
     (["--urdf", "/no/such/robot.urdf"], "--urdf /no/such/robot.urdf: the reaching task cannot be built with it: "
-                                        "[Errno 2] No such file or directory")])
+                                        "[Errno 2] No such file or directory"),
+    # an option the run would not use is refused, not ignored
+    (["--no-hf", "--labels", "500", "--eps-aq", "0.4"], "--labels, --eps-aq: not used with --no-hf"),
+    (["--rl-steps", "0", "--actors", "3"], "--actors: not used with --rl-steps 0"),
+    (["--no-aq", "--eps-aq", "0.4", "--no-pb", "--eps-pb", "0.2"], "--eps-aq: not used with --no-aq"),
+    (["--feedback", "eeg", "--accuracy", "0.9"], "--accuracy: not used with --feedback eeg"),
+    (["--subject", "S3"], "--subject: not used with --feedback oracle"),
+    (["--calibrate", "--subject", "S1", "--actors", "2"], "--actors: not used with --calibrate"),
+    (["--only", "learners"], "--only starts part of a run: give the run's --domain-id")])
 def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
     out = tmp_path / "runs"
     p = subprocess.run([*LAUNCH, "--out", str(out), *bad], capture_output=True, text=True, timeout=60)
