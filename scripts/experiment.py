@@ -67,6 +67,28 @@ BUDGET_QUICK = {"accuracies": (0.7, 1.0), "labels": (20, 40)}
 # grid: eps_AQ x eps_PB (quick: two pairs)
 EPS_GRID = {"eps_aq": (0.3, 0.4, 0.5, 0.6, 0.7), "eps_pb": (0.4, 0.5, 0.6, 0.7)}
 EPS_QUICK = {"eps_aq": (0.3, 0.5), "eps_pb": (0.5,)}
+# The options that change what each experiment measures. Given to one that does not read it, an
+# option is refused: `hf --accuracy 0.8` would otherwise measure the paper's settings unsaid.
+# --out, --json, --workers and --fresh change only where and how, and pass everywhere.
+STAGE2_READS = ("task", "eps_aq", "eps_pb", "updates_per_label", "seeds", "first_seed")
+READS = {
+    "hf": (*STAGE2_READS, "setting", "human_pace", "quick"),
+    "budget": (*STAGE2_READS, "quick"),
+    "grid": ("task", "updates_per_label", "seeds", "first_seed", "setting", "quick"),
+    "coverage": (*STAGE2_READS, "accuracy", "labels", "variant"),
+    "capacity": (),
+    "ceiling": ("eps_aq", "eps_pb"),
+    "offline": ("accuracy", "labels", "seeds", "first_seed"),
+    "paper": ("task", "eps_aq", "eps_pb", "seeds", "first_seed", "setting", "method", "rl_steps", "sil_updates",
+              "ppo_lr", "quick"),
+    "subjects": ("folds", "rl_steps", "eps_aq", "eps_pb", "quick"),
+    "random": ("task", "seeds"),
+}
+
+
+def readers(option: str) -> str:
+    """The experiments that read `option`, for its help line."""
+    return ", ".join(what for what, options in READS.items() if option in options)
 
 
 def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching", updates_per_label=None):
@@ -623,6 +645,11 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
     """Every bad option is a usage error here, before any job starts (not a traceback in a worker)."""
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
+    given = [name for name, value in vars(args).items() if value != p.get_default(name)]
+    if unread := [name for name in given if name != "what" and name not in READS[args.what]
+                  and any(name in options for options in READS.values())]:
+        hint = "; give --setting C:K instead" if {"accuracy", "labels"} & set(unread) and "setting" in READS[args.what] else ""
+        p.error(f"{', '.join('--' + n.replace('_', '-') for n in unread)}: not read by {args.what}{hint}")
     for flag, value, least in (("--seeds", args.seeds, 1), ("--first-seed", args.first_seed, 0),
                                ("--workers", args.workers, 1), ("--rl-steps", args.rl_steps, 1),
                                ("--labels", args.labels, 1), ("--folds", args.folds, 2),
@@ -640,33 +667,32 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    p.add_argument("what", choices=["hf", "budget", "grid", "coverage", "capacity", "ceiling", "offline", "paper",
-                                    "subjects", "random"], help="the experiment (above)")
-    p.add_argument("--folds", type=int, default=3, help="subjects: cross-validation folds of the calibration")
+    p.add_argument("what", choices=list(READS), help="the experiment (above)")
+    p.add_argument("--folds", type=int, default=3, help=f"{readers('folds')}: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
-                   help="hf, budget, paper, grid, coverage: the task")
+                   help=f"{readers('task')}: the task")
     p.add_argument("--rl-steps", type=int, default=None,
-                   help="paper: t_RL of every run (default: 100000 reaching, 60000 navigation)")
-    p.add_argument("--accuracy", type=float, default=0.7, help="coverage, offline: oracle accuracy")
-    p.add_argument("--labels", type=int, default=300, help="coverage, offline: label budget")
-    p.add_argument("--variant", choices=VARIANTS, default="full", help="coverage: which variant")
-    p.add_argument("--quick", action="store_true", help="2 seeds, 30 labels: checks that it runs")
-    p.add_argument("--seeds", type=int, default=None, help="default: 3 for grid, 10 for the others")
-    p.add_argument("--first-seed", type=int, default=0, help="run seeds first-seed .. first-seed + seeds - 1")
+                   help=f"{readers('rl_steps')}: t_RL of every run (default: 100000 reaching, 60000 navigation)")
+    p.add_argument("--accuracy", type=float, default=0.7, help=f"{readers('accuracy')}: oracle accuracy")
+    p.add_argument("--labels", type=int, default=300, help=f"{readers('labels')}: label budget")
+    p.add_argument("--variant", choices=VARIANTS, default="full", help=f"{readers('variant')}: which variant")
+    p.add_argument("--quick", action="store_true", help=f"{readers('quick')}: 2 seeds, 30 labels: checks that it runs")
+    p.add_argument("--seeds", type=int, default=None, help=f"{readers('seeds')}: how many (default: 3 for grid, 10 for the others)")
+    p.add_argument("--first-seed", type=int, default=0, help=f"{readers('first_seed')}: run seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--setting", action="append", metavar="C:K",
-                   help="hf, paper, grid: run accuracy C with K labels instead of the paper's 0.6:1000 and 0.7:300 "
+                   help=f"{readers('setting')}: run accuracy C with K labels instead of the paper's 0.6:1000 and 0.7:300 "
                         "(repeatable; use --out elsewhere to keep docs/RESULTS.md)")
     p.add_argument("--method", action="append", choices=sorted(set(sum(RL_METHODS.values(), ()))),
-                   help="paper: run only this line (repeatable; default: all of the task's)")
-    p.add_argument("--eps-aq", type=float, default=None, help="default: the GateConfig default")
-    p.add_argument("--eps-pb", type=float, default=None, help="default: the HFConfig default")
+                   help=f"{readers('method')}: run only this line (repeatable; default: all of the task's)")
+    p.add_argument("--eps-aq", type=float, default=None, help=f"{readers('eps_aq')}: active query threshold (default: the GateConfig default)")
+    p.add_argument("--eps-pb", type=float, default=None, help=f"{readers('eps_pb')}: purified buffer threshold (default: the HFConfig default)")
     p.add_argument("--human-pace", type=float, default=1.0,
-                   help="seconds a queried action takes: the tables' human time (queries x this)")
+                   help=f"{readers('human_pace')}: seconds a queried action takes: the table's human time (queries x this)")
     p.add_argument("--updates-per-label", type=int, default=None,
-                   help="hf, budget, grid, coverage: F-hat updates after each label (default: the HFConfig default)")
-    p.add_argument("--sil-updates", type=int, default=None, help="paper: imitation minibatches per PPO update "
+                   help=f"{readers('updates_per_label')}: F-hat updates after each label (default: the HFConfig default)")
+    p.add_argument("--sil-updates", type=int, default=None, help=f"{readers('sil_updates')}: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
-    p.add_argument("--ppo-lr", type=float, default=None, help="paper: PPO learning rate (default: PPOConfig's)")
+    p.add_argument("--ppo-lr", type=float, default=None, help=f"{readers('ppo_lr')}: PPO learning rate (default: PPOConfig's)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes running the jobs; 1: this one")
     p.add_argument("--fresh", action="store_true",
                    help="run every job again, not taking finished ones from the cache (BCI_CACHE_DIR/experiments)")
@@ -774,7 +800,7 @@ def main() -> int:
     if args.what == "subjects":
         from bci_eeg.subjects import SUBJECTS
         quick = dict(sessions=3, labels=10, rl_steps=1024, folds=2) if args.quick else \
-            dict(sessions=20, labels=300, rl_steps=args.rl_steps, folds=args.folds)
+            dict(sessions=20, labels=300, rl_steps=args.rl_steps or RL_STEPS["reaching"], folds=args.folds)
         names = ["S1", "S6"] if args.quick else sorted(SUBJECTS)
         jobs = [dict(subject=n, seed=0, eps_aq=eps_aq, eps_pb=eps_pb, **quick) for n in names]
         rows = run_all(jobs, args.workers, subject_run)

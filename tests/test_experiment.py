@@ -177,7 +177,12 @@ def test_bad_options_are_refused_before_any_job_starts(tmp_path):
     for bad, named in ((["hf", "--seeds", "0"], "--seeds 0: must be >= 1"),
                        (["hf", "--setting", "0.7"], "--setting 0.7: expected C:K"),
                        (["paper", "--setting", "1.5:300"], "--setting 1.5:300: C must be in [0, 1]"),
-                       (["hf", "--eps-aq", "2"], "eps_aq must be in [0, 1]")):
+                       (["hf", "--eps-aq", "2"], "eps_aq must be in [0, 1]"),
+                       # an option the experiment does not read is refused, not ignored
+                       (["hf", "--accuracy", "0.8", "--labels", "1000"],
+                        "--accuracy, --labels: not read by hf; give --setting C:K instead"),
+                       (["paper", "--updates-per-label", "3", "--human-pace", "2"],
+                        "--human-pace, --updates-per-label: not read by paper")):
         p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), *bad, "--out", str(tmp_path)],
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and named in p.stderr and "Traceback" not in p.stderr, p.stderr
