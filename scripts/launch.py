@@ -312,7 +312,8 @@ def resolve_config(args) -> dict:
     for k in range(args.actors if args.rl_steps else 0):
         # seeds as driver.run_rl gives them: actor k's episodes and draws are its own
         actors[f"actor_{k}/sim"] = {"seed": args.seed * 1000 + k, "task": args.task, "reward": args.reward,
-                                    "urdf": urdf, "gui": False, "phase": "rl", "joint_state_rate": 0.0}
+                                    "urdf": urdf, "gui": False, "phase": "rl", "joint_state_rate": 0.0,
+                                    "actor_index": k}
         actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,

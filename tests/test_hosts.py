@@ -152,6 +152,12 @@ def test_an_actor_host_that_loses_power_and_starts_again_goes_on_with_the_run(ho
     k = list(stats.actor_ids).index("0")
     assert stats.sessions[k] == max(m.session for _, m in topics["rollout"] if m.actor_id == "0")
     assert stats.actor_steps[k] + stats.actor_steps[1 - k] == stats.steps  # each actor's steps, both sessions
+    for actor in ("0", "1"):  # the restarted sim numbers its episodes on from the learner's count of its actor's
+        episodes = [m.episode for _, m in topics[f"actor_{actor}/state"] if m.step == 0]
+        drops = [i for i in range(1, len(episodes)) if episodes[i] <= episodes[i - 1]]
+        assert len(drops) <= 1, (actor, episodes)  # where the new session began behind the last episode logged
+        again = episodes[drops[0]:drops[0] + 2] if drops else [episodes[-1]]
+        assert max(again) > 1, (actor, episodes)  # before: 0, 1, ..., the first session's start cells again
     summary = json.loads((tmp_path / "learners" / "summary.json").read_text())
     assert summary["rl_rollouts"]["actor_restarts"] == 2 and summary["rl_steps"] == stats.steps
 

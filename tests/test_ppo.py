@@ -143,12 +143,14 @@ def test_a_restarted_actor_numbers_from_0_again_in_a_later_session_and_its_earli
     """Its machine rebooted: the same actor id, a later session. Before sessions its segments were
     refused as repeats until their count passed the old one's (found by restarting `--only actors`)."""
     learner = ppo.PPOLearner(ppo.PPOConfig(rollout_steps=100), LOW, HIGH, 2, seed=0)
-    learner.add(segment(3, actor="a", sequence=0, session=10))
+    learner.add(segment(3, actor="a", sequence=0, session=10, dones=[False, False, True]))
     learner.add(segment(3, actor="a", sequence=1, session=10))  # an episode open at the crash
+    assert learner.actors["a"] == ActorProgress(session=10, sequence=1, steps=6, episodes=1)
     learner.add(segment(2, actor="a", sequence=0, session=20, dones=[False, True]))
     assert learner.restarts == 1 and learner.lost == 0 and learner.steps == 8
-    assert learner.sil.episodes == 1 and len(learner.sil) == 2  # the crashed actor's 6 steps not glued on
-    assert learner.actors["a"] == ActorProgress(session=20, sequence=0, steps=8)
+    assert learner.sil.episodes == 2 and len(learner.sil) == 5  # the crashed actor's open 3 steps not glued on
+    # its steps and episodes go on: the restarted actor's sim numbers its episodes on from them
+    assert learner.actors["a"] == ActorProgress(session=20, sequence=0, steps=8, episodes=2)
     with pytest.raises(rollouts.SegmentError, match="which its restart") as late:
         learner.add(segment(3, actor="a", sequence=2, session=10))  # still on its way from before the crash
     assert late.value.counter == "repeated_rollout" and learner.steps == 8
@@ -308,10 +310,10 @@ def test_an_actor_counts_its_segments_the_learner_has_not_acknowledged():
 
 
 def test_an_actor_reads_its_progress_from_the_learners_stats_and_refuses_a_garbled_one():
-    assert progress_from_stats("1", ["0", "1"], [4, 7], [5, 5], [80, 96]) == ActorProgress(5, 7, 96)
-    assert progress_from_stats("2", ["0", "1"], [4, 7], [5, 5], [80, 96]) is None  # nothing from actor 2 yet
-    with pytest.raises(ValueError, match="2 actor ids for 1 acknowledgements, 2 sessions and 2 step counts"):
-        progress_from_stats("0", ["0", "1"], [4], [5, 5], [80, 96])
+    assert progress_from_stats("1", ["0", "1"], [4, 7], [5, 5], [80, 96], [2, 3]) == ActorProgress(5, 7, 96, 3)
+    assert progress_from_stats("2", ["0", "1"], [4, 7], [5, 5], [80, 96], [2, 3]) is None  # nothing from actor 2 yet
+    with pytest.raises(ValueError, match="2 actor ids for 1 acknowledgements, 2 sessions, 2 step counts and 2 episode"):
+        progress_from_stats("0", ["0", "1"], [4], [5, 5], [80, 96], [2, 3])
 
 
 def test_an_actor_takes_acknowledgements_of_its_own_session_only():

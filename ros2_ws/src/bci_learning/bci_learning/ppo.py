@@ -16,7 +16,7 @@ collision ends it with 0. B_RL counts time-outs and drops them. Valued as ending
 on the spot for 120 steps (-3.50) beat a crash (about -5.05): PPO learned it, and the
 filter R > V picked those episodes to imitate (docs/RESULTS.md, "Time-outs in the RL stage").
 """
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import torch
@@ -190,6 +190,7 @@ class PPOLearner:
         self.steps += len(seg.actions)
         if progress is not None:
             progress.steps += len(seg.actions)
+            progress.episodes += int(seg.dones.sum())
         if seg.from_rl.any() and self.version - seg.policy_version > self.config.max_staleness:
             self.stale += 1
             return False
@@ -210,7 +211,8 @@ class PPOLearner:
             if progress is not None:
                 self.restarts += 1
                 self.sil.open.pop(seg.actor_id, None)  # its open episode ended with the actor
-            progress = self.actors[seg.actor_id] = ActorProgress(seg.session, -1, progress.steps if progress else 0)
+            progress = self.actors[seg.actor_id] = ActorProgress(seg.session, -1) if progress is None \
+                else replace(progress, session=seg.session, sequence=-1)  # its steps and episodes go on
         last = progress.sequence
         if seg.sequence <= last:
             raise SegmentError(f"rollout {seg.sequence} of actor {seg.actor_id} repeats one already received "

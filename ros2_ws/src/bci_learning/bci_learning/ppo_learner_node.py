@@ -73,7 +73,8 @@ class PPOLearnerNode(LearnerNode):
                          purified_accuracy=float("nan"), label_accuracy=float("nan"),
                          names=names, values=[float(self.learner.stats[n]) for n in names],
                          actor_ids=list(actors), received=[p.sequence for p in actors.values()],
-                         sessions=[p.session for p in actors.values()], actor_steps=[p.steps for p in actors.values()])
+                         sessions=[p.session for p in actors.values()], actor_steps=[p.steps for p in actors.values()],
+                         actor_episodes=[p.episodes for p in actors.values()])
         s.header.stamp = stamp
         self.stats_pub.publish(s)  # before the weights: the evaluator labels them with these steps
         self.publish_weights(stamp)

@@ -97,7 +97,8 @@ class RLActorNode(BciNode):
 
     def on_learner_stats(self, msg: LearnerStats) -> None:
         try:
-            progress = progress_from_stats(self.actor_id, msg.actor_ids, msg.received, msg.sessions, msg.actor_steps)
+            progress = progress_from_stats(self.actor_id, msg.actor_ids, msg.received, msg.sessions, msg.actor_steps,
+                                           msg.actor_episodes)
         except ValueError as err:
             self.counters.reject("bad_stats", f"rl/stats version {msg.version}: {err}")
             return

@@ -16,7 +16,8 @@ started. One restarted mid-run (its machine rebooted) begins a later session: th
 takes its segments from 0 again instead of refusing them as repeats, and the new actor goes
 on from the steps the learner has received from its predecessors (`GuidedActor.resume`), so
 pi_HF acts for its share once (to within the segments still on their way when it read the
-count).
+count), and its sim numbers its episodes on from theirs, so that the start cells and draws
+keyed by episode are new ones (bci_sim's sim node).
 """
 from dataclasses import dataclass
 
@@ -56,17 +57,19 @@ class ActorProgress:
     sequence: int       # that segment's sequence
     steps: int = 0      # steps received from this actor, every session, since the learner (re)started:
                         # a resumed run's actors have the steps before it taken off their guided share
+    episodes: int = 0   # episodes those steps ended: a restarted actor's sim numbers its episodes on from them
 
 
-def progress_from_stats(actor_id: str, actor_ids, received, sessions, actor_steps) -> ActorProgress | None:
+def progress_from_stats(actor_id: str, actor_ids, received, sessions, actor_steps,
+                        actor_episodes) -> ActorProgress | None:
     """What the learner's stats say it received from `actor_id` (None: nothing yet)."""
-    if not len(actor_ids) == len(received) == len(sessions) == len(actor_steps):
-        raise ValueError(f"{len(actor_ids)} actor ids for {len(received)} acknowledgements, {len(sessions)} sessions "
-                         f"and {len(actor_steps)} step counts")
+    if not len(actor_ids) == len(received) == len(sessions) == len(actor_steps) == len(actor_episodes):
+        raise ValueError(f"{len(actor_ids)} actor ids for {len(received)} acknowledgements, {len(sessions)} sessions, "
+                         f"{len(actor_steps)} step counts and {len(actor_episodes)} episode counts")
     if actor_id not in actor_ids:
         return None
     k = list(actor_ids).index(actor_id)
-    return ActorProgress(int(sessions[k]), int(received[k]), int(actor_steps[k]))
+    return ActorProgress(int(sessions[k]), int(received[k]), int(actor_steps[k]), int(actor_episodes[k]))
 
 
 class SegmentError(ValueError):

@@ -10,14 +10,14 @@ lock to what the subject saw.
 import time
 
 import numpy as np
-from bci_msgs.msg import Action, EpisodeResult, MotionOnset, Phase, State
+from bci_msgs.msg import Action, EpisodeResult, LearnerStats, MotionOnset, Phase, State
 from rclpy.duration import Duration
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .node_utils import LATCHED_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
+from .node_utils import LATCHED_QOS, LATEST_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
 from .tasks import make_env
 
 
@@ -32,6 +32,7 @@ class SimNode(BciNode):
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
         self.declare_parameter("first_episode", 0)  # a resumed run goes on with the first run's numbering
+        self.declare_parameter("actor_index", -1)   # phase "rl": the RL actor this sim steps for
         self.declare_parameter("frame_rate", 30.0)   # frames per second of a queried action's motion
         p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui",
                                                         "frame_rate")}
@@ -48,6 +49,11 @@ class SimNode(BciNode):
         self.publish_scene()
         self.subscribe_phase(self.on_phase)
         self.active_phase = {"hf": Phase.PHASE_HF, "rl": Phase.PHASE_RL}[self.get_parameter("phase").value]
+        # an RL sim numbers its episodes on from those the PPO learner has from its actor, so that one
+        # restarted mid-run (its machine rebooted) draws new start cells, not its first session's again
+        self.learner_episodes = 0 if self.active_phase == Phase.PHASE_HF else None  # None: rl/stats not heard yet
+        if self.learner_episodes is None:  # the newest of the latched stats (a depth of 1 keeps only that)
+            self.create_subscription(LearnerStats, "rl/stats", self.on_learner_stats, LATEST_QOS)
         self.running = False
         self.current = None          # the last published State
         self.motion = None           # the animation timer while a queried action moves
@@ -75,13 +81,28 @@ class SimNode(BciNode):
     def on_phase(self, msg: Phase) -> None:
         if msg.phase == self.active_phase and not self.running:
             self.running = True
-            self.start_episode()
+            if self.learner_episodes is not None:
+                self.start_episode()
         elif msg.phase != self.active_phase:
             self.running = False
 
+    def on_learner_stats(self, msg: LearnerStats) -> None:
+        if len(msg.actor_ids) != len(msg.actor_episodes):
+            self.counters.reject("bad_stats", f"rl/stats version {msg.version}: {len(msg.actor_ids)} actor ids for "
+                                              f"{len(msg.actor_episodes)} episode counts")
+            return
+        actor = str(self.get_parameter("actor_index").value)
+        count = int(msg.actor_episodes[list(msg.actor_ids).index(actor)]) if actor in msg.actor_ids else 0
+        # should older latched stats still come, the count is the largest heard
+        heard_first = self.learner_episodes is None
+        self.learner_episodes = max(count, self.learner_episodes or 0)
+        if heard_first and self.running:
+            self.start_episode()
+
     def start_episode(self) -> None:
-        first = self.env.episode < 0
-        obs, info = self.env.reset(options={"episode": self.get_parameter("first_episode").value} if first else None)
+        # the next episode, or the learner's count where it is ahead (this sim's session began behind it)
+        episode = max(self.env.episode + 1, self.get_parameter("first_episode").value + self.learner_episodes)
+        obs, info = self.env.reset(options={"episode": episode})
         self.publish_state(self.make_state(obs, 0.0, False, info))
         self.publish_joints(self.env.joint_angles(info["state_id"]))
 
