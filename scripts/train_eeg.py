@@ -67,6 +67,8 @@ def main(argv=None) -> int:
                         "'error' annotations)")
     p.add_argument("--json", action="store_true", help="print the figures (epochs, channels, cross-validation) as JSON")
     args = p.parse_args(argv)
+    if args.classifier == "xdawn" and args.epochs != p.get_default("epochs"):
+        p.error("--epochs: not used with --classifier xdawn (it has no training epochs)")
     try:
         events = parse_events(args.event) if args.event else None
     except ValueError as err:
@@ -76,6 +78,8 @@ def main(argv=None) -> int:
         print("train_eeg.py: error: no BDF/EDF/FIF/BrainVision/XDF recordings in " + ", ".join(args.inputs),
               file=sys.stderr)
         return 2
+    if args.eeg_unit and not any(f.suffix.lower() == ".xdf" for f in files):
+        p.error("--eeg-unit: not used: it names the unit of XDF streams, and none of the recordings is XDF")
     try:
         raws = [read_recording(f, args.eeg_unit, events) for f in files]
     except RecordingError as err:

@@ -267,6 +267,10 @@ def test_a_labs_own_event_codes_mark_the_onsets_in_biosemi_and_brainvision_files
     assert ErrPDecoder.load(tmp_path / "P01.pt").metrics["epochs"] == 2 * len(raw.annotations)
     p = train(bdf, "--event", "correct=1")
     assert p.returncode == 2 and "need codes for both correct and error" in p.stderr
+    for unused, why in ((["--epochs", "20"], "--epochs: not used with --classifier xdawn"),
+                        (["--eeg-unit", "uV"], "--eeg-unit: not used: it names the unit of XDF streams")):
+        p = train(bdf, *unused)  # an option that would change nothing is refused, not ignored
+        assert p.returncode == 2 and why in p.stderr, p.stderr
 
 
 def test_a_cap_other_than_biosemi64_gets_the_10_05_positions_that_interpolation_needs(tmp_path):
