@@ -45,7 +45,7 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-from workspace import HelpFormatter, output_folder, reenter  # noqa: E402
+from workspace import HelpFormatter, given, output_folder, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -645,8 +645,8 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
     """Every bad option is a usage error here, before any job starts (not a traceback in a worker)."""
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
-    given = [name for name, value in vars(args).items() if value != p.get_default(name)]
-    if unread := [name for name in given if name != "what" and name not in READS[args.what]
+    changed = given(p, args)
+    if unread := [name for name in vars(args) if name in changed and name not in READS[args.what]
                   and any(name in options for options in READS.values())]:
         hint = "; give --setting C:K instead" if {"accuracy", "labels"} & set(unread) and "setting" in READS[args.what] else ""
         p.error(f"{', '.join('--' + n.replace('_', '-') for n in unread)}: not read by {args.what}{hint}")

@@ -21,7 +21,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 from domain_lease import DomainLease  # noqa: E402
-from workspace import HelpFormatter, reenter  # noqa: E402
+from workspace import HelpFormatter, given, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -175,7 +175,7 @@ def parse_args(argv):
     p.add_argument("--rl-checkpoint-every", type=int, default=20, help="PPO updates between RL checkpoints")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     args = p.parse_args(argv)
-    args.given = {name for name, value in vars(args).items() if value != p.get_default(name)}
+    args.given = given(p, args)
     return args
 
 

@@ -26,7 +26,7 @@ import json
 import pathlib
 import sys
 
-from workspace import HelpFormatter, reenter
+from workspace import HelpFormatter, given, reenter
 
 reenter(__file__)
 
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
                         "'error' annotations)")
     p.add_argument("--json", action="store_true", help="print the figures (epochs, channels, cross-validation) as JSON")
     args = p.parse_args(argv)
-    if args.classifier == "xdawn" and args.epochs != p.get_default("epochs"):
+    if args.classifier == "xdawn" and "epochs" in given(p, args):
         p.error("--epochs: not used with --classifier xdawn (it has no training epochs)")
     try:
         events = parse_events(args.event) if args.event else None

@@ -1,5 +1,6 @@
 """What the scripts share: running inside the workspace environment (venv + built ros2_ws,
-sourced if needed, or the venv alone), the form of their --help, and their output folders."""
+sourced if needed, or the venv alone), the form of their --help, which options a command line
+changed, and their output folders."""
 import argparse
 import os
 import pathlib
@@ -40,6 +41,12 @@ def output_folder(p: argparse.ArgumentParser, flag: str, folder) -> pathlib.Path
     except OSError as err:
         p.error(f"{flag}: cannot write {folder}: {err}")
     return folder
+
+
+def given(p: argparse.ArgumentParser, args: argparse.Namespace) -> set:
+    """The options the command line set to other than their defaults: those a script refuses where
+    they would change nothing (one given at its default changes nothing either way)."""
+    return {name for name, value in vars(args).items() if value != p.get_default(name)}
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
