@@ -648,7 +648,8 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
     changed = given(p, args)
     if unread := [name for name in vars(args) if name in changed and name not in READS[args.what]
                   and any(name in options for options in READS.values())]:
-        hint = "; give --setting C:K instead" if {"accuracy", "labels"} & set(unread) and "setting" in READS[args.what] else ""
+        settable = {"accuracy", "labels"} & set(unread) and "setting" in READS[args.what]
+        hint = "; give --setting C:K instead" if settable else ""
         p.error(f"{', '.join('--' + n.replace('_', '-') for n in unread)}: not read by {args.what}{hint}")
     for flag, value, least in (("--seeds", args.seeds, 1), ("--first-seed", args.first_seed, 0),
                                ("--workers", args.workers, 1), ("--rl-steps", args.rl_steps, 1),
@@ -668,7 +669,8 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("what", choices=list(READS), help="the experiment (above)")
-    p.add_argument("--folds", type=int, default=3, help=f"{readers('folds')}: cross-validation folds of the calibration")
+    p.add_argument("--folds", type=int, default=3,
+                   help=f"{readers('folds')}: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
                    help=f"{readers('task')}: the task")
     p.add_argument("--rl-steps", type=int, default=None,
@@ -677,19 +679,25 @@ def main() -> int:
     p.add_argument("--labels", type=int, default=300, help=f"{readers('labels')}: label budget")
     p.add_argument("--variant", choices=VARIANTS, default="full", help=f"{readers('variant')}: which variant")
     p.add_argument("--quick", action="store_true", help=f"{readers('quick')}: 2 seeds, 30 labels: checks that it runs")
-    p.add_argument("--seeds", type=int, default=None, help=f"{readers('seeds')}: how many (default: 3 for grid, 10 for the others)")
-    p.add_argument("--first-seed", type=int, default=0, help=f"{readers('first_seed')}: run seeds first-seed .. first-seed + seeds - 1")
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"{readers('seeds')}: how many (default: 3 for grid, 10 for the others)")
+    p.add_argument("--first-seed", type=int, default=0,
+                   help=f"{readers('first_seed')}: run seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--setting", action="append", metavar="C:K",
-                   help=f"{readers('setting')}: run accuracy C with K labels instead of the paper's 0.6:1000 and 0.7:300 "
-                        "(repeatable; use --out elsewhere to keep docs/RESULTS.md)")
+                   help=f"{readers('setting')}: run accuracy C with K labels instead of the paper's 0.6:1000 and "
+                        "0.7:300 (repeatable; use --out elsewhere to keep docs/RESULTS.md)")
     p.add_argument("--method", action="append", choices=sorted(set(sum(RL_METHODS.values(), ()))),
                    help=f"{readers('method')}: run only this line (repeatable; default: all of the task's)")
-    p.add_argument("--eps-aq", type=float, default=None, help=f"{readers('eps_aq')}: active query threshold (default: the GateConfig default)")
-    p.add_argument("--eps-pb", type=float, default=None, help=f"{readers('eps_pb')}: purified buffer threshold (default: the HFConfig default)")
+    p.add_argument("--eps-aq", type=float, default=None,
+                   help=f"{readers('eps_aq')}: active query threshold (default: the GateConfig default)")
+    p.add_argument("--eps-pb", type=float, default=None,
+                   help=f"{readers('eps_pb')}: purified buffer threshold (default: the HFConfig default)")
     p.add_argument("--human-pace", type=float, default=1.0,
-                   help=f"{readers('human_pace')}: seconds a queried action takes: the table's human time (queries x this)")
+                   help=f"{readers('human_pace')}: seconds a queried action takes: the table's human time "
+                        "(queries x this)")
     p.add_argument("--updates-per-label", type=int, default=None,
-                   help=f"{readers('updates_per_label')}: F-hat updates after each label (default: the HFConfig default)")
+                   help=f"{readers('updates_per_label')}: F-hat updates after each label (default: the HFConfig "
+                        "default)")
     p.add_argument("--sil-updates", type=int, default=None, help=f"{readers('sil_updates')}: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
     p.add_argument("--ppo-lr", type=float, default=None, help=f"{readers('ppo_lr')}: PPO learning rate (default: PPOConfig's)")
