@@ -69,19 +69,20 @@ EPS_GRID = {"eps_aq": (0.3, 0.4, 0.5, 0.6, 0.7), "eps_pb": (0.4, 0.5, 0.6, 0.7)}
 EPS_QUICK = {"eps_aq": (0.3, 0.5), "eps_pb": (0.5,)}
 # The options that change what each experiment measures. Given to one that does not read it, an
 # option is refused: `hf --accuracy 0.8` would otherwise measure the paper's settings unsaid.
-# --out, --json, --workers and --fresh change only where and how, and pass everywhere.
+# --json, --workers and --fresh change only how, and pass everywhere; --out is read by those that
+# write files (the others print their figures and write nothing).
 STAGE2_READS = ("task", "eps_aq", "eps_pb", "updates_per_label", "seeds", "first_seed")
 READS = {
-    "hf": (*STAGE2_READS, "setting", "human_pace", "quick"),
-    "budget": (*STAGE2_READS, "quick"),
-    "grid": ("task", "updates_per_label", "seeds", "first_seed", "setting", "quick"),
+    "hf": (*STAGE2_READS, "setting", "human_pace", "quick", "out"),
+    "budget": (*STAGE2_READS, "quick", "out"),
+    "grid": ("task", "updates_per_label", "seeds", "first_seed", "setting", "quick", "out"),
     "coverage": (*STAGE2_READS, "accuracy", "labels", "variant"),
     "capacity": (),
     "ceiling": ("eps_aq", "eps_pb"),
     "offline": ("accuracy", "labels", "seeds", "first_seed"),
     "paper": ("task", "eps_aq", "eps_pb", "seeds", "first_seed", "setting", "method", "rl_steps", "sil_updates",
-              "ppo_lr", "quick"),
-    "subjects": ("folds", "rl_steps", "eps_aq", "eps_pb", "quick"),
+              "ppo_lr", "quick", "out"),
+    "subjects": ("folds", "rl_steps", "eps_aq", "eps_pb", "quick", "out"),
     "random": ("task", "seeds"),
 }
 
@@ -649,7 +650,8 @@ def refuse_bad_options(p: argparse.ArgumentParser, args, eps_aq: float, eps_pb: 
     if unread := [name for name in vars(args) if name in changed and name not in READS[args.what]
                   and any(name in options for options in READS.values())]:
         settable = {"accuracy", "labels"} & set(unread) and "setting" in READS[args.what]
-        hint = "; give --setting C:K instead" if settable else ""
+        hint = ("; give --setting C:K instead" if settable else
+                "; it prints its figures and writes no file" if "out" in unread else "")
         p.error(f"{', '.join('--' + n.replace('_', '-') for n in unread)}: not read by {args.what}{hint}")
     for flag, value, least in (("--seeds", args.seeds, 1), ("--first-seed", args.first_seed, 0),
                                ("--workers", args.workers, 1), ("--rl-steps", args.rl_steps, 1),
@@ -705,7 +707,7 @@ def main() -> int:
     p.add_argument("--fresh", action="store_true",
                    help="run every job again, not taking finished ones from the cache (BCI_CACHE_DIR/experiments)")
     p.add_argument("--out", default=str(ROOT / "docs"),
-                   help="where RESULTS.md and results/ (CSV, PNG) are written")
+                   help=f"{readers('out')}: where RESULTS.md and results/ (CSV, PNG) are written")
     p.add_argument("--json", action="store_true", help="print the table's figures as JSON instead of the table")
     args = p.parse_args()
     CACHE.fresh = args.fresh
@@ -722,7 +724,8 @@ def main() -> int:
     starts = f"all {len(make_env(args.task).starts)} start states"
     settings = {acc: 30 for acc in chosen} if args.quick else chosen
     out = pathlib.Path(args.out)
-    output_folder(p, "--out", out / "results")
+    if "out" in READS[args.what]:
+        output_folder(p, "--out", out / "results")
     command = "python scripts/experiment.py " + " ".join(sys.argv[1:])
     t0 = time.time()
 

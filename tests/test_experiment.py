@@ -182,7 +182,9 @@ def test_bad_options_are_refused_before_any_job_starts(tmp_path):
                        (["hf", "--accuracy", "0.8", "--labels", "1000"],
                         "--accuracy, --labels: not read by hf; give --setting C:K instead"),
                        (["paper", "--updates-per-label", "3", "--human-pace", "2"],
-                        "--human-pace, --updates-per-label: not read by paper")):
+                        "--human-pace, --updates-per-label: not read by paper"),
+                       (["coverage", "--labels", "30"],  # every case here gives --out
+                        "--out: not read by coverage; it prints its figures and writes no file")):
         p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), *bad, "--out", str(tmp_path)],
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and named in p.stderr and "Traceback" not in p.stderr, p.stderr
