@@ -29,57 +29,8 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
 
 from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
-from bci_learning.run_summary import NotMcapError, load_run, mcap_path, summarize, to_json  # noqa: E402
-
-# The summary's figures by the part of the run they describe: "episodes" and "goals" are the
-# HF phase's (the graph's own sim); the RL phase's episodes come from the actors' sims.
-GROUPS = {
-    "run": ("seed", "duration_s", "messages"),
-    "HF phase": ("steps", "queries", "revisit_queries", "labels", "label_budget", "timeouts", "queries_per_step",
-                 "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl", "label_accuracy",
-                 "purified_size", "purified_accuracy"),
-    "RL phase": ("rl_steps", "rl_updates", "rl_episodes", "rl_goals", "rl_spl", "rl_rollouts"),
-}
-SCALARS = tuple(k for keys in GROUPS.values() for k in keys)
-
-
-def fmt(v) -> str:
-    if isinstance(v, float):
-        return "-" if v != v else f"{v:.3f}"
-    return "-" if v is None else str(v)
-
-
-TRUNCATED = "   (TRUNCATED: the run is still going, or its recorder did not finish; read what is there)"
-
-
-def damage(d: dict) -> str:
-    if d["offset"] is None:
-        return d["error"]
-    logged = "" if d["from_s"] is None else f" (the messages logged {d['from_s']:.2f}-{d['to_s']:.2f} s)"
-    return f"the record at byte {d['offset']:,} does not read, left out{logged}: {d['error']}"
-
-
-def report(s: dict) -> str:
-    lines = [f"run: {s['mcap']}" + (TRUNCATED if s["truncated"] else "")]
-    lines += [f"  DAMAGED: {damage(d)}" for d in s["damaged"]]
-    for group, keys in GROUPS.items():
-        lines += [f"{group}:"] if group != "run" else []  # the run's figures go under its path
-        lines += [f"  {k:<18} {fmt(s[k])}" for k in keys]
-    lines.append("phases:")
-    lines += [f"  {p['t_s']:8.2f} s  {p['phase']:<8} {p['reason']}" for p in s["phases"]] or ["  -"]
-    lines.append("topics:")
-    width = max((len(t) for t in s["topics"]), default=5)
-    twidth = max((len(v["type"]) for v in s["topics"].values()), default=5)
-    lines += [f"  {t:<{width}}  {v['type']:<{twidth}} {v['count']:>7}  {v['rate_hz']:8.1f} Hz"
-              for t, v in s["topics"].items()]
-    lines.append("status changes of the nodes that were not always OK:")
-    lines += [f"  {c['t_s']:8.2f} s  {c['node']}  {c['level']}: {c['message']}" for c in s["statuses"]] or ["  none"]
-    lines.append("node counters (rejected input and other events; zeros left out):")
-    lines += [f"  {node}: {c}" for node, c in s["counters"].items() if c] or ["  none"]
-    if s["silent_nodes"]:
-        lines.append(f"nodes that stopped reporting before the others did (died or hung): {', '.join(s['silent_nodes'])}")
-    return "\n".join(lines)
-
+from bci_learning.run_summary import (NotMcapError, SCALARS, fmt, load_run, mcap_path, report,  # noqa: E402
+                                     summarize, to_json)
 
 def plot(summaries: dict, path: str) -> None:
     import matplotlib

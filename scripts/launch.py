@@ -799,7 +799,7 @@ def main(argv=None) -> int:
         print(f"[launch] stopped: {reason or f'{failed[0]} died'} (the run's log is where its recorder runs)")
         return exit_code
     from bci_learning.mcap_log import is_finished, left_out, recover
-    from bci_learning.run_summary import summarize, to_json
+    from bci_learning.run_summary import report, summarize, to_json
     mcap = run_dir / "run.mcap"
     recovered = mcap.exists() and not is_finished(mcap)
     if recovered:
@@ -822,11 +822,13 @@ def main(argv=None) -> int:
                     "recovered": recovered})
     try:
         (run_dir / "summary.json").write_text(to_json(summary, indent=2))
-    except OSError as err:
+        print(report(summary, topics=False))
+        print(f"[launch] summary: {run_dir / 'summary.json'} (all of it: python scripts/inspect_log.py {run_dir})")
+    except OSError as err:  # the figures are not lost with the file: printed whole, as JSON
         exit_code = 1
         (run_dir / "summary.json").unlink(missing_ok=True)
         print(f"[launch] could not write {run_dir / 'summary.json'} ({err}); the summary follows", file=sys.stderr)
-    print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
+        print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
     print(f"[launch] MCAP log: {summary['mcap']}")
     return exit_code
 

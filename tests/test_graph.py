@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 from bci_learning.rollouts import FlowControl
-from bci_learning.run_summary import read_topics
+from bci_learning.run_summary import read_topics, report
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
@@ -68,6 +68,7 @@ def test_every_step_a_query_run(runs):
     right = [truth[f.state_id, f.action] == f.label for f in feedback if f.label >= 0]
     assert summary["label_accuracy"] == pytest.approx(np.mean(right))
     assert summary["silent_nodes"] == []  # every node reported until the run stopped
+    assert report(summary, topics=False) in log  # the run ends with its figures as inspect_log.py shows them
     assert "MCAP log:" in log
 
 
