@@ -714,11 +714,11 @@ def main(argv=None) -> int:
             failed = graph.dead()[:1] or None
             if failed or interrupted.is_set() or time.time() - t0 > 60:
                 waiting = "; ".join(monitor.not_ready(paths))
-                reason = (f"the graph did not come up in 60 s{' (' + waiting + ')' if waiting else ''}"
-                          if not (failed or interrupted.is_set()) else None)
+                reason = (None if failed else "interrupted" if interrupted.is_set() else
+                          f"the graph did not come up in 60 s{' (' + waiting + ')' if waiting else ''}")
                 break
             monitor.wait(0.1)
-        if not failed and not interrupted.is_set() and reason is None:
+        if not failed and reason is None:
             monitor.wait(0.5)  # let the nodes' own endpoints finish matching
             if home:
                 first = "HF" if config["run"]["hf_phase"] else "RL"

@@ -96,6 +96,18 @@ def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     assert json.loads((tmp_path / "stopped" / "summary.json").read_text())["stop_reason"] == "interrupted"
 
 
+def test_a_run_interrupted_while_its_graph_comes_up_stops_as_interrupted(tmp_path):
+    """Ctrl-C before the phase starts: the same stop as mid-run, not a traceback with exit 0."""
+    proc = launch(tmp_path, "early", "--rl-steps", "0", "--labels", "10")
+    read_until(proc, "started evaluator")  # the last node: the graph is some seconds from up
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130 and "stopping: interrupted" in out and "Traceback" not in out, out
+    assert "phase HF started" not in out
+    summary = json.loads((tmp_path / "early" / "summary.json").read_text())
+    assert summary["stop_reason"] == "interrupted" and summary["labels"] == 0 and not summary["truncated"]
+
+
 def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
                   "--feedback-timeout", "0.5", "--camera-rate", "2", "--seed", "1")
