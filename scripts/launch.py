@@ -10,6 +10,7 @@ or when any node dies (then it names the node, shows its last log lines, exits 1
 """
 import argparse
 import faulthandler
+import fcntl
 import os
 import pathlib
 import shutil
@@ -73,12 +74,28 @@ class ConfigError(ValueError):
     pass
 
 
-def run_directory(args, default_id: str) -> tuple:
-    """(run id, absolute run directory): --run-id names a folder of --out, it is not a path."""
+def run_directory(args, default_id: str, out=None) -> tuple:
+    """(run id, absolute run directory): --run-id names a folder of --out (or of `out`), it is not a path."""
     run_id = default_id if args.run_id is None else args.run_id
     if run_id in ("", ".", "..") or pathlib.PurePath(run_id).name != run_id:
         raise ConfigError(f"--run-id {run_id!r}: a run directory's name in --out, not a path")
-    return run_id, str(pathlib.Path(args.out, run_id).resolve())
+    return run_id, str(pathlib.Path(out or args.out, run_id).resolve())
+
+
+def hold_run(run_dir: pathlib.Path) -> None:
+    """A shared lock on the run's config.yaml until this launcher ends: its descriptor is never
+    closed, and the kernel drops the lock with the process, killed or not. It is what tells
+    --resume that the run is still going (the nodes do not inherit it)."""
+    fcntl.flock(os.open(run_dir / "config.yaml", os.O_RDONLY), fcntl.LOCK_SH)
+
+
+def still_running(run_dir: pathlib.Path) -> bool:
+    with open(run_dir / "config.yaml") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+    return False
 
 
 def parse_args(argv):
@@ -147,7 +164,8 @@ def parse_args(argv):
                    help="start the camera node: the scene as camera/image/compressed (JPEG) at up to this rate "
                         "(0: off)")
     p.add_argument("--seed", type=int, default=0, help="the run's seed: the same seed and options, the same run")
-    p.add_argument("--out", default=str(ROOT / "runs"), help="parent folder of run directories")
+    p.add_argument("--out", default=str(ROOT / "runs"),
+                   help="parent folder of run directories (with --resume: the resumed run's, unless given)")
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
     p.add_argument("--domain-id", type=int, default=None, help="join this ROS domain (default: a free one)")
     p.add_argument("--network", action="store_true", help="discover peers on the subnet, not only localhost")
@@ -382,12 +400,16 @@ def resumed_config(args) -> dict:
     old = pathlib.Path(args.resume).resolve()
     if not (old / "config.yaml").is_file():
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
+    if still_running(old):
+        raise ConfigError(f"--resume {args.resume}: that run is still going (its launcher holds its config.yaml); "
+                          "stop it first (Ctrl-C there), then resume it")
     config = yaml.safe_load((old / "config.yaml").read_text())
     if args.only and args.only != config["run"].get("only", ""):
         raise ConfigError(f"--only {args.only}: the run in --resume ran "
                           + (f"--only {config['run']['only']}" if config["run"].get("only") else "whole"))
     hf, rl = old / "hf_checkpoint.pt", old / "rl_checkpoint.pt"
-    run_id, run_dir = run_directory(args, f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}")
+    run_id, run_dir = run_directory(args, f"{config['run']['id']}-resumed-{time.strftime('%H%M%S')}",
+                                    out=None if "out" in args.given else old.parent)  # beside it, unless told
     config["run"].update(id=run_id, dir=run_dir, resumed_from=str(old))
     config["hf_learner"].update(run_dir=run_dir, resume=str(hf) if hf.is_file() else "")
     config["ppo_learner"]["run_dir"] = config["recorder"]["run_dir"] = run_dir
@@ -667,6 +689,7 @@ def main(argv=None) -> int:
         (run_dir / "logs").mkdir(parents=True, exist_ok=False)
         (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
         (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
+        hold_run(run_dir)
     except OSError as err:  # a read-only or someone else's --out
         print(f"launch.py: error: cannot write the run directory: {err}", file=sys.stderr)
         return 2

@@ -84,7 +84,8 @@ def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     read_start(proc)
     time.sleep(1.0)
     proc.send_signal(signal.SIGUSR1)  # prints where the launcher is, and the run goes on
-    time.sleep(1.0)
+    early = subprocess.run([*LAUNCH, "--resume", str(tmp_path / "stopped")], capture_output=True, text=True, timeout=60)
+    assert early.returncode == 2 and "that run is still going" in early.stderr, early.stderr  # two runs of one
     proc.send_signal(sig)
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 130, out
@@ -181,7 +182,8 @@ def kill_after_checkpoint(proc, pids, node, checkpoint, wait_s, settle_s=0.5) ->
 
 
 def resume(out, first: str, second: str, timeout: float) -> None:
-    p = subprocess.run([*LAUNCH, "--out", str(out), "--run-id", second, "--quiet", "--resume", str(out / first)],
+    """The run out/first resumed as out/second: beside it, where no --out is given."""
+    p = subprocess.run([*LAUNCH, "--run-id", second, "--quiet", "--resume", str(out / first)],
                        capture_output=True, text=True, timeout=timeout)
     assert p.returncode == 0, p.stdout + p.stderr
 
