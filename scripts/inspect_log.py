@@ -168,6 +168,12 @@ def main(argv=None) -> int:
         twice = sorted({str(q) for q in logs if logs.count(q) > 1})
         print(f"inspect_log.py: error: the same log given twice: {', '.join(twice)}", file=sys.stderr)
         return 2
+    for q in paths:
+        if q.is_dir() and not mcap_path(q).exists():  # a folder of runs (runs/) rather than one of them
+            inside = sorted(r.name for r in q.iterdir() if (r / "run.mcap").is_file())
+            print(f"inspect_log.py: error: {q} is not a run directory (no run.mcap)"
+                  + (f"; the runs in it: {', '.join(inside)}" if inside else ""), file=sys.stderr)
+            return 2
     try:
         unique = len({q.name for q in paths}) == len(paths)
         summaries = {(q.name if unique else str(q)): summarize(q) for q in paths}

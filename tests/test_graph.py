@@ -287,6 +287,9 @@ def test_inspector_reads_a_truncated_log_and_refuses_other_files(runs, tmp_path)
     (tmp_path / "notes.mcap").write_text("not a log")
     p = inspect(tmp_path / "notes.mcap")
     assert p.returncode == 2 and "not an MCAP file" in p.stderr
+    p = inspect(run_dir.parent)  # the folder of the runs, not one of them
+    assert p.returncode == 2 and f"{run_dir.parent} is not a run directory (no run.mcap); the runs in it: " \
+        "actors4, fast, queries, rl" in p.stderr, p.stderr
 
 
 def free_port() -> int:
