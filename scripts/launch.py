@@ -85,7 +85,7 @@ def run_directory(args, default_id: str, out=None) -> tuple:
 def hold_run(run_dir: pathlib.Path) -> None:
     """A shared lock on the run's config.yaml until this launcher ends: its descriptor is never
     closed, and the kernel drops the lock with the process, killed or not. It is what tells
-    --resume that the run is still going (the nodes do not inherit it)."""
+    --resume that the run is still going, or being resumed (the nodes do not inherit it)."""
     fcntl.flock(os.open(run_dir / "config.yaml", os.O_RDONLY), fcntl.LOCK_SH)
 
 
@@ -401,8 +401,8 @@ def resumed_config(args) -> dict:
     if not (old / "config.yaml").is_file():
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
     if still_running(old):
-        raise ConfigError(f"--resume {args.resume}: that run is still going (its launcher holds its config.yaml); "
-                          "stop it first (Ctrl-C there), then resume it")
+        raise ConfigError(f"--resume {args.resume}: that run is still going, or another launcher is resuming it "
+                          "(it holds the run's config.yaml); stop that first (Ctrl-C there)")
     config = yaml.safe_load((old / "config.yaml").read_text())
     if args.only and args.only != config["run"].get("only", ""):
         raise ConfigError(f"--only {args.only}: the run in --resume ran "
@@ -689,7 +689,9 @@ def main(argv=None) -> int:
         (run_dir / "logs").mkdir(parents=True, exist_ok=False)
         (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
         (run_dir / "params.yaml").write_text(yaml.safe_dump(params_yaml(config), sort_keys=False))
-        hold_run(run_dir)
+        for held in (run_dir, config["run"].get("resumed_from")):  # two runs going on from one would fork it
+            if held:
+                hold_run(pathlib.Path(held))
     except OSError as err:  # a read-only or someone else's --out
         print(f"launch.py: error: cannot write the run directory: {err}", file=sys.stderr)
         return 2

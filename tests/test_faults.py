@@ -20,7 +20,7 @@ from bci_learning.run_summary import load_run, read_topics, summarize
 from bci_msgs.msg import Phase
 from bci_sim.tasks import make_env
 from graph_run import (LAUNCH, ROOT, bag_up_to, kill_mid_run, last_counters, launch, read_start, read_until,
-                       status_counters)
+                       started, status_counters)
 from mcap.reader import make_reader
 from small_disk import small_disk
 
@@ -182,10 +182,15 @@ def kill_after_checkpoint(proc, pids, node, checkpoint, wait_s, settle_s=0.5) ->
 
 
 def resume(out, first: str, second: str, timeout: float) -> None:
-    """The run out/first resumed as out/second: beside it, where no --out is given."""
-    p = subprocess.run([*LAUNCH, "--run-id", second, "--quiet", "--resume", str(out / first)],
-                       capture_output=True, text=True, timeout=timeout)
-    assert p.returncode == 0, p.stdout + p.stderr
+    """The run out/first resumed as out/second: beside it, where no --out is given. While that
+    goes, a second resume of out/first is refused: two runs going on from one would fork it."""
+    proc = started([*LAUNCH, "--run-id", second, "--quiet", "--resume", str(out / first)])
+    lines = read_until(proc, "graph up in")
+    again = subprocess.run([*LAUNCH, "--run-id", "fork", "--resume", str(out / first)], capture_output=True,
+                           text=True, timeout=60)
+    assert again.returncode == 2 and "another launcher is resuming it" in again.stderr, again.stderr
+    rest = proc.communicate(timeout=timeout)[0]
+    assert proc.returncode == 0, "".join(lines) + rest
 
 
 def test_a_run_resumed_after_its_hf_learner_was_killed_counts_every_label_once(tmp_path):
