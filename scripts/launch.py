@@ -431,7 +431,7 @@ def resumed_config(args) -> dict:
         queried = [q.query_id for _, q in topics.get("query", [])]
         if hf.is_file():
             queried += load_checkpoint(hf, "query_ids")["query_ids"].tolist()
-        config["hf_learner"]["resume_log"] = str(log) if topics else ""
+        config["hf_learner"]["resume_log"] = str(log) if log.is_file() else ""  # its labels, even if none
         config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
         config["sim"]["first_episode"] = next_episode("state")
         return config
@@ -444,7 +444,7 @@ def resumed_config(args) -> dict:
         raise ConfigError(f"--resume {args.resume}: its RL phase ended ({start} of t_RL = "
                           f"{config['run']['rl_steps']} steps): nothing to resume")
     config["run"].update(hf_phase=False, serve_hf=hf.is_file())
-    config["hf_learner"]["resume_log"] = ""
+    config["hf_learner"].update(resume_log="", serve_only=True)
     config["ppo_learner"]["resume"] = str(rl) if rl.is_file() else ""
     for a in pairs:
         config[f"{a}/actor"]["start_steps"] = start

@@ -97,9 +97,10 @@ def test_sigint_and_sigterm_stop_the_run_and_finalise_the_mcap(tmp_path, sig):
     assert json.loads((tmp_path / "stopped" / "summary.json").read_text())["stop_reason"] == "interrupted"
 
 
-def test_a_run_interrupted_while_its_graph_comes_up_stops_as_interrupted(tmp_path):
-    """Ctrl-C before the phase starts: the same stop as mid-run, not a traceback with exit 0."""
-    proc = launch(tmp_path, "early", "--rl-steps", "0", "--labels", "10")
+def test_a_run_interrupted_while_its_graph_comes_up_stops_as_interrupted_and_resumes(tmp_path):
+    """Ctrl-C before the phase starts: the same stop as mid-run, not a traceback with exit 0; its
+    resume (a checkpoint of no labels, a log of none) runs the HF phase from the start."""
+    proc = launch(tmp_path, "early", "--rl-steps", "0", "--labels", "10", "--human-pace", "0.05")
     read_until(proc, "started evaluator")  # the last node: the graph is some seconds from up
     proc.send_signal(signal.SIGINT)
     out = proc.communicate(timeout=60)[0]
@@ -107,6 +108,9 @@ def test_a_run_interrupted_while_its_graph_comes_up_stops_as_interrupted(tmp_pat
     assert "phase HF started" not in out
     summary = json.loads((tmp_path / "early" / "summary.json").read_text())
     assert summary["stop_reason"] == "interrupted" and summary["labels"] == 0 and not summary["truncated"]
+    resume(tmp_path, "early", "again", 120)
+    summary = json.loads((tmp_path / "again" / "summary.json").read_text())
+    assert summary["labels"] == 10 and summary["stop_reason"] == "label budget of 10 reached", summary
 
 
 def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
@@ -185,7 +189,7 @@ def resume(out, first: str, second: str, timeout: float) -> None:
     """The run out/first resumed as out/second: beside it, where no --out is given. While that
     goes, a second resume of out/first is refused: two runs going on from one would fork it."""
     proc = started([*LAUNCH, "--run-id", second, "--quiet", "--resume", str(out / first)])
-    lines = read_until(proc, "graph up in")
+    lines = read_until(proc, "[launch] run ")  # its locks held, its graph some seconds from up
     again = subprocess.run([*LAUNCH, "--run-id", "fork", "--resume", str(out / first)], capture_output=True,
                            text=True, timeout=60)
     assert again.returncode == 2 and "another launcher is resuming it" in again.stderr, again.stderr

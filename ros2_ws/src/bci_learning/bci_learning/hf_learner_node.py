@@ -20,20 +20,19 @@ class HFLearnerNode(LearnerNode):
                          counters=["bad_feedback", "repeated_query"])
         self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows; 0: the run ends with the HF phase
         self.declare_parameter("resume_log", "")  # the interrupted run's MCAP: its HF phase goes on here
+        self.declare_parameter("serve_only", False)  # a resumed RL phase: pi_HF's weights for the actors, no labels
         config = self.declare_config(HFConfig)
         low, high = self.env.observation_bounds()
         self.obs_low, self.obs_high, self.n_actions = low, high, self.env.action_space.n
         self.learner = HFLearner(config, low, high, self.n_actions, self.get_parameter("seed").value,
                                  truth=self.env.table.optimal)
-        self.seen_queries, self.timeouts, self.done = set(), 0, False
+        self.seen_queries, self.timeouts, self.done = set(), 0, self.get_parameter("serve_only").value
         if self.resume:
             checkpoint = load_checkpoint(self.resume, "query_ids")
             self.learner.restore(checkpoint)
             self.seen_queries = set(checkpoint["query_ids"].tolist())
         if self.get_parameter("resume_log").value:
             self.replay(self.get_parameter("resume_log").value)
-        elif self.resume:
-            self.done = True  # its phase is over: it only serves pi_HF's weights to the RL actors
         self.create_subscription(Feedback, "feedback", self.on_feedback, STREAM_QOS)
         self.publish()  # the F-hat every actor starts from (version 0 on a new run)
 
