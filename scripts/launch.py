@@ -90,6 +90,7 @@ def hold_run(run_dir: pathlib.Path) -> None:
 
 
 def still_running(run_dir: pathlib.Path) -> bool:
+    """Whether a launcher holds the run (hold_run)."""
     with open(run_dir / "config.yaml") as f:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -165,7 +166,7 @@ def parse_args(argv):
                         "(0: off)")
     p.add_argument("--seed", type=int, default=0, help="the run's seed: the same seed and options, the same run")
     p.add_argument("--out", default=str(ROOT / "runs"),
-                   help="parent folder of run directories (with --resume: the resumed run's, unless given)")
+                   help="parent folder of run directories (with --resume: that of the run resumed, unless given)")
     p.add_argument("--run-id", default=None, help="name of the run directory (default: time-task-seed)")
     p.add_argument("--domain-id", type=int, default=None, help="join this ROS domain (default: a free one)")
     p.add_argument("--network", action="store_true", help="discover peers on the subnet, not only localhost")
@@ -847,13 +848,14 @@ def main(argv=None) -> int:
                     "recovered": recovered})
     try:
         (run_dir / "summary.json").write_text(to_json(summary, indent=2))
-        print(report(summary, topics=False))
-        print(f"[launch] summary: {run_dir / 'summary.json'} (all of it: python scripts/inspect_log.py {run_dir})")
     except OSError as err:  # the figures are not lost with the file: printed whole, as JSON
         exit_code = 1
         (run_dir / "summary.json").unlink(missing_ok=True)
         print(f"[launch] could not write {run_dir / 'summary.json'} ({err}); the summary follows", file=sys.stderr)
         print(to_json({k: v for k, v in summary.items() if k not in ("topics", "curves", "phases")}, indent=2))
+    else:
+        print(report(summary, topics=False))
+        print(f"[launch] summary: {run_dir / 'summary.json'} (all of it: python scripts/inspect_log.py {run_dir})")
     print(f"[launch] MCAP log: {summary['mcap']}")
     return exit_code
 
