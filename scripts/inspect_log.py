@@ -148,6 +148,22 @@ def recover_run(argv) -> int:
     return 0
 
 
+def refuse_bad_outputs(p: argparse.ArgumentParser, args, compare: bool) -> None:
+    """Before the log is read, so that a typo costs nothing and nothing asked for is skipped."""
+    one_run = [f"--{k}" for k in ("view", "csv") if getattr(args, k)]
+    if compare and one_run:
+        p.error(f"{', '.join(one_run)}: one run only, not with compare")
+    pictures = [(f"--{k}", getattr(args, k)) for k in ("plot", "view") if getattr(args, k)]
+    if pictures:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        formats = FigureCanvasAgg.get_supported_filetypes()
+        for option, name in pictures:
+            if pathlib.Path(name).suffix.lower().lstrip(".") not in formats:
+                p.error(f"{option} {name}: the file's suffix names its format, one of .{', .'.join(sorted(formats))}")
+    if args.csv and pathlib.Path(args.csv).exists() and not pathlib.Path(args.csv).is_dir():
+        p.error(f"--csv {args.csv}: a file; give the folder the CSV files go in")
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "recover":
@@ -162,6 +178,7 @@ def main(argv=None) -> int:
     p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
     p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")
     args = p.parse_args(argv[1:] if compare else argv)
+    refuse_bad_outputs(p, args, compare)
     paths = [pathlib.Path(r).resolve() for r in args.runs]
     logs = [mcap_path(q) for q in paths]
     if len(set(logs)) < len(logs):  # a table of one run beside itself would hide that a column is missing
@@ -194,9 +211,9 @@ def main(argv=None) -> int:
             pathlib.Path(picture).parent.mkdir(parents=True, exist_ok=True)
         if args.plot:
             plot(summaries, args.plot)
-        if args.view and not compare:
+        if args.view:
             view(paths[0], args.view)
-        if args.csv and not compare:
+        if args.csv:
             export_csv(next(iter(summaries.values())), pathlib.Path(args.csv))
     except OSError as err:
         print(f"inspect_log.py: error: {err}", file=sys.stderr)

@@ -263,6 +263,16 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert set(json.loads(both.stdout)) == {"queries", "fast"}
     twice = inspect("compare", run_dir, run_dir / "run.mcap")  # a directory and its own log: one run
     assert twice.returncode == 2 and f"the same log given twice: {run_dir / 'run.mcap'}" in twice.stderr
+    refused = {("compare", run_dir, runs["fast"][0], "--view", tmp_path / "v.png", "--csv", tmp_path / "c"):
+               "--view, --csv: one run only, not with compare",  # each run's curves would overwrite the last's
+               (run_dir, "--plot", tmp_path / "run.txt"):  # was matplotlib's traceback, after the table
+               f"--plot {tmp_path / 'run.txt'}: the file's suffix names its format, one of .",
+               (run_dir, "--view", tmp_path / "view"): "the file's suffix names its format, one of ",
+               (run_dir, "--csv", run_dir / "summary.json"): "a file; give the folder the CSV files go in"}
+    for args, why in refused.items():
+        p = inspect(*args)
+        assert p.returncode == 2 and why in p.stderr and not p.stdout, (args, p.stderr)
+    assert not (tmp_path / "c").exists()
     rl_dir, _ = runs["rl"]  # the table puts the actors' episodes under the RL phase, not the HF phase's
     rl_topics = read_topics(rl_dir)
     table = inspect(rl_dir).stdout
