@@ -47,6 +47,10 @@ SHARED_TOPICS = ("phase", "rollout", "hf/weights", "rl/weights", "rl/stats")
 # on nothing else, so a phase starts once the stats of every learner of the run have arrived
 LEARNER_STATS = {"hf_learner": "hf", "ppo_learner": "rl"}
 UNHEARD_HINT_S = 10.0  # with --only: a part that has heard none of the nodes it needs elsewhere by then says so
+# --calibrate: EEG recorded before the first action and after the last, so that export_calibration.py keeps them
+# (recordings.recording_from_log): the band-pass's settling (1 s) and the baseline (0.2 s) before an onset; its
+# epoch (0.8 s), the settling again and the BDF's last whole second after it
+CALIBRATION_LEAD_S, CALIBRATION_TAIL_S = 1.5, 3.0
 
 
 def node_specs(config: dict) -> list:
@@ -745,7 +749,7 @@ def main(argv=None) -> int:
                 break
             monitor.wait(0.1)
         if not failed and reason is None:
-            monitor.wait(0.5)  # let the nodes' own endpoints finish matching
+            monitor.wait(0.5 + (CALIBRATION_LEAD_S if args.calibrate else 0))  # the nodes' own endpoints match
             if home:
                 first = "HF" if config["run"]["hf_phase"] else "RL"
                 monitor.start_phase(getattr(monitor.Phase, f"PHASE_{first}"))
@@ -754,10 +758,14 @@ def main(argv=None) -> int:
                 print(f"[launch] {len(specs)} nodes up in {time.time() - t0:.1f} s; joined the run in "
                       f"ROS_DOMAIN_ID={lease.domain}", flush=True)
             t_start, last_print, last_look, disk_looked = time.time(), 0.0, time.monotonic(), 0.0
-            expecting_since, hinted = None, False
+            expecting_since, hinted, tail_until = None, False, None
             while True:
                 announce_status_changes()  # before the stop: a status that came with it is shown
-                if monitor.done_reason:
+                if monitor.done_reason and args.calibrate and tail_until is None:
+                    tail_until = time.time() + CALIBRATION_TAIL_S
+                    print(f"[launch] {monitor.done_reason}: recording {CALIBRATION_TAIL_S:g} s more of the EEG, "
+                          "for the last action's epoch", flush=True)
+                if monitor.done_reason and (tail_until is None or time.time() >= tail_until):
                     reason = monitor.done_reason
                     break
                 failed = graph.dead()[:1] or None

@@ -457,7 +457,8 @@ def test_a_calibration_session_through_the_graph_trains_a_decoder(tmp_path):
     onsets = {round((seconds(q.onset) - stamp0) * 2048): q for q in queries}
     truth = make_env("reaching").table.optimal
     marks = [(round(a["onset"] * 2048), a["description"]) for a in raw.annotations]
-    assert len(marks) >= 15 and all(at in onsets for at, _ in marks)  # at the queries' onsets, to the sample
+    assert len(marks) == len(queries) and "left out: 0 (epoch not all there)" in p.stdout  # the first, the last too
+    assert all(at in onsets for at, _ in marks)  # at the queries' onsets, to the sample
     assert [d for _, d in marks] == ["correct" if truth[onsets[at].state_id, onsets[at].action] else "error"
                                      for at, _ in marks]
     logged = np.concatenate([np.asarray(m.data, np.float32).reshape(64, m.n_samples) for m in chunks], axis=1)
