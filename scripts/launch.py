@@ -272,6 +272,7 @@ def resolve_config(args) -> dict:
                               "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
                               "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit,
                               "lsl_timeout": args.eeg_lsl_timeout,
+                              **({"rl_steps": args.rl_steps} if mode == "replay" else {}),
                               **({"events": list(args.eeg_event)} if args.eeg_event else {})}}
     if args.feedback == "eeg" and not args.calibrate:
         model = pathlib.Path(args.eeg_model or ROOT / "models" / f"{args.subject}.pt").resolve()

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 from bci_learning.run_summary import read_topics
+from bci_msgs.msg import Phase
 from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -173,6 +174,23 @@ def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named
     p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-event", "correct=1",
                timeout=60)
     assert p.returncode == 2 and "--eeg-event: not used without --eeg-file" in p.stderr, p.stderr
+
+
+def test_a_recording_that_ends_in_the_hf_phase_ends_the_phase_and_the_rl_phase_follows(tmp_path, decoder):
+    """--eeg-file with fewer actions than --labels: the HF phase ends with the recording, saying
+    so, as at a step budget. Before, every query after it timed out and the run never ended."""
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.subjects import SUBJECTS
+    path = write_bdf(simulate_session(SUBJECTS["S1"], 6, duration_s=20), tmp_path / "short.bdf")
+    p = script("launch.py", "--out", tmp_path, "--run-id", "short", "--quiet", "--feedback", "eeg", "--eeg-file", path,
+               "--eeg-model", decoder, "--labels", "300", "--rl-steps", "1000", timeout=180)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "[launch] phase RL started (the replayed recording short.bdf ended after 20.0 s)" in p.stdout, p.stdout
+    topics = read_topics(tmp_path / "short")
+    phases = [m for _, m in topics["phase"]]
+    assert [m.phase for m in phases] == [Phase.PHASE_HF, Phase.PHASE_RL, Phase.PHASE_DONE]
+    labels = [m for _, m in topics["feedback"] if m.label >= 0 and m.source == "eeg"]
+    assert 0 < phases[1].labels <= len(labels) < 300
 
 
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):

@@ -1,14 +1,16 @@
 """eeg_source: streams EEG on `eeg/raw` in real time, in chunks stamped with the time of their
 first sample. mode "simulated": a simulated subject (simulated_eeg) who sees every queried
 action and produces an ErrP when the ground truth says it was bad; mode "replay": a
-recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`;
+recorded BDF/EDF/FIF file, at `speed` times real time, its annotations on `eeg/markers`
+(where it ends in the HF phase, so does the phase: no query after it could be answered);
 mode "lsl": a live amplifier's Lab Streaming Layer stream (bci_eeg.lsl), as it comes, with
 every query's onset sent back to LSL as a marker stream "<stream>-markers" for LabRecorder."""
 import bisect
+import pathlib
 
 import numpy as np
-from bci_msgs.msg import EegChunk, EegMarker, Query
-from bci_sim.node_utils import SENSOR_QOS, STREAM_QOS, BciNode, run
+from bci_msgs.msg import EegChunk, EegMarker, LearnerStats, Phase, Query
+from bci_sim.node_utils import LATCHED_QOS, LATEST_QOS, SENSOR_QOS, STREAM_QOS, BciNode, phase_after_hf, run
 from bci_sim.tasks import make_env
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
@@ -83,6 +85,11 @@ class EegSourceNode(BciNode):
             except ParameterUninitializedException:
                 events = None
             self.stream = RecordingStream(p["file"], events)
+            self.declare_parameter("rl_steps", 0)  # what follows the HF phase where the recording ends it
+            self.subscribe_phase(lambda msg: None)  # run_phase: is the HF phase on when the recording ends?
+            self.labels, self.ended = 0, False
+            self.create_subscription(LearnerStats, "hf/stats", lambda s: setattr(self, "labels", s.labels), LATEST_QOS)
+            self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)
         elif p["mode"] == "lsl":
             self.stream = connect(p["lsl_name"], p["lsl_type"], p["lsl_timeout"], p["lsl_unit"])
             # LSL's clock is this machine's monotonic clock; ROS stamps are wall time
@@ -136,7 +143,8 @@ class EegSourceNode(BciNode):
             first = self.stream.next_index  # a replay skips an index at each join
             data = self.stream.read(self.chunk)
             if data.shape[1] == 0:
-                return  # the recording ended
+                self.end_of_recording()
+                return
             self.publish(first, data, self.sample_time(first))
             self.sent = first + data.shape[1]
             while self.markers and self.markers[0][0] < self.sent:
@@ -144,6 +152,18 @@ class EegSourceNode(BciNode):
                 marker = EegMarker(sample=sample, description=description, duration_s=duration)
                 marker.header.stamp = self.sample_time(sample).to_msg()
                 self.marker_pub.publish(marker)
+
+    def end_of_recording(self) -> None:
+        if self.ended:
+            return
+        self.ended = True
+        name, length_s = pathlib.Path(self.get_parameter("file").value).name, self.stream.data.shape[1] / self.sfreq
+        reason = f"the replayed recording {name} ended after {length_s:.1f} s"
+        self.get_logger().warning(reason)
+        if self.run_phase <= Phase.PHASE_HF:
+            msg = Phase(phase=phase_after_hf(self.get_parameter("rl_steps").value), labels=self.labels, reason=reason)
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self.phase_pub.publish(msg)
 
     def tick_lsl(self) -> None:
         silent_s = self.stream.silence_s()

@@ -5,7 +5,7 @@ All decisions are made by gating.Arbiter; this node only converts messages.
 import math
 
 from bci_msgs.msg import Action, Feedback, LearnerStats, MotionOnset, Phase, Proposal, Query, State
-from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run, seconds
+from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, phase_after_hf, run, seconds
 from rclpy.time import Time
 
 from . import gating
@@ -94,8 +94,8 @@ class ArbiterNode(BciNode):
             self.feedback_pub.publish(msg)
         elif isinstance(effect, gating.Finish):
             self.get_logger().info(f"phase done: {effect.reason}")
-            after = Phase.PHASE_RL if self.get_parameter("rl_steps").value > 0 else Phase.PHASE_DONE
-            msg = Phase(phase=after, labels=self.gate.labels, reason=effect.reason)
+            msg = Phase(phase=phase_after_hf(self.get_parameter("rl_steps").value), labels=self.gate.labels,
+                        reason=effect.reason)
             msg.header.stamp = stamp
             self.phase_pub.publish(msg)
 

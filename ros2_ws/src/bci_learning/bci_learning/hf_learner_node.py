@@ -5,8 +5,8 @@ Resumed after a crash, it restores its last checkpoint and then re-applies, in t
 the labels of the first run's MCAP that the checkpoint does not hold: every label the
 arbiter passed on counts once, whatever the moment the learner died."""
 import torch
-from bci_msgs.msg import Feedback, LearnerStats, Phase
-from bci_sim.node_utils import STREAM_QOS, run
+from bci_msgs.msg import Feedback, LearnerStats
+from bci_sim.node_utils import STREAM_QOS, phase_after_hf, run
 
 from .hf_learning import HFConfig, HFLearner, RejectedFeedback, check_feedback
 from .learner_node import LearnerNode
@@ -76,8 +76,7 @@ class HFLearnerNode(LearnerNode):
         return True
 
     def end_phase(self, reason: str) -> None:
-        rl = self.get_parameter("rl_steps").value > 0
-        self.publish_phase(Phase.PHASE_RL if rl else Phase.PHASE_DONE, reason, labels=self.learner.labels)
+        self.publish_phase(phase_after_hf(self.get_parameter("rl_steps").value), reason, labels=self.learner.labels)
 
     def publish(self) -> None:
         stamp = self.get_clock().now().to_msg()

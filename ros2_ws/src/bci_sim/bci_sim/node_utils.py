@@ -35,6 +35,11 @@ SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
+def phase_after_hf(rl_steps: int) -> int:
+    """The phase that follows the HF phase, whichever node ends it: RL, or the end of a run without RL steps."""
+    return Phase.PHASE_RL if rl_steps > 0 else Phase.PHASE_DONE
+
+
 class Counters:
     """Named counters of a node (rejected input, ...), published as diagnostics."""
 
