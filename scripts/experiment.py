@@ -247,7 +247,7 @@ def paper_markdown(summary, command, machine_s) -> str:
         feedback, guided = e["method"] not in RL_BASELINES, e["method"] not in RL_BASELINES + ("akinola2019",)
         body.append([e["method"].replace("_", " "), e["accuracy"] if feedback else "-",
                      e["labels"] if feedback else "-", e["seeds"],
-                     f"{e['rl_spl']:.3f} ± {e['rl_spl_std']:.3f}", e["seeds_spl_0.9"],
+                     pm(e, "rl_spl"), e["seeds_spl_0.9"],
                      f"{e['hf_spl']:.3f}" if feedback else "-", f"{e['guided_goals']:.1f}" if guided else "-",
                      e["rl_steps"], f"{e['wall_s']:.0f}"])
     return md_report(command, machine_s, header, body)
@@ -485,6 +485,11 @@ def mean_std(values):
     return (float(v.mean()), float(v.std())) if len(v) else (float("nan"), float("nan"))
 
 
+def pm(e: dict, key: str) -> str:
+    """A table's "mean ± std" cell; "-" where no seed has the figure (no B_PB without a purified buffer)."""
+    return "-" if e[key] != e[key] else f"{e[key]:.3f} ± {e[key + '_std']:.3f}"
+
+
 def group_stats(group: list, keys) -> dict:
     """What every summary row holds for its runs: seeds, compute time, mean and std of `keys`."""
     stats = {"seeds": len(group), "wall_s": sum(r["wall_s"] for r in group)}
@@ -546,8 +551,8 @@ def budget_table(rows) -> list:
 def budget_markdown(summary, command, machine_s) -> str:
     header = ["C", "K", "bits the labels can carry", "seeds", "pi_HF SPL", "seeds with SPL > 0",
               "pi_HF goal rate (acting)", "B_PB accuracy", "steps", "compute (s)"]
-    body = [[e["accuracy"], e["labels"], f"{e['bits']:.0f}", e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
-             e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}",
+    body = [[e["accuracy"], e["labels"], f"{e['bits']:.0f}", e["seeds"], pm(e, "spl"),
+             e["success_seeds"], pm(e, "goal_rate"),
              f"{e['purified_accuracy']:.3f}", f"{e['steps']:.0f}", f"{e['wall_s']:.0f}"] for e in summary]
     return md_report(command, machine_s, header, body)
 
@@ -588,10 +593,8 @@ def markdown(summary, command, machine_s) -> str:
     header = ["C", "K", "variant", "seeds", "pi_HF SPL", "seeds with SPL > 0", "pi_HF goal rate (acting)",
               "labels right", "B_PB accuracy", "queries", "of them for a revisit", "steps", "episodes",
               "queries/step", "human time (s)"]
-    body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], f"{e['spl']:.3f} ± {e['spl_std']:.3f}",
-             e["success_seeds"], f"{e['goal_rate']:.3f} ± {e['goal_rate_std']:.3f}",
-             f"{e['label_accuracy']:.3f} ± {e['label_accuracy_std']:.3f}",
-             f"{e['purified_accuracy']:.3f} ± {e['purified_accuracy_std']:.3f}",
+    body = [[e["accuracy"], e["labels"], e["variant"].replace("_", " "), e["seeds"], pm(e, "spl"),
+             e["success_seeds"], pm(e, "goal_rate"), pm(e, "label_accuracy"), pm(e, "purified_accuracy"),
              f"{e['queries']:.0f}", f"{e['revisit_queries']:.0f}", f"{e['steps']:.0f}", f"{e['episodes']:.0f}",
              f"{e['queries_per_step']:.3f}", f"{e['human_time_s']:.0f}"]
             for e in summary]
