@@ -3,7 +3,7 @@
 
     python scripts/inspect_log.py runs/<id>                 # a table of everything in the log
     python scripts/inspect_log.py runs/<id> --plot run.png  # SPL, label and purified-buffer accuracy
-    python scripts/inspect_log.py runs/<id> --view view.png # the arm's path among the scene boxes, the queries
+    python scripts/inspect_log.py runs/<id> --view view.png # the robot's path among the scene boxes, the queries
     python scripts/inspect_log.py runs/<id> --csv out/      # the curves as CSV
     python scripts/inspect_log.py runs/<id> --json          # the summary as JSON
     python scripts/inspect_log.py compare runs/a runs/b --plot cmp.png
@@ -26,11 +26,12 @@ reenter_venv()  # before the imports that only the venv has
 import numpy as np  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "bci_learning"))  # the pure reader, not the ROS package
+for package in ("bci_learning", "bci_sim"):  # the pure reader and the tasks' action names, not the ROS packages
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / package))
 
 from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
 from bci_learning.run_summary import (NotMcapError, SCALARS, fmt, load_run, mcap_path, report,  # noqa: E402
-                                     summarize, to_json)
+                                     run_config, summarize, to_json)
 
 def plot(summaries: dict, path: str) -> None:
     import matplotlib
@@ -70,13 +71,27 @@ def cuboid_edges(center, size):
     return [(corners[a], corners[b]) for a, b in pairs]
 
 
+def hf_path(run) -> tuple:
+    """(the task's action names, the robot's positions in each episode, (time, query, the
+    position it was asked in or None) for each query), from a run loaded with its state and
+    query topics: the arm's end effector or the Husky's base, as State.position gives it."""
+    from bci_sim.tasks import task_config
+    action_names = task_config(run_config(run).get("sim", {}).get("task", "reaching")).action_names
+    episodes, where = {}, {}  # where: (episode, step) -> the position in that state
+    for _, st in run.topics.get("state", []):
+        episodes.setdefault(st.episode, []).append(tuple(st.position))
+        where[st.episode, st.step] = tuple(st.position)
+    return action_names, episodes, [(t, q, where.get((q.episode, q.step))) for t, q in run.topics.get("query", [])]
+
+
 def view(run_path: pathlib.Path, path: str) -> None:
-    """What Foxglove's layout shows, as a still: the end effector's path in the HF phase among
-    the logged scene boxes, each query coloured by its label, and the query timeline."""
+    """What Foxglove's layout shows, as a still: the robot's path in the HF phase among the
+    logged scene boxes, each query coloured by its label where it was asked, and the query timeline."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     run = load_run(run_path, topics=("feedback", "scene", "state", "query", "phase"))
+    action_names, episodes, queries = hf_path(run)
     labels = {m.query_id: m.label for _, m in run.topics.get("feedback", [])}
     colour = {1: "tab:green", 0: "tab:red", -1: "tab:gray"}
     t0 = run.span_ns[0]
@@ -87,29 +102,31 @@ def view(run_path: pathlib.Path, path: str) -> None:
             p, sc, c = m.pose.position, m.scale, m.color
             for a, b in cuboid_edges((p.x, p.y, p.z), (sc.x, sc.y, sc.z)):
                 ax.plot(*zip(a, b), color=(c.r, c.g, c.b), alpha=max(c.a, 0.4), lw=1)
-    episodes = {}
-    for _, st in run.topics.get("state", []):
-        episodes.setdefault(st.episode, []).append(st.observation[:3])
-    for ep, points in episodes.items():
+    for points in episodes.values():
         ax.plot(*zip(*points), color="tab:blue", alpha=0.35, lw=0.8)
-    queries = run.topics.get("query", [])
-    if queries:
-        xyz = [q.observation[:3] for _, q in queries]
-        ax.scatter(*zip(*xyz), c=[colour[labels.get(q.query_id, -1)] for _, q in queries], s=8, depthshade=False)
+    placed = [(q, at) for _, q, at in queries if at is not None]
+    if placed:
+        ax.scatter(*zip(*(at for _, at in placed)), c=[colour[labels.get(q.query_id, -1)] for q, _ in placed], s=8,
+                   depthshade=False)
     ax.set(title=f"HF phase: {len(episodes)} episodes, {len(queries)} queries", xlabel="x (m)", ylabel="y (m)",
            zlabel="z (m)")
-    ax.view_init(elev=20, azim=-35)
+    on_the_floor = not any(p[2] for points in episodes.values() for p in points)  # the Husky: seen from above
+    ax.view_init(elev=90, azim=-90) if on_the_floor else ax.view_init(elev=20, azim=-35)
+    if on_the_floor:
+        ax.set(zticks=[], zlabel="")
     ax.set_box_aspect(np.ptp(np.array([ax.get_xlim(), ax.get_ylim(), ax.get_zlim()]), axis=1))
     tl = fig.add_subplot(1, 2, 2)
-    for t, q in queries:
+    for t, q, _ in queries:
         tl.scatter((t - t0) / 1e9, q.action, color=colour[labels.get(q.query_id, -1)], s=10)
     for t, ph in run.topics.get("phase", []):
         tl.axvline((t - t0) / 1e9, color="k", lw=0.8, ls="--")
-        tl.annotate(ph.reason or str(ph.phase), ((t - t0) / 1e9, 5.3), fontsize=7, rotation=90, va="top")
+        tl.annotate(ph.reason or str(ph.phase), ((t - t0) / 1e9, len(action_names) - 0.7), fontsize=7, rotation=90,
+                    va="top")
     if queries:  # the HF phase, where the queries are
         tl.set_xlim((queries[0][0] - t0) / 1e9 - 1, (queries[-1][0] - t0) / 1e9 + 1)
     tl.set(title="queries over time (green: good, red: bad, grey: no label)", xlabel="time (s)",
-           ylabel="queried action", yticks=range(6), yticklabels=["+x", "-x", "+y", "-y", "+z", "-z"], ylim=(-0.5, 5.5))
+           ylabel="queried action", yticks=range(len(action_names)), yticklabels=action_names,
+           ylim=(-0.5, len(action_names) - 0.5))
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -174,7 +191,7 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+" if compare else 1, metavar="RUN", help="a run directory or a .mcap file")
     p.add_argument("--plot", metavar="FILE.png", help="greedy SPL (pi_HF by labels, pi_RL by steps) and the "
                         "accuracy of the labels and of B_PB, every run in one figure")
-    p.add_argument("--view", metavar="FILE.png", help="the arm's path and the queries (one run)")
+    p.add_argument("--view", metavar="FILE.png", help="the robot's path and the queries (one run)")
     p.add_argument("--csv", metavar="DIR", help="the curves as CSV files (one run)")
     p.add_argument("--json", action="store_true", help="the summary as JSON instead of a table")
     args = p.parse_args(argv[1:] if compare else argv)

@@ -1,10 +1,12 @@
 """The navigation task: geometry, the lattice's shortest paths, pybullet's facts, and a short
 run of the real graph on it."""
+import pathlib
+import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from bci_learning.run_summary import read_topics
+from bci_learning.run_summary import load_run, read_topics
 from bci_sim.grid import UNREACHABLE
 from bci_sim.navigation import FORWARD, LEFT, RIGHT, NavigationEnv, wrap
 from bci_sim.navigation_world import NavigationWorld
@@ -146,3 +148,10 @@ def test_graph_runs_the_navigation_task(tmp_path):
     rollouts = [m for _, m in topics["rollout"]]
     assert sum(len(m.actions) for m in rollouts) >= 1024 and {m.obs_dim for m in rollouts} == {13}
     assert [m for _, m in topics["eval"] if m.policy_id == "rl"]
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "scripts"))
+    from inspect_log import hf_path  # what inspect_log.py --view draws
+    names, _, placed = hf_path(load_run(tmp_path / "nav", topics=("state", "query")))
+    assert names == ("forward", "left", "right")  # not the arm's six
+    env = make_env("navigation")  # each query where the Husky stood (it drew the lasers' ranges as a position)
+    assert len(placed) == len(queries) and all(np.allclose(at, env.position(q.state_id), atol=1e-5)
+                                               for _, q, at in placed)

@@ -24,6 +24,7 @@ ACTION_NAMES = ("forward", "left", "right")
 @dataclass(frozen=True)
 class NavigationConfig(TaskConfig):
     task = "navigation"
+    action_names = ACTION_NAMES
     urdf: str = "husky/husky.urdf"
     arena: tuple = (11.0, 12.0)                         # m, walls along its edges
     wall: float = 0.1                                   # wall thickness, inside the arena
@@ -59,10 +60,6 @@ class NavigationConfig(TaskConfig):
     def shape(self) -> tuple:
         nx, ny = (int(round(s / self.resolution)) + 1 for s in self.arena)
         return nx, ny, self.n_headings
-
-    @property
-    def n_actions(self) -> int:
-        return len(ACTION_NAMES)
 
     def step_vectors(self) -> np.ndarray:
         """(n_headings, 2) lattice offsets of a forward step per heading."""

@@ -20,6 +20,7 @@ ACTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 @dataclass(frozen=True)
 class ReachingConfig(TaskConfig):
     task = "reaching"
+    action_names = ACTION_NAMES
     urdf: str = "xarm/xarm6_robot.urdf"
     ee_link: int = -1                                   # -1: the last link
     base_position: tuple = (0.0, 0.0, 0.0)
@@ -58,10 +59,6 @@ class ReachingConfig(TaskConfig):
     @property
     def spacing(self) -> np.ndarray:
         return np.divide(self.ws_size, np.subtract(self.shape, 1))
-
-    @property
-    def n_actions(self) -> int:
-        return len(ACTION_NAMES)
 
     def cell_position(self, cell) -> np.ndarray:
         return np.asarray(self.ws_lo) + np.asarray(cell) * self.spacing

@@ -61,10 +61,15 @@ EPISODE_FIELDS = ("max_steps", "reward", "step_reward", "goal_reward", "collisio
 
 
 class TaskConfig:
-    """What both tasks' config dataclasses share; each sets `task` and defines `shape` (the
-    table's state grid) and `n_actions`."""
+    """What both tasks' config dataclasses share; each sets `task` and `action_names` and defines
+    `shape` (the table's state grid)."""
 
     task = ""
+    action_names = ()
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.action_names)
 
     @property
     def n_states(self) -> int:
