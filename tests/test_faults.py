@@ -332,6 +332,9 @@ def test_a_disk_that_fills_stops_the_run_naming_the_recorder_and_what_it_flushed
         torn = summarize(run)
         assert torn["truncated"] and torn["steps"] > 0
         assert not list(run.rglob("*.tmp")) and not (run / "summary.json").exists()
+        assert f"could not write {run / 'summary.json'}" in out  # ... and the figures are printed instead
+        printed = json.loads(out[out.index("\n{\n") + 1:out.index("[launch] MCAP log")])
+        assert printed["steps"] == torn["steps"] and printed["truncated"] and printed["stop_reason"] == "recorder died"
         for checkpoint in run.glob("*.pt"):  # whole, if there was room for one
             torch.load(checkpoint, weights_only=True)
         disk.make_room()
