@@ -74,6 +74,34 @@ def node_specs(config: dict) -> list:
     return specs
 
 
+class ClosedPipeTolerant:
+    """sys.stdout or sys.stderr that, once its reader has gone (`launch.py | head`, a pager quit),
+    sends the rest to /dev/null: a print to the closed pipe would raise BrokenPipeError and end
+    the launcher mid-run, its nodes with it and the run without its log's summary."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except BrokenPipeError:
+            self.to_devnull()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except BrokenPipeError:
+            self.to_devnull()
+
+    def to_devnull(self) -> None:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), self.stream.fileno())
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
 class ConfigError(ValueError):
     pass
 
@@ -666,6 +694,7 @@ class Monitor:
 
 
 def main(argv=None) -> int:
+    sys.stdout, sys.stderr = ClosedPipeTolerant(sys.stdout), ClosedPipeTolerant(sys.stderr)
     args = parse_args(argv)
     try:
         refuse_unused(args)

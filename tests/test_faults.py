@@ -113,6 +113,17 @@ def test_a_run_interrupted_while_its_graph_comes_up_stops_as_interrupted_and_res
     assert summary["labels"] == 10 and summary["stop_reason"] == "label budget of 10 reached", summary
 
 
+def test_a_launcher_whose_output_is_no_longer_read_runs_on_to_the_end(tmp_path):
+    """`launch.py | head -3`: its next print met a closed pipe, and the BrokenPipeError ended the
+    launcher and its nodes at the start, leaving a run without a log. Now the rest goes nowhere."""
+    proc = launch(tmp_path, "headless", "--rl-steps", "0", "--labels", "6", "--no-aq", "--human-pace", "0.05")
+    read_until(proc, "[launch] run headless in ")
+    proc.stdout.close()  # the reader goes, as head does after its lines
+    assert proc.wait(timeout=120) == 0
+    summary = json.loads((tmp_path / "headless" / "summary.json").read_text())
+    assert summary["labels"] == 6 and summary["stop_reason"] == "label budget of 6 reached" and not summary["truncated"]
+
+
 def test_bad_input_is_counted_and_a_dead_node_stops_the_run(tmp_path):
     proc = launch(tmp_path, "faults", "--rl-steps", "0", "--labels", "0", "--timeout", "120", "--human-pace", "0.2",
                   "--feedback-timeout", "0.5", "--camera-rate", "2", "--seed", "1")
