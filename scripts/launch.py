@@ -96,7 +96,9 @@ class ClosedPipeTolerant:
             self.to_devnull()
 
     def to_devnull(self) -> None:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), self.stream.fileno())
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self.stream.fileno())
+        os.close(devnull)
 
     def __getattr__(self, name):
         return getattr(self.stream, name)
