@@ -26,7 +26,7 @@ import json
 import pathlib
 import sys
 
-from workspace import HelpFormatter, given, reenter
+from workspace import HelpFormatter, given, output_folder, reenter
 
 reenter(__file__)
 
@@ -67,6 +67,9 @@ def main(argv=None) -> int:
                         "'error' annotations)")
     p.add_argument("--json", action="store_true", help="print the figures (epochs, channels, cross-validation) as JSON")
     args = p.parse_args(argv)
+    if pathlib.Path(args.out).is_dir():
+        p.error(f"--out {args.out}: a folder; give the model file's name ({pathlib.Path(args.out) / 'model.pt'})")
+    output_folder(p, "--out", pathlib.Path(args.out).parent)  # before the training, not after it
     if args.classifier == "xdawn" and "epochs" in given(p, args):
         p.error("--epochs: not used with --classifier xdawn (it has no training epochs)")
     try:

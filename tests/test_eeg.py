@@ -225,6 +225,18 @@ def test_recordings_and_models_that_do_not_fit_on_the_disk_leave_nothing_but_one
         assert [f.name for f in disk.path.iterdir()] == ["filler"]
 
 
+def test_a_model_file_that_cannot_be_written_is_refused_before_the_training(tmp_path, sessions):
+    """Before, found only once the model was trained, cross-validation and all (minutes with EEGNet)."""
+    from small_disk import small_disk
+    write_bdf(sessions[0], tmp_path / "s0.bdf")
+    train = [sys.executable, str(ROOT / "scripts" / "train_eeg.py"), str(tmp_path / "s0.bdf"), "--out"]
+    with small_disk(tmp_path / "disk", read_only=True) as disk:
+        p = subprocess.run([*train, str(disk.path / "m.pt")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and f"--out: cannot write {disk.path}" in p.stderr and not p.stdout, p.stderr
+    p = subprocess.run([*train, str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and f"a folder; give the model file's name ({tmp_path / 'model.pt'})" in p.stderr
+
+
 def test_a_labs_own_event_codes_mark_the_onsets_in_biosemi_and_brainvision_files(tmp_path, sessions):
     """Recordings as a lab's acquisition writes them, without "correct" / "error" annotations: a
     BioSemi BDF with trigger values on Status (its system bits masked off), a BrainVision file
