@@ -110,10 +110,11 @@ def view(run_path: pathlib.Path, path: str) -> None:
                    depthshade=False)
     ax.set(title=f"HF phase: {len(episodes)} episodes, {len(queries)} queries", xlabel="x (m)", ylabel="y (m)",
            zlabel="z (m)")
-    on_the_floor = not any(p[2] for points in episodes.values() for p in points)  # the Husky: seen from above
-    ax.view_init(elev=90, azim=-90) if on_the_floor else ax.view_init(elev=20, azim=-35)
-    if on_the_floor:
+    if not any(p[2] for points in episodes.values() for p in points):  # on the floor (the Husky): from above
+        ax.view_init(elev=90, azim=-90)
         ax.set(zticks=[], zlabel="")
+    else:
+        ax.view_init(elev=20, azim=-35)
     ax.set_box_aspect(np.ptp(np.array([ax.get_xlim(), ax.get_ylim(), ax.get_zlim()]), axis=1))
     tl = fig.add_subplot(1, 2, 2)
     for t, q, _ in queries:

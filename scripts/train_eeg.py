@@ -112,7 +112,8 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(m, indent=2))
     else:
-        print(f"{m['epochs']} epochs ({m['errors']} after bad actions) from {len(files)} recording{'s' * (len(files) != 1)}")
+        print(f"{m['epochs']} epochs ({m['errors']} after bad actions) from {len(files)} "
+              f"recording{'s' * (len(files) != 1)}")
         bad = m["bad_channels"]
         if bad.get("interpolated") or bad.get("refused_epochs"):
             print(f"  flat or saturated channels interpolated (epochs): {bad['interpolated']}; epochs left out with "
