@@ -24,6 +24,7 @@ from workspace import HelpFormatter, reenter_venv
 reenter_venv()  # before the imports that only the venv has
 
 import numpy as np  # noqa: E402
+import yaml  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 for package in ("bci_learning", "bci_sim"):  # the pure reader and the tasks' action names, not the ROS packages
@@ -206,8 +207,12 @@ def main(argv=None) -> int:
     for q in paths:
         if q.is_dir() and not mcap_path(q).exists():  # a folder of runs (runs/) rather than one of them
             inside = sorted(r.name for r in q.iterdir() if (r / "run.mcap").is_file())
+            config = yaml.safe_load((q / "config.yaml").read_text()) if (q / "config.yaml").is_file() else {}
+            only = (config or {}).get("run", {}).get("only")  # one machine's part of a run (launch.py --only)
             print(f"inspect_log.py: error: {q} is not a run directory (no run.mcap)"
-                  + (f"; the runs in it: {', '.join(inside)}" if inside else ""), file=sys.stderr)
+                  + (f"; the runs in it: {', '.join(inside)}" if inside else "")
+                  + (f"; it holds the part of a run started with --only {only}: the run's log is on the machine "
+                     "that ran its recorder" if only else ""), file=sys.stderr)
             return 2
     try:
         unique = len({q.name for q in paths}) == len(paths)

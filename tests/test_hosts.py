@@ -56,6 +56,10 @@ def test_remote_actors_feed_the_learner_and_follow_its_weights(hosts, tmp_path):
     assert set(sequences(topics)) == {"0", "1"}
     assert topics["actor_0/state"] and topics["actor_1/episode"]  # the remote sims' topics are in the log
     assert hosts.received_bytes(0) > sum(len(m.observations) * 4 for _, m in topics["rollout"])  # over the wire
+    inspect = subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_log.py"), str(tmp_path / "actors")],
+                             capture_output=True, text=True, timeout=60)  # where the actor host keeps its part
+    assert inspect.returncode == 2 and "it holds the part of a run started with --only actors: the run's log is on " \
+        "the machine that ran its recorder" in inspect.stderr, inspect.stderr
 
 
 def test_a_cut_link_stalls_the_run_and_it_carries_on_counting_what_was_lost(hosts, tmp_path):
