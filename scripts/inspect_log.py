@@ -24,7 +24,6 @@ from workspace import HelpFormatter, reenter_venv
 reenter_venv()  # before the imports that only the venv has
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 for package in ("bci_learning", "bci_sim"):  # the pure reader and the tasks' action names, not the ROS packages
@@ -32,7 +31,7 @@ for package in ("bci_learning", "bci_sim"):  # the pure reader and the tasks' ac
 
 from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
 from bci_learning.run_summary import (NotMcapError, SCALARS, fmt, load_run, mcap_path, report,  # noqa: E402
-                                     run_config, summarize, to_json)
+                                     run_config, saved_config, summarize, to_json)
 
 def plot(summaries: dict, path: str) -> None:
     import matplotlib
@@ -207,8 +206,7 @@ def main(argv=None) -> int:
     for q in paths:
         if q.is_dir() and not mcap_path(q).exists():  # a folder of runs (runs/) rather than one of them
             inside = sorted(r.name for r in q.iterdir() if (r / "run.mcap").is_file())
-            config = yaml.safe_load((q / "config.yaml").read_text()) if (q / "config.yaml").is_file() else {}
-            only = (config or {}).get("run", {}).get("only")  # one machine's part of a run (launch.py --only)
+            only = saved_config(q).get("run", {}).get("only")  # one machine's part of a run (launch.py --only)
             print(f"inspect_log.py: error: {q} is not a run directory (no run.mcap)"
                   + (f"; the runs in it: {', '.join(inside)}" if inside else "")
                   + (f"; it holds the part of a run started with --only {only}: the run's log is on the machine "

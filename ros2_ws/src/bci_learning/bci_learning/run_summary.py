@@ -133,9 +133,13 @@ def read_topics(run, namespace: str = "/bci", topics=None, convert=None) -> dict
 def run_config(run: Run) -> dict:
     """The configuration the run was launched with (from its MCAP, else its config.yaml)."""
     text = run.metadata.get("bci_run", {}).get("config_yaml")
-    if text is None and (run.path.parent / "config.yaml").exists():
-        text = (run.path.parent / "config.yaml").read_text()
-    return yaml.safe_load(text) if text else {}
+    return yaml.safe_load(text) if text else saved_config(run.path.parent)
+
+
+def saved_config(run_dir) -> dict:
+    """The config.yaml launch.py writes into a run directory ({} where there is none)."""
+    path = pathlib.Path(run_dir, "config.yaml")
+    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
 
 
 def _named(stats) -> dict:
