@@ -29,7 +29,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     from bci_eeg.recordings import RecordingError, joins, recording_from_log, write_bdf
     from bci_learning.run_summary import load_run, run_config
     from bci_sim.node_utils import seconds
-    from bci_sim.tasks import make_env
+    from bci_sim.tasks import run_env
     layout = None  # the first chunk's (channel names, rate): every chunk after it must have the same
 
     def block(chunk):  # an array as each chunk is read: its list of floats would take 32 bytes a sample
@@ -50,10 +50,10 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     ch_names, sfreq = list(layout[0]), float(layout[1])
     queries = [q for _, q in log.topics.get("query", []) if q.onset_source in ("screen", "joint_states", "pose")]
     unseen = len(log.topics.get("query", [])) - len(queries)
-    task = run_config(log).get("sim", {}).get("task")
-    if task is None:
+    sim = run_config(log).get("sim", {})
+    if "task" not in sim:
         raise ValueError(f"{run}: no run configuration in the log, so no task to judge the actions by")
-    good = make_env(task).table.optimal
+    good = run_env(sim).table.optimal
     bad = [not good[q.state_id, q.action] for q in queries]
     try:
         raw, left_out = recording_from_log(blocks, ch_names, sfreq, [seconds(q.onset) for q in queries], bad)

@@ -298,7 +298,7 @@ def resolve_config(args) -> dict:
             except ValueError as err:
                 raise ConfigError(f"--eeg-{err}") from None
         mode = "replay" if args.eeg_file else "lsl" if args.eeg_lsl is not None else "simulated"
-        eeg = {"eeg_source": {"task": args.task, "subject": args.subject, "mode": mode,
+        eeg = {"eeg_source": {"task": args.task, "urdf": urdf, "subject": args.subject, "mode": mode,
                               "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
                               "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit,
                               "lsl_timeout": args.eeg_lsl_timeout,
@@ -357,7 +357,7 @@ def resolve_config(args) -> dict:
     if min(args.eval_every, args.eval_every_rl, args.hf_checkpoint_every, args.rl_checkpoint_every) < 1:
         raise ConfigError("--eval-every, --eval-every-rl, --hf-checkpoint-every and --rl-checkpoint-every must be >= 1")
     run_id, run_dir = run_directory(args, f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}")
-    common = {"seed": args.seed, "task": args.task}
+    common = {"seed": args.seed, "task": args.task, "urdf": urdf}  # every node judges states by the sim's table
     rl_actor = {**common, "actors": args.actors, "hidden": hf.hidden, "temperature": hf.temperature,
                 "guided": not args.no_hf, "total_steps": ppo.total_steps, "guided_fraction": ppo.guided_fraction,
                 "rollout_steps": ppo.rollout_steps, "rollout_window": args.rollout_window,
@@ -365,9 +365,8 @@ def resolve_config(args) -> dict:
     actors = {}
     for k in range(args.actors if args.rl_steps else 0):
         # seeds as driver.run_rl gives them: actor k's episodes and draws are its own
-        actors[f"actor_{k}/sim"] = {"seed": args.seed * 1000 + k, "task": args.task, "reward": args.reward,
-                                    "urdf": urdf, "gui": False, "phase": "rl", "joint_state_rate": 0.0,
-                                    "actor_index": k}
+        actors[f"actor_{k}/sim"] = {**common, "seed": args.seed * 1000 + k, "reward": args.reward, "gui": False,
+                                    "phase": "rl", "joint_state_rate": 0.0, "actor_index": k}
         actors[f"actor_{k}/actor"] = {**rl_actor, "actor_index": k}
     return {
         "run": {"id": run_id, "dir": run_dir, "feedback": args.feedback, "hf_phase": not args.no_hf,
@@ -376,7 +375,7 @@ def resolve_config(args) -> dict:
                 "rl_steps": args.rl_steps, "actors": args.actors,
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
                 "only": args.only},
-        "sim": {**common, "reward": args.reward, "urdf": urdf, "gui": args.gui},
+        "sim": {**common, "reward": args.reward, "gui": args.gui},
         **({"camera": {"task": args.task, "urdf": urdf, "camera_rate": args.camera_rate}} if args.camera_rate else {}),
         "actor": {**common, "policy": "uniform" if args.calibrate else "hf", "hidden": hf.hidden,
                   "temperature": hf.temperature},
@@ -386,8 +385,8 @@ def resolve_config(args) -> dict:
         "hf_learner": {**common, "run_dir": run_dir, "rl_steps": args.rl_steps,
                        "checkpoint_every": args.hf_checkpoint_every,
                        **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
-        "evaluator": {"task": args.task, "eval_every": args.eval_every, "eval_every_rl": args.eval_every_rl,
-                      "hidden": hf.hidden},
+        "evaluator": {"task": args.task, "urdf": urdf, "eval_every": args.eval_every,
+                      "eval_every_rl": args.eval_every_rl, "hidden": hf.hidden},
         "ppo_learner": {**common, "run_dir": run_dir, "checkpoint_every": args.rl_checkpoint_every,
                         **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
         **actors,
@@ -400,9 +399,9 @@ def build_task_table(sim: dict) -> None:
     """The task's pybullet table, built (or found cached) once here rather than by every node at
     once; a robot the task cannot be built with is refused before anything starts."""
     import pybullet
-    from bci_sim.tasks import make_env
+    from bci_sim.tasks import run_env
     try:
-        make_env(sim["task"], urdf=sim["urdf"]).close()
+        run_env(sim).close()
     except (pybullet.error, OSError, ValueError) as err:
         raise ConfigError(f"--urdf {sim['urdf']}: the {sim['task']} task cannot be built with it: {err}") from None
 

@@ -11,11 +11,13 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 from bci_learning.rollouts import FlowControl
 from bci_learning.run_summary import read_topics, report
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
+from bci_sim.tasks import make_env
 from graph_run import BASE_PYTHON, LAUNCH, PLAIN_SHELL, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
 
 
@@ -150,6 +152,29 @@ def test_a_robot_the_task_cannot_use_is_refused_before_any_node_starts(tmp_path,
     assert p.returncode == 2, p.stderr
     assert f"launch.py: error: --urdf {urdf}: the {task} task cannot be built with it: " in p.stderr
     assert "Traceback" not in p.stderr and not (tmp_path / "runs").exists()
+
+
+def test_a_run_with_another_robot_is_judged_and_evaluated_on_that_robots_table(tmp_path):
+    """The robot decides which cells its arm reaches, and so the shortest paths: the Panda's
+    table differs from the xArm6's in 351 of 4,060 free states. Every node that judges states
+    builds the sim's; the oracle and the evaluator once built the xArm6's whatever --urdf said.
+    At --human-pace 0 each query is announced as it is stepped (it once waited 1 s for an onset)."""
+    robot = "franka_panda/panda.urdf"
+    p = launch(tmp_path, "panda", "--urdf", robot, "--accuracy", "1", "--no-aq", "--labels", "200",
+               "--human-pace", "0", "--rl-steps", "0", "--seed", "2")
+    log = p.communicate(timeout=150)[0]
+    assert p.returncode == 0, log
+    topics = read_topics(tmp_path / "panda")
+    truth, xarm = make_env("reaching", urdf=robot).table.optimal, make_env("reaching").table.optimal
+    labels = [f for _, f in topics["feedback"] if f.label >= 0]
+    assert len(labels) == 200 and all(bool(f.label) == truth[f.state_id, f.action] for f in labels)
+    assert any(bool(f.label) != xarm[f.state_id, f.action] for f in labels)  # the xArm6's truth would not do
+    params = yaml.safe_load((tmp_path / "panda" / "params.yaml").read_text())
+    tables = {node: p["ros__parameters"]["urdf"] for node, p in params.items() if "task" in p["ros__parameters"]}
+    assert {"/bci/oracle", "/bci/evaluator", "/bci/hf_learner", "/bci/actor"} < set(tables)
+    assert set(tables.values()) == {robot}
+    arbiter = dict(zip(topics["arbiter/stats"][-1][1].names, topics["arbiter/stats"][-1][1].values))
+    assert arbiter["onsets_missed"] == 0
 
 
 def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):

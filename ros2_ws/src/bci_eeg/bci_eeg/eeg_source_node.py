@@ -11,7 +11,6 @@ import pathlib
 import numpy as np
 from bci_msgs.msg import EegChunk, EegMarker, LearnerStats, Phase, Query
 from bci_sim.node_utils import LATCHED_QOS, LATEST_QOS, SENSOR_QOS, STREAM_QOS, BciNode, phase_after_hf, run
-from bci_sim.tasks import make_env
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 from rclpy.time import Time
@@ -68,7 +67,7 @@ class EegSourceNode(BciNode):
     def __init__(self):
         super().__init__("eeg_source", ["bad_query"])
         defaults = (("mode", "simulated"), ("subject", "S2"), ("file", ""), ("chunk", 32), ("speed", 1.0),
-                    ("task", "reaching"), ("session", 1000),
+                    ("session", 1000),
                     ("lsl_name", ""), ("lsl_type", "EEG"), ("lsl_unit", ""), ("lsl_timeout", TIMEOUT_S))
         for name, default in defaults:
             self.declare_parameter(name, default)
@@ -101,7 +100,7 @@ class EegSourceNode(BciNode):
         else:
             raise ValueError(f"mode {p['mode']!r}: 'simulated', 'replay' or 'lsl'")
         if p["mode"] in ("simulated", "lsl"):  # a subject watches the queried actions
-            self.good = make_env(p["task"]).table.optimal
+            self.good = self.declare_task().table.optimal
             self.create_subscription(Query, "query", self.on_query, STREAM_QOS)
         self.chunk, self.mode = int(p["chunk"]), p["mode"]
         self.sfreq, self.ch_names = self.stream.sfreq, list(self.stream.ch_names)

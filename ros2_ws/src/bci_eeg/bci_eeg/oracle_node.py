@@ -4,7 +4,6 @@ It stands where the EEG decoder stands; downstream nodes cannot tell them apart.
 """
 from bci_msgs.msg import Feedback, Query
 from bci_sim.node_utils import STREAM_QOS, BciNode, run, seconds
-from bci_sim.tasks import make_env
 
 from .oracle import NoisyOracle
 
@@ -12,12 +11,9 @@ from .oracle import NoisyOracle
 class OracleNode(BciNode):
     def __init__(self):
         super().__init__("oracle", ["bad_query"])
-        self.declare_parameter("task", "reaching")
+        self.good = self.declare_task().table.optimal
         self.declare_seed()
         self.declare_parameter("accuracy", 0.7)
-        task = self.get_parameter("task").value
-        env = make_env(task)
-        self.good = env.table.optimal
         self.oracle = NoisyOracle(self.good, self.get_parameter("accuracy").value, self.get_parameter("seed").value)
         self.pub = self.create_publisher(Feedback, "feedback_raw", STREAM_QOS)
         self.create_subscription(Query, "query", self.on_query, STREAM_QOS)

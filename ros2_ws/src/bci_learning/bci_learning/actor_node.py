@@ -4,7 +4,6 @@ learner's first version arrives, a state waits). Acts in numpy: no torch in this
 import numpy as np
 from bci_msgs.msg import Proposal, State, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
-from bci_sim.tasks import make_env
 
 from .policies import POLICIES
 from .weights import WeightsLayoutError
@@ -13,13 +12,12 @@ from .weights import WeightsLayoutError
 class ActorNode(BciNode):
     def __init__(self):
         super().__init__("actor", ["bad_state", "bad_weights"])
-        self.declare_parameter("task", "reaching")
+        env = self.declare_task()
         self.declare_seed()
         self.declare_parameter("policy", "hf")
         self.declare_parameter("hidden", 32)
         self.declare_parameter("temperature", 0.1)
         self.seed = self.get_parameter("seed").value
-        env = make_env(self.get_parameter("task").value)
         self.obs_dim = len(env.observation_bounds()[0])
         self.policy = POLICIES[self.get_parameter("policy").value](
             self.obs_dim, env.action_space.n, hidden=self.get_parameter("hidden").value,

@@ -2,7 +2,6 @@
 PPO updates) from every start cell -> `eval`, so a run's MCAP holds both SPL curves."""
 from bci_msgs.msg import Evaluation, LearnerStats, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
-from bci_sim.tasks import make_env
 
 from .policies import HFPolicy, RLPolicy
 from .weights import WeightsLayoutError
@@ -11,11 +10,10 @@ from .weights import WeightsLayoutError
 class EvaluatorNode(BciNode):
     def __init__(self):
         super().__init__("evaluator", ["bad_weights"])
-        self.declare_parameter("task", "reaching")
+        self.env = self.declare_task()
         self.declare_parameter("eval_every", 10)
         self.declare_parameter("eval_every_rl", 10)
         self.declare_parameter("hidden", 32)
-        self.env = make_env(self.get_parameter("task").value)
         obs_dim, n = len(self.env.observation_bounds()[0]), self.env.action_space.n
         hidden = self.get_parameter("hidden").value
         self.policies = {"hf": HFPolicy(obs_dim, n, hidden), "rl": RLPolicy(obs_dim, n, hidden)}

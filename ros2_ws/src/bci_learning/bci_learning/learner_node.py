@@ -4,7 +4,6 @@ by hand), and their latched weights, stats and phase topics. Each learner's node
 its input becomes core calls."""
 from bci_msgs.msg import LearnerStats, Phase, Weights
 from bci_sim.node_utils import LATCHED_QOS, BciNode
-from bci_sim.tasks import make_env
 
 from .nets import claim_checkpoint, save_checkpoint
 from .weights import message_fields
@@ -20,7 +19,7 @@ class LearnerNode(BciNode):
 
     def __init__(self, name: str, policy_id: str, checkpoint_name: str, checkpoint_every: int, counters):
         super().__init__(name, [*counters, "checkpoint_failed"])
-        self.declare_parameter("task", "reaching")
+        self.env = self.declare_task()
         self.declare_seed()
         self.declare_parameter("run_dir", "")
         self.declare_parameter("checkpoint_every", checkpoint_every)
@@ -30,7 +29,6 @@ class LearnerNode(BciNode):
         self.checkpoint_every = self.get_parameter("checkpoint_every").value
         self.policy_id, self.checkpoint_name = policy_id, checkpoint_name
         claim_checkpoint(self.run_dir, checkpoint_name, self.resume)
-        self.env = make_env(self.get_parameter("task").value)
         self.weights_pub = self.create_publisher(Weights, f"{policy_id}/weights", LATCHED_QOS)
         self.stats_pub = self.create_publisher(LearnerStats, f"{policy_id}/stats", LATCHED_QOS)
         self.phase_pub = self.create_publisher(Phase, "phase", LATCHED_QOS)

@@ -12,7 +12,6 @@ import time
 import numpy as np
 from bci_msgs.msg import Action, LearnerStats, Phase, Rollout, State, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, finite, run
-from bci_sim.tasks import make_env
 from rclpy.time import Time
 
 from .policies import HFPolicy, RLPolicy, UniformPolicy
@@ -25,7 +24,7 @@ class RLActorNode(BciNode):
     def __init__(self):
         super().__init__("rl_actor", ["bad_state", "bad_weights", "bad_stats", "presumed_lost"])
         self.declare_seed()
-        for name, default in (("task", "reaching"), ("actor_index", 0), ("actors", 1), ("hidden", 32),
+        for name, default in (("actor_index", 0), ("actors", 1), ("hidden", 32),
                               ("temperature", 0.1), ("guided", True), ("total_steps", PPOConfig.total_steps),
                               ("guided_fraction", PPOConfig.guided_fraction),
                               ("rollout_steps", PPOConfig.rollout_steps), ("start_steps", 0),
@@ -33,10 +32,10 @@ class RLActorNode(BciNode):
             self.declare_parameter(name, default)
         self.window = self.get_parameter("rollout_window").value
         self.ack_timeout_s = self.get_parameter("ack_timeout_s").value
-        p = {n: self.get_parameter(n).value for n in ("task", "seed", "actor_index", "actors", "hidden", "temperature",
+        p = {n: self.get_parameter(n).value for n in ("seed", "actor_index", "actors", "hidden", "temperature",
                                                        "guided", "total_steps", "guided_fraction", "rollout_steps",
                                                        "start_steps")}
-        env = make_env(p["task"])
+        env = self.declare_task()
         self.obs_dim, n_actions = len(env.observation_bounds()[0]), env.action_space.n
         hf = HFPolicy(self.obs_dim, n_actions, p["hidden"], p["temperature"]) if p["guided"] \
             else UniformPolicy(self.obs_dim, n_actions)

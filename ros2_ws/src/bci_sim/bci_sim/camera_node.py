@@ -8,16 +8,15 @@ from PIL import Image
 from sensor_msgs.msg import CompressedImage, JointState
 
 from .node_utils import SENSOR_QOS, BciNode, finite, run
-from .tasks import make_env
 
 
 class CameraNode(BciNode):
     def __init__(self):
         super().__init__("camera", ["bad_joint_state"])
-        for name, default in (("task", "reaching"), ("urdf", ""), ("camera_rate", 5.0), ("camera_size", [320, 240])):
+        env = self.declare_task()
+        for name, default in (("camera_rate", 5.0), ("camera_size", [320, 240])):
             self.declare_parameter(name, default)
-        p = {n: self.get_parameter(n).value for n in ("task", "urdf", "camera_rate", "camera_size")}
-        env = make_env(p["task"], urdf=p["urdf"])
+        p = {n: self.get_parameter(n).value for n in ("camera_rate", "camera_size")}
         self.joint_names = list(env.table.joint_names)
         self.scene, self.size = env.scene(), tuple(p["camera_size"])
         self.pose = None  # the last joint_states, in joint_names order

@@ -21,6 +21,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .tasks import make_env
+
 # Step traffic: reliable, and kept for late joiners so that no first message is lost
 # to discovery timing (a reader that matches late still gets it).
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -120,6 +122,14 @@ class BciNode(Node):
                 self.run_phase = msg.phase
                 callback(msg)
         self.create_subscription(Phase, "phase", on_phase, LATCHED_QOS)
+
+    def declare_task(self, **params):
+        """The parameters `task` and `urdf` (empty: the task's own robot) -> the task's env, with
+        `params` (seed, reward). Every node that judges states by the task's table (the oracle's
+        truth, the evaluator's SPL, the learners' input scaling) builds the sim's: a run with
+        another robot has other reachable cells and shortest paths."""
+        task = self.declare_parameter("task", "reaching").value
+        return make_env(task, urdf=self.declare_parameter("urdf", "").value, **params)
 
     def declare_seed(self) -> int:
         """The run's seed; ROS refuses a negative one at start-up (numpy's generators take none)."""

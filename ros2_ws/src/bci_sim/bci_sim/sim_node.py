@@ -18,25 +18,20 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .node_utils import LATCHED_QOS, LATEST_QOS, SENSOR_QOS, STREAM_QOS, BciNode, run
-from .tasks import make_env
 
 
 class SimNode(BciNode):
     def __init__(self):
         super().__init__("sim", ["bad_action", "stale_action", "busy", "after_phase"])
-        self.declare_parameter("task", "reaching")
-        self.declare_seed()
-        self.declare_parameter("reward", "sparse")
-        self.declare_parameter("urdf", "")  # empty: the task's own robot
+        seed = self.declare_seed()
+        self.env = self.declare_task(seed=seed, reward=self.declare_parameter("reward", "sparse").value)
         self.declare_parameter("joint_state_rate", 30.0)
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
         self.declare_parameter("first_episode", 0)  # a resumed run goes on with the first run's numbering
         self.declare_parameter("actor_index", -1)   # phase "rl": the RL actor this sim steps for
         self.declare_parameter("frame_rate", 30.0)   # frames per second of a queried action's motion
-        p = {n: self.get_parameter(n).value for n in ("task", "seed", "reward", "urdf", "joint_state_rate", "gui",
-                                                        "frame_rate")}
-        self.env = make_env(p["task"], seed=p["seed"], reward=p["reward"], urdf=p["urdf"])
+        p = {n: self.get_parameter(n).value for n in ("joint_state_rate", "gui", "frame_rate")}
         # the pybullet scene of the subject's window; the core never needs it (the camera node renders its own)
         self.view = self.env.scene(gui=True) if p["gui"] else None
         self.joint_period = 1.0 / p["joint_state_rate"] if p["joint_state_rate"] > 0 else 0.0
@@ -143,8 +138,10 @@ class SimNode(BciNode):
         nxt = self.make_state(obs, reward, terminated or truncated, info)
         if msg.queried and msg.pace_s > 0:
             self.animate(start_joints, self.env.joint_angles(info["state_id"]), msg, nxt, info)
-        else:
-            self.finish_step(nxt, info)
+            return
+        if msg.queried:  # at pace 0 the step is its whole motion: without an onset the arbiter waits onset_timeout_s
+            self.publish_onset(msg, self.get_clock().now(), "pose")
+        self.finish_step(nxt, info)
 
     def animate(self, q0, q1, action: Action, nxt, info) -> None:
         """The queried action's motion over pace_s, from its first frame seen moved: the onset."""
@@ -161,12 +158,8 @@ class SimNode(BciNode):
         now = self.get_clock().now()
         start = now - Duration(seconds=(shown - 1) * period)  # when the first moved frame was posed
         onset = now if seen is not None else start
-        source = "screen" if seen is not None else (
-            "pose" if self.view is not None or not self.joint_period else "joint_states")
-        msg = MotionOnset(episode=action.episode, step=action.step, source=source,
-                          delay_s=(onset - Time.from_msg(action.header.stamp)).nanoseconds * 1e-9)
-        msg.header.stamp = onset.to_msg()
-        self.onset_pub.publish(msg)
+        self.publish_onset(action, onset, "screen" if seen is not None else (
+            "pose" if self.view is not None or not self.joint_period else "joint_states"))
 
         def tick():  # the final pose shows from one frame before pace_s; the next state follows at pace_s
             elapsed = (self.get_clock().now() - start).nanoseconds * 1e-9
@@ -177,6 +170,12 @@ class SimNode(BciNode):
                 self.finish_step(nxt, info)
 
         self.motion = self.create_timer(self.frame_period, tick)
+
+    def publish_onset(self, action: Action, onset: Time, source: str) -> None:
+        msg = MotionOnset(episode=action.episode, step=action.step, source=source,
+                          delay_s=(onset - Time.from_msg(action.header.stamp)).nanoseconds * 1e-9)
+        msg.header.stamp = onset.to_msg()
+        self.onset_pub.publish(msg)
 
     def finish_step(self, nxt: State, info: dict) -> None:
         self.publish_state(nxt)

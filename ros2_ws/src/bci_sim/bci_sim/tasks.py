@@ -20,3 +20,9 @@ def make_env(task: str, seed: int = 0, backend: str = "table", **params):
     if backend != "table":
         raise ValueError(f"the {task} task has the table backend only (its table is built by pybullet)")
     return NavigationEnv(config, seed=seed)
+
+
+def run_env(sim: dict, **params):
+    """The env a run's sim stepped, from its config's `sim` section: the robot decides which
+    cells the arm reaches and the shortest paths, so a table built for another is not the run's."""
+    return make_env(sim["task"], urdf=sim.get("urdf", ""), **params)
