@@ -14,10 +14,13 @@ import pytest
 import yaml
 from bci_learning.rollouts import FlowControl
 from bci_learning.run_summary import read_topics, report
+from bci_learning.trained import load_policy
+from bci_learning.weights import flat
 from bci_msgs.msg import Phase
 from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
 from bci_sim.tasks import make_env
+from PIL import Image
 from graph_run import BASE_PYTHON, LAUNCH, PLAIN_SHELL, ROOT, last_counters, launch, read_bag, replay_matches, stamp, status_counters
 
 
@@ -264,6 +267,41 @@ def inspect(*args, python=sys.executable):
                           capture_output=True, text=True, env=PLAIN_SHELL, timeout=120)
 
 
+def evaluate(*args):
+    """scripts/evaluate.py from a shell with neither the venv nor ROS sourced."""
+    return subprocess.run([str(BASE_PYTHON), str(ROOT / "scripts" / "evaluate.py"), *map(str, args)],
+                          capture_output=True, text=True, env=PLAIN_SHELL, timeout=120)
+
+
+def test_evaluate_runs_the_checkpointed_policies_as_the_runs_evaluator_did(runs, tmp_path):
+    run_dir, _ = runs["rl"]
+    p = evaluate(run_dir, "--json")
+    assert p.returncode == 0, p.stderr
+    figures = strict_json(p.stdout)["policies"]
+    topics = read_topics(run_dir)
+    published = {pid: [w for _, w in topics[f"{pid}/weights"]][-1] for pid in ("hf", "rl")}
+    assert {pid: f["version"] for pid, f in figures.items()} == {"hf": 6, "rl": 4}
+    for pid, w in published.items():  # each checkpoint holds the weights its learner published last
+        _, policy = load_policy(run_dir, pid)
+        assert policy.version == w.version and np.array_equal(flat(policy.params)[2], np.float32(w.data))
+        f = figures[pid]
+        assert f["goals"] + f["collisions"] + f["timeouts"] == f["n_starts"] == 81
+    assert figures["rl"]["logged_spl"] == pytest.approx(figures["rl"]["spl"])  # --eval-every-rl 2: version 4 judged
+    assert figures["hf"]["logged_spl"] is None  # --eval-every 10: version 6 was not
+
+    gif = tmp_path / "rl.gif"
+    p = evaluate(run_dir, "--policy", "rl", "--gif", gif, "--episodes", "2", "--pace", "0.05")
+    assert p.returncode == 0, p.stderr
+    steps = [int(s) for s in re.findall(r"after (\d+) steps", p.stdout)]
+    assert len(steps) == 2, p.stdout
+    with Image.open(gif) as image:  # PIL merges a still arm's frames, adding up their durations
+        shown = sum(image.seek(k) or image.info["duration"] for k in range(image.n_frames))
+    assert shown == 50 * sum(n + 1 for n in steps)  # every state of both episodes, the starts included
+
+    assert "no rl_checkpoint.pt" in evaluate(runs["queries"][0], "--policy", "rl").stderr
+    assert "--gui needs a display" in evaluate(run_dir, "--gui").stderr
+
+
 def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     run_dir, _ = runs["queries"]
     p = inspect(run_dir, "--json", "--plot", tmp_path / "figs" / "run.png", "--csv", tmp_path / "csv",
@@ -405,7 +443,6 @@ def test_foxglove_layout_reads_what_a_run_logs(runs):
 
 
 def test_the_camera_topic_shows_the_moving_arm_without_a_display(runs):
-    from PIL import Image
     topics = read_topics(runs["rl"][0])
     frames = [np.asarray(Image.open(io.BytesIO(bytes(m.data)))) for _, m in topics["camera/image/compressed"]]
     times = [t * 1e-9 for t, _ in topics["camera/image/compressed"]]

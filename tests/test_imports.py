@@ -10,7 +10,7 @@ from graph_run import ROOT
 
 ACTING_NODES = ["bci_learning.actor_node", "bci_learning.rl_actor_node", "bci_learning.evaluator_node"]
 CORES = ["bci_learning.driver", "bci_learning.ppo", "bci_learning.hf_learning", "bci_learning.gating",
-         "bci_learning.akinola2019", "bci_sim.tasks", "bci_eeg.online", "bci_eeg.oracle"]
+         "bci_learning.akinola2019", "bci_learning.trained", "bci_sim.tasks", "bci_eeg.online", "bci_eeg.oracle"]
 
 
 def imported_packages(modules: list) -> set:

@@ -131,3 +131,10 @@ def test_transitions_stay_inside_grid():
     assert nxt[corner, 0] == cfg.cell_index((1, 0, 0))
     assert (nxt >= 0).all() and (nxt < cfg.n_states).all()
     assert UNREACHABLE > cfg.n_states
+
+
+@pytest.mark.parametrize("action, outcome", [(2, "collisions"), (5, "timeouts")])  # +y into the wall; -z to the floor
+def test_evaluate_counts_how_each_start_ends(reaching_env, action, outcome):
+    result = reaching_env.evaluate(lambda obs: np.full(len(obs), action))
+    assert result[outcome] == result["n_starts"] == len(reaching_env.starts)
+    assert result["goals"] == 0 and result["spl"] == 0.0

@@ -20,6 +20,7 @@ from .scene import resolve_urdf, stdout_to_stderr
 from .seeding import keyed_rng
 
 OUTCOME_RUNNING, OUTCOME_GOAL, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
+OUTCOME_NAMES = ("running", "goal", "collision", "time-out")
 
 
 @dataclass
@@ -201,7 +202,7 @@ class TableEnv(gym.Env, abc.ABC):
         """
         t, starts = self.table, self.starts
         states, steps = starts.copy(), np.zeros(len(starts), np.int64)
-        alive, success = np.ones(len(starts), bool), np.zeros(len(starts), bool)
+        alive, success, crashed = np.ones(len(starts), bool), np.zeros(len(starts), bool), np.zeros(len(starts), bool)
         for _ in range(self.config.max_steps):
             idx = np.flatnonzero(alive)
             if not len(idx):
@@ -212,10 +213,12 @@ class TableEnv(gym.Env, abc.ABC):
             hit = t.collision[states[idx]] | ((states[idx] == before) & self.blocked_collides)
             goal = t.goal[states[idx]]
             success[idx[goal & ~hit]] = True
+            crashed[idx[hit]] = True
             alive[idx[hit | goal]] = False
         optimal = t.dist[starts]
         per_start = np.where(success, optimal / np.maximum(steps, optimal), 0.0)
-        return {"spl": float(per_start.mean()), "success_rate": float(success.mean()), "n_starts": len(starts)}
+        return {"spl": float(per_start.mean()), "success_rate": float(success.mean()), "n_starts": len(starts),
+                "goals": int(success.sum()), "collisions": int(crashed.sum()), "timeouts": int(alive.sum())}
 
     def good_actions(self, state_id: int) -> np.ndarray:
         """Ground truth of the oracle: actions that start a shortest path from the state."""

@@ -1,0 +1,44 @@
+"""A run's learned policies, from the checkpoints its learners left, outside the graph (core: no rclpy).
+
+    from bci_learning.trained import load_policy
+    env, policy = load_policy("runs/<id>", "rl")    # or "hf": pi_HF from F-hat
+    action = int(policy.greedy(obs[None])[0])       # greedy, as the evaluator node runs it
+    env.evaluate(policy.greedy)                     # SPL over the start set
+
+The env is the one the run's sim stepped (its task and robot, from config.yaml). A checkpoint
+loads with weights_only=True, and its weights pass the layout check a Weights message does, so
+one of another network size is refused naming the tensor.
+"""
+import pathlib
+
+from bci_sim.tasks import run_env
+
+from .nets import load_checkpoint
+from .policies import HFPolicy, RLPolicy
+from .run_summary import saved_config
+from .weights import flat, message_fields
+
+CHECKPOINTS = {"hf": "hf_checkpoint.pt", "rl": "rl_checkpoint.pt"}
+LEARNERS = {"hf": "hf_learner", "rl": "ppo_learner"}
+
+
+def load_policy(run_dir, policy_id: str) -> tuple:
+    """(env, policy) of `policy_id` ("hf" or "rl") from run_dir's checkpoint, at the version it holds;
+    ValueError naming what is missing when the run has no such policy."""
+    run_dir = pathlib.Path(run_dir)
+    config = saved_config(run_dir)
+    if "sim" not in config:
+        raise ValueError(f"{run_dir}: no config.yaml of launch.py's, so no task to run a policy in")
+    path = run_dir / CHECKPOINTS[policy_id]
+    if not path.is_file():
+        raise ValueError(f"{run_dir}: no {path.name}; its {LEARNERS[policy_id]} did not run, or stopped before "
+                         "its first checkpoint")
+    checkpoint = load_checkpoint(path, "net", "version")
+    env = run_env(config["sim"])
+    learner = config.get(LEARNERS[policy_id], {})
+    obs_dim, n_actions = len(env.observation_bounds()[0]), env.action_space.n
+    policy = HFPolicy(obs_dim, n_actions, learner.get("hidden", 32), learner.get("temperature", 0.1)) \
+        if policy_id == "hf" else RLPolicy(obs_dim, n_actions, learner.get("hidden", 32))
+    params = {name: tensor.numpy() for name, tensor in checkpoint["net"].items()}
+    policy.load(checkpoint["version"], *message_fields(flat(params)))
+    return env, policy
