@@ -286,8 +286,10 @@ def test_evaluate_runs_the_checkpointed_policies_as_the_runs_evaluator_did(runs,
         assert policy.version == w.version and np.array_equal(flat(policy.params)[2], np.float32(w.data))
         f = figures[pid]
         assert f["goals"] + f["collisions"] + f["timeouts"] == f["n_starts"] == 81
-    assert figures["rl"]["logged_spl"] == pytest.approx(figures["rl"]["spl"])  # --eval-every-rl 2: version 4 judged
-    assert figures["hf"]["logged_spl"] is None  # --eval-every 10: version 6 was not
+    # the run's evaluator judged both: pi_RL's version 4 by --eval-every-rl 2, and pi_HF's 6 (--eval-every 10)
+    # as the version its learner ended the HF phase with
+    assert [f["logged_spl"] for f in figures.values()] == pytest.approx([f["spl"] for f in figures.values()])
+    assert [e.version for _, e in topics["eval"] if e.policy_id == "hf"] == [0, 6]
 
     gif = tmp_path / "rl.gif"
     p = evaluate(run_dir, "--policy", "rl", "--gif", gif, "--episodes", "2", "--pace", "0.05")

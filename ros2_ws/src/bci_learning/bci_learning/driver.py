@@ -91,9 +91,9 @@ def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
         elif isinstance(effect, gating.Label) and effect.label != gating.LABEL_NONE:
             learner.add_label(effect.ask.observation, effect.ask.action, effect.label, effect.ask.state_id)
             policy.load(learner.version, *message_fields(learner.weights()))
-            if learner.labels % config.eval_every == 0:
-                curve.append((learner.labels, *_evaluate(env, policy)))
             done = bool(config.hf.label_budget) and learner.labels >= config.hf.label_budget
+            if learner.labels % config.eval_every == 0 or done:  # as the evaluator node: also the last version
+                curve.append((learner.labels, *_evaluate(env, policy)))
             effects += gate.on_learner(learner.labels, learner.version, done, now)
             effects += gate.on_proposal(propose(obs, info), now)  # the actor re-proposes with the new weights
         elif isinstance(effect, gating.Finish):

@@ -1,5 +1,7 @@
 """evaluator: greedy pi_HF (every `eval_every` labels) and greedy pi_RL (every `eval_every_rl`
-PPO updates) from every start cell -> `eval`, so a run's MCAP holds both SPL curves."""
+PPO updates) from every start cell -> `eval`, so a run's MCAP holds both SPL curves; also the
+version each learner ended its phase with (its stats say done), so that a curve ends at the
+policy the learner left."""
 from bci_msgs.msg import Evaluation, LearnerStats, Weights
 from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS, BciNode, run
 
@@ -20,19 +22,35 @@ class EvaluatorNode(BciNode):
         self.every = {"hf": self.get_parameter("eval_every").value, "rl": self.get_parameter("eval_every_rl").value}
         self.rl_steps = {}     # pi_RL version -> RL steps behind it, from rl/stats
         self.waiting = {}      # pi_RL version -> its Evaluation, until rl/stats says its steps
+        self.latest = {}       # policy id -> its newest Weights
+        self.final = {}        # policy id -> the version its learner ended its phase with
+        self.judged = set()    # (policy id, version) evaluated
         self.pub = self.create_publisher(Evaluation, "eval", STREAM_QOS)
-        self.create_subscription(Weights, "hf/weights", lambda w: self.on_weights("hf", w), LATCHED_QOS)
-        self.create_subscription(Weights, "rl/weights", lambda w: self.on_weights("rl", w), LATCHED_QOS)
-        self.create_subscription(LearnerStats, "rl/stats", self.on_rl_stats, LATCHED_QOS)
+        for policy_id in self.policies:
+            self.create_subscription(Weights, f"{policy_id}/weights", lambda w, p=policy_id: self.on_weights(p, w),
+                                     LATCHED_QOS)
+            self.create_subscription(LearnerStats, f"{policy_id}/stats", lambda s, p=policy_id: self.on_stats(p, s),
+                                     LATCHED_QOS)
 
-    def on_rl_stats(self, s: LearnerStats) -> None:
+    def on_stats(self, policy_id: str, s: LearnerStats) -> None:
         # weights and stats travel on two topics, so either may come first
-        self.rl_steps[s.version] = int(s.steps)
-        if s.version in self.waiting:
-            self.publish(self.waiting.pop(s.version), int(s.steps))
+        if policy_id == "rl":
+            self.rl_steps[s.version] = int(s.steps)
+            if s.version in self.waiting:
+                self.publish(self.waiting.pop(s.version), int(s.steps))
+        if s.done:
+            self.final[policy_id] = s.version
+            w = self.latest.get(policy_id)
+            if w is not None and w.version == s.version:
+                self.judge(policy_id, w)
 
     def on_weights(self, policy_id: str, w: Weights) -> None:
-        if w.version % self.every[policy_id]:
+        self.latest[policy_id] = w
+        if w.version % self.every[policy_id] == 0 or w.version == self.final.get(policy_id):
+            self.judge(policy_id, w)
+
+    def judge(self, policy_id: str, w: Weights) -> None:
+        if (policy_id, w.version) in self.judged:
             return
         policy = self.policies[policy_id]
         try:
@@ -40,6 +58,7 @@ class EvaluatorNode(BciNode):
         except WeightsLayoutError as err:
             self.counters.reject("bad_weights", f"{policy_id} version {w.version}: {err}")
             return
+        self.judged.add((policy_id, w.version))
         result = self.env.evaluate(policy.greedy)
         msg = Evaluation(policy_id=policy_id, version=w.version, n_starts=result["n_starts"],
                          spl=result["spl"], success_rate=result["success_rate"])
