@@ -326,6 +326,8 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
     assert (tmp_path / "view.png").stat().st_size > 10_000
     both = inspect("compare", run_dir, runs["fast"][0], "--json")
     assert set(json.loads(both.stdout)) == {"queries", "fast"}
+    table = inspect("compare", run_dir, runs["actors4"][0]).stdout  # which run is which, before their figures
+    assert "| task | reaching | reaching |\n| feedback | oracle, C = 0.7 | none (no HF phase) |\n" in table, table
     twice = inspect("compare", run_dir, run_dir / "run.mcap")  # a directory and its own log: one run
     assert twice.returncode == 2 and f"the same log given twice: {run_dir / 'run.mcap'}" in twice.stderr
     refused = {("compare", run_dir, runs["fast"][0], "--view", tmp_path / "v.png", "--csv", tmp_path / "c"):

@@ -142,6 +142,18 @@ def saved_config(run_dir) -> dict:
     return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
 
 
+def _feedback(config: dict) -> str | None:
+    """Who gave the labels, as the launcher was told: the oracle at its accuracy, or whose EEG."""
+    run = config.get("run")
+    if not run:
+        return None
+    if not run.get("hf_phase", True):
+        return "none (no HF phase)"
+    if run["feedback"] == "oracle":
+        return f"oracle, C = {config['oracle']['accuracy']:g}"
+    return f"{run['feedback']}, {run['subject']}"  # eeg or calibration: the subject, file:... or lsl:...
+
+
 def _named(stats) -> dict:
     """A LearnerStats message's extra figures by name."""
     return dict(zip(stats.names, stats.values))
@@ -224,6 +236,8 @@ def summarize(run, namespace: str = "/bci") -> dict:
         "damaged": [{"offset": offset, "from_s": None if a is None else (a - t0) / 1e9,
                      "to_s": None if b is None else (b - t0) / 1e9, "error": error}
                     for offset, a, b, error in run.damaged],
+        "task": config.get("sim", {}).get("task"),
+        "feedback": _feedback(config),
         "seed": config.get("sim", {}).get("seed"),
         "messages": sum(run.counts.values()),
         "duration_s": duration,
@@ -276,7 +290,7 @@ def summarize(run, namespace: str = "/bci") -> dict:
 # The summary's figures by the part of the run they describe: "episodes" and "goals" are the
 # HF phase's (the graph's own sim); the RL phase's episodes come from the actors' sims.
 GROUPS = {
-    "run": ("seed", "duration_s", "messages"),
+    "run": ("task", "feedback", "seed", "duration_s", "messages"),
     "HF phase": ("steps", "queries", "revisit_queries", "labels", "label_budget", "timeouts", "queries_per_step",
                  "human_time_s", "episodes", "goals", "collisions", "mean_spl", "hf_spl", "label_accuracy",
                  "purified_size", "purified_accuracy"),
