@@ -1,6 +1,8 @@
 """The navigation task: geometry, the lattice's shortest paths, pybullet's facts, and a short
 run of the real graph on it."""
+import json
 import pathlib
+import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
@@ -12,7 +14,7 @@ from bci_sim.navigation import FORWARD, LEFT, RIGHT, NavigationEnv, wrap
 from bci_sim.navigation_world import NavigationWorld
 from bci_sim.table_env import OUTCOME_COLLISION, OUTCOME_GOAL
 from bci_sim.tasks import make_env
-from graph_run import launch, replay_matches
+from graph_run import ROOT, launch, replay_matches
 
 
 @pytest.fixture(scope="module")
@@ -155,3 +157,12 @@ def test_graph_runs_the_navigation_task(tmp_path):
     env = make_env("navigation")  # each query where the Husky stood (it drew the lasers' ranges as a position)
     assert len(placed) == len(queries) and all(np.allclose(at, env.position(q.state_id), atol=1e-5)
                                                for _, q, at in placed)
+    # the checkpointed policies run again in the arena: the Husky's URDF warnings stay off the JSON
+    gif = tmp_path / "rl.gif"
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), str(tmp_path / "nav"), "--policy", "rl",
+                        "--gif", str(gif), "--episodes", "1", "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    figures = json.loads(p.stdout)
+    assert figures["task"] == "navigation" and figures["policies"]["rl"]["n_starts"] == len(env.starts)
+    assert figures["policies"]["rl"]["logged_spl"] == pytest.approx(figures["policies"]["rl"]["spl"])
+    assert gif.stat().st_size > 1000

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pybullet
 
-from .scene import PybulletScene, resolve_urdf
+from .scene import PybulletScene
 
 JOINT_NAMES = ("base_x", "base_y", "base_yaw")  # a planar joint chain to the Husky's base_footprint
 
@@ -18,7 +18,7 @@ class NavigationWorld(PybulletScene):
     def __init__(self, config, gui: bool = False):
         super().__init__(gui)
         self.config = config
-        self.robot = self.client.loadURDF(resolve_urdf(config.urdf), [0, 0, 0])
+        self.robot = self.load_robot(config.urdf, [0, 0, 0])
         boxes = config.scene_boxes()
         self.obstacles = [self.box(lo, hi, rgba) for name, lo, hi, rgba in boxes if name != "goal"]
         for name, lo, hi, rgba in boxes:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet
 
-from .scene import PybulletScene, resolve_urdf
+from .scene import PybulletScene
 
 # Directions of the six lasers and of the six actions: +x, -x, +y, -y, +z, -z.
 AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64)
@@ -28,7 +28,7 @@ class ReachingWorld(PybulletScene):
     def __init__(self, config, gui: bool = False):
         super().__init__(gui)
         self.config = config
-        self.robot = self.client.loadURDF(resolve_urdf(config.urdf), config.base_position, useFixedBase=True)
+        self.robot = self.load_robot(config.urdf, config.base_position, useFixedBase=True)
         self.joints = [j for j in range(self.client.getNumJoints(self.robot))
                        if self.client.getJointInfo(self.robot, j)[2] != pybullet.JOINT_FIXED]
         self.joint_names = [self.client.getJointInfo(self.robot, j)[1].decode() for j in self.joints]

@@ -61,6 +61,10 @@ class PybulletScene(abc.ABC):
         self.gui = gui
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
 
+    def load_robot(self, urdf: str, position, **options) -> int:
+        with stdout_to_stderr():  # the Husky's links without inertia: pybullet warns of each on stdout
+            return self.client.loadURDF(resolve_urdf(urdf), position, **options)
+
     def show(self) -> None:
         """Once the bodies are loaded: the subject's window shows the scene only, from camera()."""
         if self.gui:
