@@ -285,6 +285,22 @@ def test_a_labs_own_event_codes_mark_the_onsets_in_biosemi_and_brainvision_files
         assert p.returncode == 2 and why in p.stderr, p.stderr
 
 
+def test_recordings_of_two_setups_are_refused_naming_the_files_and_how_they_differ(tmp_path):
+    def recording(name, ch_names, sfreq):
+        raw = mne.io.RawArray(np.zeros((len(ch_names), int(10 * sfreq))), mne.create_info(ch_names, sfreq, "eeg"),
+                              verbose="error")
+        raw.set_annotations(mne.Annotations([2.0, 4.0], 0.0, ["correct", "error"]))
+        raw.save(tmp_path / name, verbose="error")
+        return read_recording(tmp_path / name)
+    first = recording("a_raw.fif", ["Fz", "Cz", "Pz"], 256.0)
+    cases = {("b_raw.fif", ("Fz", "Cz", "Pz"), 512.0): "a_raw.fif has 3 channels at 256 Hz, b_raw.fif 3 at 512 Hz",
+             ("c_raw.fif", ("Fz", "Cz", "Oz"), 256.0): "c_raw.fif has Oz, which a_raw.fif has not",
+             ("d_raw.fif", ("Pz", "Cz", "Fz"), 256.0): "d_raw.fif has a_raw.fif's channels in another order"}
+    for (name, ch_names, sfreq), why in cases.items():  # the third recording differs: found before any is epoched
+        with pytest.raises(DecoderMismatch, match=f"^recordings differ in channels or sampling rate: {why};"):
+            epochs_from_recordings([first, first, recording(name, list(ch_names), sfreq)])
+
+
 def test_a_cap_other_than_biosemi64_gets_the_10_05_positions_that_interpolation_needs(tmp_path):
     """Channel names of a 10-20 cap that biosemi64 lacks (TP9, TP10), in capitals as some
     amplifiers write them: placed by MNE's 10-05 montage (colin27_1005), so a model keeps positions."""

@@ -151,15 +151,28 @@ class ErrPDecoder:
         return cls(model, blob["ch_names"], blob["sfreq"], pre, net, blob["metrics"], ch_pos)
 
 
+def _mismatch(first, raw, index: int) -> str:
+    """How recording `index` differs from the first, each named by its file where it has one."""
+    a, b = (next((pathlib.Path(f).name for f in r.filenames if f), f"recording {i + 1}")
+            for r, i in ((first, 0), (raw, index)))
+    if first.info["sfreq"] != raw.info["sfreq"] or len(first.ch_names) != len(raw.ch_names):
+        return (f"{a} has {len(first.ch_names)} channels at {first.info['sfreq']:g} Hz, {b} "
+                f"{len(raw.ch_names)} at {raw.info['sfreq']:g} Hz")
+    other = [n for n in raw.ch_names if n not in first.ch_names]
+    return f"{b} has {', '.join(other[:3])}, which {a} has not" if other else f"{b} has {a}'s channels in another order"
+
+
 def epochs_from_recordings(raws, pre: Preprocessing = Preprocessing(), report: dict | None = None) -> tuple:
     """Every recording filtered and epoched the offline way -> (X, y, ch_names, sfreq). As online,
     an epoch's flat or saturated channels are interpolated (and a file's info["bads"] in all its
     epochs), and an epoch with too many left out; `report` gets how many of each, by channel."""
     xs, ys = [], []
     ch_names, sfreq = raws[0].ch_names, raws[0].info["sfreq"]
-    for raw in raws:
+    for i, raw in enumerate(raws):  # all of them before the first is filtered
         if raw.ch_names != ch_names or raw.info["sfreq"] != sfreq:
-            raise DecoderMismatch("recordings differ in channels or sampling rate; calibrate on one setup")
+            raise DecoderMismatch(f"recordings differ in channels or sampling rate: {_mismatch(raws[0], raw, i)}; "
+                                  "calibrate on one setup")
+    for raw in raws:
         bad = BadChannels(ch_names, channel_positions(raw.info), marked=raw.info["bads"])
         X, y = epochs_to_arrays(epochs_from_raw(filter_raw(raw, pre), pre), pre, bad)
         xs.append(X), ys.append(y)
