@@ -1,7 +1,9 @@
 """The subject's view: the sim's pybullet window on a virtual X screen (Xvfb), read back
 pixel by pixel, and the on-screen onsets the queries carry."""
+import json
 import os
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -10,7 +12,7 @@ from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import seconds
 from bci_sim.reaching import ReachingConfig, load_table
 from bci_sim.reaching_world import ReachingWorld
-from graph_run import launch, read_start, stamp
+from graph_run import ROOT, launch, read_start, stamp
 from PIL import Image, ImageGrab
 
 
@@ -90,3 +92,16 @@ def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp
         frames_per_motion.append(np.count_nonzero((joints >= onset) & (joints < onset + pace)))
     # animated over the human pace, not jumped (one motion on a loaded machine may drop frames)
     assert min(frames_per_motion) >= 3 and np.median(frames_per_motion) >= 0.5 * 30 * pace, frames_per_motion
+
+
+def test_evaluate_plays_a_runs_policy_in_a_window_and_keeps_its_json_clean(tmp_path, display):
+    """scripts/evaluate.py --gui: the greedy episode in a pybullet window, whose threads print
+    their start and shutdown on stdout unless sent to stderr."""
+    proc = launch(tmp_path, "short", "--labels", "3", "--no-aq", "--human-pace", "0.1", "--rl-steps", "0")
+    assert proc.wait(timeout=120) == 0
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), str(tmp_path / "short"), "--policy", "hf",
+                        "--gui", "--episodes", "1", "--pace", "0.01", "--json"], capture_output=True, text=True,
+                       env={**os.environ, "DISPLAY": display}, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["policies"]["hf"]["version"] == 3
+    assert "btShutDownExampleBrowser" in p.stderr  # the window was opened, and closed

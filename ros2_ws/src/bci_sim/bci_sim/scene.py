@@ -122,4 +122,5 @@ class PybulletScene(abc.ABC):
         return None
 
     def close(self) -> None:
-        self.client.disconnect()
+        with stdout_to_stderr():  # a GUI's threads say goodbye on stdout
+            self.client.disconnect()
