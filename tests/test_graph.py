@@ -5,6 +5,7 @@ import json
 import os
 import pathlib
 import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -302,6 +303,16 @@ def test_evaluate_runs_the_checkpointed_policies_as_the_runs_evaluator_did(runs,
 
     assert "no rl_checkpoint.pt" in evaluate(runs["queries"][0], "--policy", "rl").stderr
     assert "--gui needs a display" in evaluate(run_dir, "--gui").stderr
+    bad = tmp_path / "bad"
+    shutil.copytree(run_dir, bad)
+    (bad / "rl_checkpoint.pt").write_bytes(b"not a checkpoint")
+    config = bad / "config.yaml"
+    config.write_text(config.read_text().replace("hidden: 32", "hidden: 64"))
+    for policy_id, why in (("rl", "rl_checkpoint.pt is not a checkpoint (torch.load with weights_only=True refused it"),
+                           ("hf", "hf_checkpoint.pt does not fit the network of its run's config.yaml: "
+                                  "body.0.weight: shape (32, 9), expected (64, 9)")):
+        p = evaluate(bad, "--policy", policy_id)
+        assert p.returncode == 2 and why in p.stderr and not p.stdout, p.stderr
 
 
 def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):

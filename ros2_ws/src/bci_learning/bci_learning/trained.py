@@ -16,7 +16,7 @@ from bci_sim.tasks import run_env
 from .nets import load_checkpoint
 from .policies import HFPolicy, RLPolicy
 from .run_summary import saved_config
-from .weights import flat, message_fields
+from .weights import WeightsLayoutError, flat, message_fields
 
 CHECKPOINTS = {"hf": "hf_checkpoint.pt", "rl": "rl_checkpoint.pt"}
 LEARNERS = {"hf": "hf_learner", "rl": "ppo_learner"}
@@ -35,10 +35,13 @@ def load_policy(run_dir, policy_id: str) -> tuple:
                          "its first checkpoint")
     checkpoint = load_checkpoint(path, "net", "version")
     env = run_env(config["sim"])
-    learner = config.get(LEARNERS[policy_id], {})
+    learner = config[LEARNERS[policy_id]]  # the network's size (and pi_HF's behaviour temperature)
     obs_dim, n_actions = len(env.observation_bounds()[0]), env.action_space.n
-    policy = HFPolicy(obs_dim, n_actions, learner.get("hidden", 32), learner.get("temperature", 0.1)) \
-        if policy_id == "hf" else RLPolicy(obs_dim, n_actions, learner.get("hidden", 32))
+    policy = HFPolicy(obs_dim, n_actions, learner["hidden"], learner["temperature"]) if policy_id == "hf" \
+        else RLPolicy(obs_dim, n_actions, learner["hidden"])
     params = {name: tensor.numpy() for name, tensor in checkpoint["net"].items()}
-    policy.load(checkpoint["version"], *message_fields(flat(params)))
+    try:
+        policy.load(checkpoint["version"], *message_fields(flat(params)))
+    except WeightsLayoutError as err:
+        raise WeightsLayoutError(f"{path} does not fit the network of its run's config.yaml: {err}") from None
     return env, policy
