@@ -212,6 +212,10 @@ def main(argv=None) -> int:
                   + (f"; it holds the part of a run started with --only {only}: the run's log is on the machine "
                      "that ran its recorder" if only else ""), file=sys.stderr)
             return 2
+    if args.view and saved_config(logs[0].parent).get("run", {}).get("hf_phase") is False:
+        print(f"inspect_log.py: error: --view draws the HF phase's path and queries, and {paths[0]} ran none "
+              "(--no-hf); its pi_RL acts in `scripts/evaluate.py RUN --gif FILE.gif`", file=sys.stderr)
+        return 2
     try:
         unique = len({q.name for q in paths}) == len(paths)
         summaries = {(q.name if unique else str(q)): summarize(q) for q in paths}

@@ -346,7 +346,8 @@ def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):
                (run_dir, "--plot", tmp_path / "run.txt"):  # was matplotlib's traceback, after the table
                f"--plot {tmp_path / 'run.txt'}: the file's suffix names its format, one of .",
                (run_dir, "--view", tmp_path / "view"): "the file's suffix names its format, one of ",
-               (run_dir, "--csv", run_dir / "summary.json"): "a file; give the folder the CSV files go in"}
+               (run_dir, "--csv", run_dir / "summary.json"): "a file; give the folder the CSV files go in",
+               (runs["actors4"][0], "--view", tmp_path / "v.png"): "ran none (--no-hf); its pi_RL acts in"}
     for args, why in refused.items():
         p = inspect(*args)
         assert p.returncode == 2 and why in p.stderr and not p.stdout, (args, p.stderr)
