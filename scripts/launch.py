@@ -277,6 +277,7 @@ def resolve_config(args) -> dict:
     if args.task not in TASKS:
         raise ConfigError(f"--task {args.task!r}: known tasks are {', '.join(TASKS)}")
     urdf = args.urdf or task_config(args.task).urdf
+    table = {"task": args.task, "urdf": urdf}  # every node that judges states builds the sim's table
     eeg = {}
     if args.feedback == "eeg" or args.calibrate:
         from bci_eeg.subjects import SUBJECTS
@@ -298,7 +299,7 @@ def resolve_config(args) -> dict:
             except ValueError as err:
                 raise ConfigError(f"--eeg-{err}") from None
         mode = "replay" if args.eeg_file else "lsl" if args.eeg_lsl is not None else "simulated"
-        eeg = {"eeg_source": {"task": args.task, "urdf": urdf, "subject": args.subject, "mode": mode,
+        eeg = {"eeg_source": {**table, "subject": args.subject, "mode": mode,
                               "file": str(pathlib.Path(args.eeg_file).resolve()) if args.eeg_file else "",
                               "lsl_name": args.eeg_lsl or "", "lsl_unit": args.eeg_unit,
                               "lsl_timeout": args.eeg_lsl_timeout,
@@ -357,7 +358,7 @@ def resolve_config(args) -> dict:
     if min(args.eval_every, args.eval_every_rl, args.hf_checkpoint_every, args.rl_checkpoint_every) < 1:
         raise ConfigError("--eval-every, --eval-every-rl, --hf-checkpoint-every and --rl-checkpoint-every must be >= 1")
     run_id, run_dir = run_directory(args, f"{time.strftime('%Y%m%d-%H%M%S')}-{args.task}-s{args.seed}")
-    common = {"seed": args.seed, "task": args.task, "urdf": urdf}  # every node judges states by the sim's table
+    common = {"seed": args.seed, **table}
     rl_actor = {**common, "actors": args.actors, "hidden": hf.hidden, "temperature": hf.temperature,
                 "guided": not args.no_hf, "total_steps": ppo.total_steps, "guided_fraction": ppo.guided_fraction,
                 "rollout_steps": ppo.rollout_steps, "rollout_window": args.rollout_window,
@@ -376,7 +377,7 @@ def resolve_config(args) -> dict:
                 "timeout_s": args.timeout, "network": args.network, "domain_id": args.domain_id,
                 "only": args.only},
         "sim": {**common, "reward": args.reward, "gui": args.gui},
-        **({"camera": {"task": args.task, "urdf": urdf, "camera_rate": args.camera_rate}} if args.camera_rate else {}),
+        **({"camera": {**table, "camera_rate": args.camera_rate}} if args.camera_rate else {}),
         "actor": {**common, "policy": "uniform" if args.calibrate else "hf", "hidden": hf.hidden,
                   "temperature": hf.temperature},
         "arbiter": {"rl_steps": args.rl_steps, **{k: getattr(gate, k) for k in gate.__dataclass_fields__}},
@@ -385,8 +386,8 @@ def resolve_config(args) -> dict:
         "hf_learner": {**common, "run_dir": run_dir, "rl_steps": args.rl_steps,
                        "checkpoint_every": args.hf_checkpoint_every,
                        **{k: getattr(hf, k) for k in hf.__dataclass_fields__}},
-        "evaluator": {"task": args.task, "urdf": urdf, "eval_every": args.eval_every,
-                      "eval_every_rl": args.eval_every_rl, "hidden": hf.hidden},
+        "evaluator": {**table, "eval_every": args.eval_every, "eval_every_rl": args.eval_every_rl,
+                      "hidden": hf.hidden},
         "ppo_learner": {**common, "run_dir": run_dir, "checkpoint_every": args.rl_checkpoint_every,
                         **{k: getattr(ppo, k) for k in ppo.__dataclass_fields__}},
         **actors,
