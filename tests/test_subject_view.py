@@ -99,9 +99,9 @@ def test_evaluate_plays_a_runs_policy_in_a_window_and_keeps_its_json_clean(tmp_p
     their start and shutdown on stdout unless sent to stderr."""
     proc = launch(tmp_path, "short", "--labels", "3", "--no-aq", "--human-pace", "0.1", "--rl-steps", "0")
     assert proc.wait(timeout=120) == 0
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), str(tmp_path / "short"), "--policy", "hf",
-                        "--gui", "--episodes", "1", "--pace", "0.01", "--json"], capture_output=True, text=True,
-                       env={**os.environ, "DISPLAY": display}, timeout=120)
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), str(tmp_path / "short"),
+                        "--policy", "hf", "--gui", "--episodes", "1", "--pace", "0.01", "--json"],
+                       capture_output=True, text=True, env={**os.environ, "DISPLAY": display}, timeout=120)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["policies"]["hf"]["version"] == 3
     assert "btShutDownExampleBrowser" in p.stderr  # the window was opened, and closed
