@@ -407,6 +407,18 @@ def build_task_table(sim: dict) -> None:
         raise ConfigError(f"--urdf {sim['urdf']}: the {sim['task']} task cannot be built with it: {err}") from None
 
 
+def load_decoder(config: dict) -> None:
+    """A decoder file its node could not load is refused here, before a run directory is made,
+    rather than by eeg_decoder once the graph is up."""
+    if "eeg_decoder" not in config:
+        return
+    from bci_eeg.decoder import ErrPDecoder
+    try:
+        ErrPDecoder.load(config["eeg_decoder"]["model"])
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"--eeg-model: {err}") from None
+
+
 def disk_low(path: pathlib.Path, min_free_mb: float) -> str:
     """What is left on the disk of path (or of its nearest existing parent) when that is below
     min_free_mb MiB; '' otherwise."""
@@ -710,6 +722,7 @@ def main(argv=None) -> int:
         if short_of_room := disk_low(taken, args.min_free_mb):
             raise ConfigError(f"{short_of_room}: make room, or give another --out")
         build_task_table(config["sim"])
+        load_decoder(config)
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)
         return 2

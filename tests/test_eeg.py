@@ -379,6 +379,18 @@ def test_saved_decoder_loads_with_its_metadata_and_refuses_other_streams(tmp_pat
         back.stream_picks(decoder.ch_names, 1000.0)
     with pytest.raises(DecoderMismatch, match=r"named twice: \['Cz'\]"):
         back.stream_picks([*decoder.ch_names, "Cz"], SFREQ)
+    blob = torch.load(tmp_path / "d.pt", weights_only=True)
+    del blob["state_dict"]["prototypes"]
+    torch.save(blob, tmp_path / "cut.pt")
+    with pytest.raises(ValueError, match=r"cut.pt: weights of another layout .*\['prototypes'\] missing"):
+        ErrPDecoder.load(tmp_path / "cut.pt")
+    torch.save({**blob, "kind": "eegnet"}, tmp_path / "eegnet.pt")  # xDAWN's arrays where EEGNet's should be
+    with pytest.raises(ValueError, match=r"eegnet.pt: weights of another layout .*key"):
+        ErrPDecoder.load(tmp_path / "eegnet.pt")
+    del blob["eegnet"]
+    torch.save(blob, tmp_path / "old.pt")
+    with pytest.raises(ValueError, match="old.pt: a decoder checkpoint without 'eegnet'"):
+        ErrPDecoder.load(tmp_path / "old.pt")
     (tmp_path / "junk.pt").write_bytes(b"\x00" * 64)
     with pytest.raises(ValueError, match="not a decoder checkpoint"):
         ErrPDecoder.load(tmp_path / "junk.pt")

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 from bci_learning.run_summary import read_topics
 from bci_msgs.msg import Phase
 from bci_sim.node_utils import seconds
@@ -84,6 +85,20 @@ def test_missing_decoder_is_refused_with_the_commands_that_make_one(tmp_path):
     p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--subject", "S3",
                "--eeg-model", tmp_path / "none.pt", timeout=60)
     assert p.returncode == 2 and "collect_offline.py --subject S3" in p.stderr and "train_eeg.py" in p.stderr
+
+
+def test_a_decoder_file_that_cannot_be_loaded_is_refused_before_the_run_starts(tmp_path, decoder):
+    blob = torch.load(decoder, weights_only=True)
+    blob["state_dict"]["filters"] = blob["state_dict"]["filters"][:, :8]
+    torch.save(blob, tmp_path / "eight.pt")
+    (tmp_path / "notes.pt").write_text("not a model")
+    for model, why in (("eight.pt", "weights of another layout than the decoder it describes (xDAWN filters for "
+                                    "8 channels, 64 channel names)"),
+                       ("notes.pt", "not a decoder checkpoint")):
+        p = script("launch.py", "--out", tmp_path / "runs", "--feedback", "eeg", "--eeg-model", tmp_path / model,
+                   timeout=60)
+        assert p.returncode == 2 and f"--eeg-model: {tmp_path / model}: {why}" in p.stderr, p.stderr
+    assert not (tmp_path / "runs").exists()
 
 
 def test_eeg_source_options_that_cannot_work_are_refused(tmp_path, decoder):

@@ -47,8 +47,12 @@ class XdawnClassifier:
     """The fitted xDAWN pipeline as plain arrays: filters W, prototypes P, tangent-space
     reference C_ref, logistic weights; predicts exactly as the sklearn pipeline does."""
 
+    ARRAYS = ("filters", "prototypes", "reference", "coef", "intercept")
+
     def __init__(self, arrays: dict):
-        self.arrays = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in arrays.items()}
+        if missing := [k for k in self.ARRAYS if k not in arrays]:
+            raise ValueError(f"xDAWN arrays {missing} missing")
+        self.arrays = {k: torch.as_tensor(arrays[k], dtype=torch.float64) for k in self.ARRAYS}
 
     @classmethod
     def fit(cls, X: np.ndarray, y: np.ndarray, signal_cov: str = "scm") -> "XdawnClassifier":
@@ -132,16 +136,23 @@ class ErrPDecoder:
                              f"{type(err).__name__}); scripts/train_eeg.py writes one") from None
         if not isinstance(blob, dict) or blob.get("format") != "bci_eeg.ErrPDecoder/1":
             raise ValueError(f"{path}: not a bci_eeg ErrP decoder")
-        pre, net = Preprocessing(**blob["preprocessing"]), EEGNetConfig(**blob["eegnet"])
-        if blob["kind"] == "xdawn":
-            model = XdawnClassifier(blob["state_dict"])
-            if model.arrays["filters"].shape[1] != len(blob["ch_names"]):
-                raise ValueError(f"{path}: xDAWN filters for {model.arrays['filters'].shape[1]} channels, "
-                                 f"{len(blob['ch_names'])} channel names")
-        else:
-            model = EEGNet(len(blob["ch_names"]), pre.n_times(blob["sfreq"]), net)
-            model.load_state_dict(blob["state_dict"])  # raises on a wrong layout
-            model.eval()
+        try:
+            pre, net = Preprocessing(**blob["preprocessing"]), EEGNetConfig(**blob["eegnet"])
+            if blob["kind"] == "xdawn":
+                model = XdawnClassifier(blob["state_dict"])
+                if model.arrays["filters"].shape[1] != len(blob["ch_names"]):
+                    raise ValueError(f"xDAWN filters for {model.arrays['filters'].shape[1]} channels, "
+                                     f"{len(blob['ch_names'])} channel names")
+            else:
+                model = EEGNet(len(blob["ch_names"]), pre.n_times(blob["sfreq"]), net)
+                model.load_state_dict(blob["state_dict"])
+                model.eval()
+        except KeyError as err:
+            raise ValueError(f"{path}: a decoder checkpoint without {err}; retrain it with scripts/train_eeg.py") from None
+        except (TypeError, ValueError, RuntimeError) as err:  # torch tells a wrong layout in a RuntimeError
+            lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [type(err).__name__]
+            raise ValueError(f"{path}: weights of another layout than the decoder it describes "
+                             f"({lines[min(1, len(lines) - 1)]}); retrain it with scripts/train_eeg.py") from None
         ch_pos = blob.get("ch_pos")
         if ch_pos is not None:
             ch_pos = np.asarray(ch_pos, np.float64)
