@@ -148,7 +148,8 @@ class ErrPDecoder:
                 model.load_state_dict(blob["state_dict"])
                 model.eval()
         except KeyError as err:
-            raise ValueError(f"{path}: a decoder checkpoint without {err}; retrain it with scripts/train_eeg.py") from None
+            raise ValueError(f"{path}: a decoder checkpoint without {err}; "
+                             "retrain it with scripts/train_eeg.py") from None
         except (TypeError, ValueError, RuntimeError) as err:  # torch tells a wrong layout in a RuntimeError
             lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [type(err).__name__]
             raise ValueError(f"{path}: weights of another layout than the decoder it describes "
