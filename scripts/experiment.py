@@ -71,19 +71,19 @@ EPS_QUICK = {"eps_aq": (0.3, 0.5), "eps_pb": (0.5,)}
 # option is refused: `hf --accuracy 0.8` would otherwise measure the paper's settings unsaid.
 # --json, --workers and --fresh change only how, and pass everywhere; --out is read by those that
 # write files (the others print their figures and write nothing).
-STAGE2_READS = ("task", "eps_aq", "eps_pb", "updates_per_label", "seeds", "first_seed")
+STAGE2_READS = ("task", "urdf", "eps_aq", "eps_pb", "updates_per_label", "seeds", "first_seed")
 READS = {
     "hf": (*STAGE2_READS, "setting", "human_pace", "quick", "out"),
     "budget": (*STAGE2_READS, "quick", "out"),
-    "grid": ("task", "updates_per_label", "seeds", "first_seed", "setting", "quick", "out"),
+    "grid": ("task", "urdf", "updates_per_label", "seeds", "first_seed", "setting", "quick", "out"),
     "coverage": (*STAGE2_READS, "accuracy", "labels", "variant"),
     "capacity": (),
     "ceiling": ("eps_aq", "eps_pb"),
     "offline": ("accuracy", "labels", "seeds", "first_seed"),
-    "paper": ("task", "eps_aq", "eps_pb", "seeds", "first_seed", "setting", "method", "rl_steps", "sil_updates",
+    "paper": ("task", "urdf", "eps_aq", "eps_pb", "seeds", "first_seed", "setting", "method", "rl_steps", "sil_updates",
               "ppo_lr", "quick", "out"),
     "subjects": ("folds", "rl_steps", "eps_aq", "eps_pb", "quick", "out"),
-    "random": ("task", "seeds"),
+    "random": ("task", "urdf", "seeds"),
 }
 
 
@@ -92,14 +92,15 @@ def readers(option: str) -> str:
     return ", ".join(what for what, options in READS.items() if option in options)
 
 
-def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching", updates_per_label=None):
+def configs(accuracy, labels, variant, seed, eps_aq, eps_pb, human_pace_s, task="reaching", updates_per_label=None,
+            urdf=""):
     from bci_learning.driver import HFRunConfig
     from bci_learning.gating import GateConfig
     from bci_learning.hf_learning import HFConfig
     gate = GateConfig(eps_aq=eps_aq, active_query=variant != "no_aq", human_pace_s=human_pace_s)
     hf = HFConfig(label_budget=labels, eps_pb=eps_pb, purified_buffer=variant != "no_pb",
                   **({} if updates_per_label is None else {"updates_per_label": updates_per_label}))
-    return HFRunConfig(task=task, seed=seed, accuracy=accuracy, gate=gate, hf=hf, max_steps=50 * labels)
+    return HFRunConfig(task=task, urdf=urdf, seed=seed, accuracy=accuracy, gate=gate, hf=hf, max_steps=50 * labels)
 
 
 def one_run(job: dict) -> dict:
@@ -128,9 +129,10 @@ def paper_run(job: dict) -> dict:
     elif method not in RL_BASELINES:
         variant = {"active_hf_rl": "full"}.get(method, method)
         r = run_hf(configs(job["accuracy"], job["labels"], variant, job["seed"], job["eps_aq"], job["eps_pb"], 1.0,
-                           task))
+                           task, urdf=job["urdf"]))
         hf, hf_spl, label_accuracy = r.policy, r.spl, r.label_accuracy
-    rl = run_rl(RLRunConfig(task=task, seed=job["seed"], reward="rich" if method == "rl_rich" else "sparse",
+    rl = run_rl(RLRunConfig(task=task, urdf=job["urdf"], seed=job["seed"],
+                            reward="rich" if method == "rl_rich" else "sparse",
                             ppo=PPOConfig(total_steps=job["rl_steps"], **ppo), eval_every=job["eval_every"],
                             akinola=akinola, accuracy=job["accuracy"] or 0.0), hf)
     if akinola is not None:  # its labels are one per step while the feedback policy acts; its "pi_HF" is argmax F
@@ -265,6 +267,13 @@ def publish(out: pathlib.Path, name: str, quick: bool, rows, text: str, as_json,
         write_section(out / "RESULTS.md", name, section(text))
 
 
+def result_name(base: str, task: str, urdf: str) -> str:
+    """An experiment's file stem under results/ and its section of RESULTS.md, naming the task
+    and the robot where they are not the defaults (reaching, the task's own robot)."""
+    robot = "_".join(pathlib.Path(urdf).with_suffix("").parts[-2:]) if urdf else ""
+    return "_".join(part for part in (base, "" if task == "reaching" else task, robot) if part)
+
+
 def write_section(path: pathlib.Path, name: str, text: str) -> None:
     """Replace one subcommand's section of RESULTS.md, keeping the others."""
     begin, end = f"<!-- {name} -->", f"<!-- /{name} -->"
@@ -300,7 +309,7 @@ def coverage_run(job: dict) -> dict:
     torch.set_num_threads(1)
     t0 = time.time()
     r = run_hf(configs(**job))
-    env = make_env(job["task"])
+    env = make_env(job["task"], urdf=job["urdf"])
     table = env.table
     greedy_right = table.optimal[np.arange(len(table.dist)), r.policy.greedy(table.observation)]
     free = free_states(table)
@@ -678,6 +687,8 @@ def main() -> int:
                    help=f"{readers('folds')}: cross-validation folds of the calibration")
     p.add_argument("--task", default="reaching", choices=sorted(SETTINGS),
                    help=f"{readers('task')}: the task")
+    p.add_argument("--urdf", default="", help=f"{readers('urdf')}: the robot, as launch.py --urdf takes it "
+                                              "(default: the task's own); its results go to files named after it")
     p.add_argument("--rl-steps", type=int, default=None,
                    help=f"{readers('rl_steps')}: t_RL of every run (default: 100000 reaching, 60000 navigation)")
     p.add_argument("--accuracy", type=float, default=0.7, help=f"{readers('accuracy')}: oracle accuracy")
@@ -720,11 +731,19 @@ def main() -> int:
     eps_pb = HFConfig().eps_pb if args.eps_pb is None else args.eps_pb
     refuse_bad_options(p, args, eps_aq, eps_pb)
     from bci_learning.akinola2019 import BaselineConfig
-    from bci_sim.tasks import make_env
+    import pybullet
+    from bci_sim.tasks import make_env, task_config
+    if args.urdf == task_config(args.task).urdf:
+        args.urdf = ""  # the task's own robot, named: the default's files
+    try:
+        env = make_env(args.task, urdf=args.urdf)
+    except (pybullet.error, OSError, ValueError) as err:
+        p.error(f"--urdf {args.urdf}: the {args.task} task cannot be built with it: {err}")
     n_seeds = 2 if args.quick else args.seeds or (3 if args.what == "grid" else 10)
     seeds = range(args.first_seed, args.first_seed + n_seeds)
     chosen = parse_settings(p, args.setting) if args.setting else SETTINGS[args.task]
-    starts = f"all {len(make_env(args.task).starts)} start states"
+    starts = f"all {len(env.starts)} start states"
+    where = args.task + (f" with {args.urdf}" if args.urdf else "")  # of the RESULTS.md headings
     settings = {acc: 30 for acc in chosen} if args.quick else chosen
     out = pathlib.Path(args.out)
     if "out" in READS[args.what]:
@@ -735,7 +754,8 @@ def main() -> int:
     def stage2_job(accuracy, labels, variant, seed, **overrides) -> dict:
         """One stage-2 run (configs' arguments) with this command's options."""
         return dict(dict(accuracy=accuracy, labels=labels, variant=variant, seed=seed, eps_aq=eps_aq, eps_pb=eps_pb,
-                         human_pace_s=args.human_pace, task=args.task, updates_per_label=args.updates_per_label),
+                         human_pace_s=args.human_pace, task=args.task, urdf=args.urdf,
+                         updates_per_label=args.updates_per_label),
                     **overrides)
 
     if args.what == "capacity":
@@ -763,10 +783,10 @@ def main() -> int:
     if args.what == "random":  # how often exploration alone finds the goal: what RL sparse starts from
         from bci_learning.driver import behaviour_goal_rate
         from bci_learning.policies import UniformPolicy
-        env = make_env(args.task)
         episodes = 20 * len(seeds) * 100
         rate = behaviour_goal_rate(env, UniformPolicy(len(env.observation_bounds()[0]), env.action_space.n), 0, episodes)
-        print(to_json({"task": args.task, "episodes": episodes, "uniform_policy_goal_rate": rate}))
+        print(to_json({"task": args.task, "urdf": env.config.urdf, "episodes": episodes,
+                       "uniform_policy_goal_rate": rate}))
         return 0
     if args.what == "coverage":
         rows = run_all([stage2_job(args.accuracy, args.labels, args.variant, s) for s in seeds], args.workers,
@@ -777,10 +797,10 @@ def main() -> int:
         jobs = [stage2_job(acc, k, v, s) for acc, k in settings.items() for v in VARIANTS for s in seeds]
         rows = run_all(jobs, args.workers)
         summary = table(rows)
-        name = "hf" if args.task == "reaching" else f"hf_{args.task}"
+        name = result_name("hf", args.task, args.urdf)
         publish(out, name, args.quick, rows, markdown(summary, command, time.time() - t0),
                 summary if args.json else None, lambda text: (
-                    f"## pi_HF on {args.task}: active query and purified buffer (stage 2)\n\n"
+                    f"## pi_HF on {where}: active query and purified buffer (stage 2)\n\n"
                     f"![SPL vs labels](results/{name}.png)\n\n"
                     f"{text}\nSPL of greedy pi_HF over {starts} after the last label (mean ± std over "
                     f"seeds); goal rate: the fraction of 100 episodes in which pi_HF, sampling its actions as "
@@ -798,10 +818,10 @@ def main() -> int:
         jobs = [stage2_job(acc, k, "full", s) for acc in grid["accuracies"] for k in grid["labels"] for s in seeds]
         rows = run_all(sorted(jobs, key=lambda j: -j["labels"]), args.workers)  # longest first: both workers busy
         summary = budget_table(rows)
-        name = "budget" if args.task == "reaching" else f"budget_{args.task}"
+        name = result_name("budget", args.task, args.urdf)
         publish(out, name, args.quick, rows, budget_markdown(summary, command, time.time() - t0),
                 summary if args.json else None, lambda text: (
-                    f"## pi_HF on {args.task}: how many labels at which accuracy (stage 2)\n\n"
+                    f"## pi_HF on {where}: how many labels at which accuracy (stage 2)\n\n"
                     f"![SPL vs labels and bits](results/{name}.png)\n\n{text}\nThe full method (active query, "
                     f"purified buffer, eps_AQ = {eps_aq}, eps_PB = {eps_pb}) at each accuracy C and label budget K; "
                     f"SPL of greedy pi_HF over {starts} after the last label (mean ± std over seeds). A label "
@@ -830,7 +850,7 @@ def main() -> int:
     if args.what == "paper":
         rl_steps = 2048 if args.quick else (args.rl_steps or RL_STEPS[args.task])
         ppo = {k: v for k, v in (("sil_updates", args.sil_updates), ("learning_rate", args.ppo_lr)) if v is not None}
-        common = dict(task=args.task, eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps,
+        common = dict(task=args.task, urdf=args.urdf, eps_aq=eps_aq, eps_pb=eps_pb, rl_steps=rl_steps,
                       eval_every=max(rl_steps // 20, 512), ppo=ppo)
         methods = [m for m in RL_METHODS[args.task] if not args.method or m in args.method]
         jobs = [dict(method=m, accuracy=acc, labels=k, seed=s, **common)
@@ -839,10 +859,10 @@ def main() -> int:
                  for m in methods if m in RL_BASELINES for s in seeds]
         rows = run_all(jobs, args.workers, paper_run)
         summary = paper_table(rows)
-        name = "paper" if args.task == "reaching" else f"paper_{args.task}"
+        name = result_name("paper", args.task, args.urdf)
         publish(out, name, args.quick, rows, paper_markdown(summary, command, time.time() - t0),
                 summary if args.json else None, lambda text: (
-                    f"## {args.task.capitalize()}: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps]"
+                    f"## {where.capitalize()}: Active HF+RL against the baselines (stage 3)\n\n![SPL vs RL steps]"
                     f"(results/{name}.png)\n\n{text}\nSPL of greedy pi_RL over {starts} after t_RL steps "
                     f"(mean ± std over seeds; the plot shows mean ± std/3 and pi_HF's mean SPL as dashed lines). "
                     f"pi_HF acts for the first 20% of t_RL; RL sparse and RL rich keep the self-imitation buffer too "
@@ -860,10 +880,10 @@ def main() -> int:
     summary, best = grid_table(rows)
     for acc, (a, b) in best.items():
         print(f"accuracy {acc}: best eps_AQ, eps_PB = {a}, {b}", file=sys.stderr)  # stdout: the table or --json
-    name = "grid" if args.task == "reaching" else f"grid_{args.task}"
+    name = result_name("grid", args.task, args.urdf)
     publish(out, name, args.quick, rows, grid_markdown(summary, best, command, time.time() - t0),
             {str(k): v for k, v in best.items()} if args.json else None, lambda text: (
-                f"## pi_HF on {args.task}: the eps_AQ x eps_PB grid search (stage 2)\n\n{text}\n"
+                f"## pi_HF on {where}: the eps_AQ x eps_PB grid search (stage 2)\n\n{text}\n"
                 f"The full method at each pair, mean over seeds. Chosen per accuracy: the highest greedy SPL; "
                 f"where SPL ties, the acting goal rate (what RL's guided steps need), then B_PB accuracy, then "
                 f"the lower eps_AQ (fewer queries). Per-run figures: [results/{name}.csv](results/{name}.csv).\n"))

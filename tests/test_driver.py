@@ -59,3 +59,20 @@ def test_driver_runs_torch_on_one_thread_as_the_learner_nodes_do():
         assert seen == {1} and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_driver_runs_the_robot_it_is_given():
+    """As the graph does with --urdf: the Panda's table judges the labels of stage 2 and is
+    what both stages step (its lasers read other distances than the xArm's)."""
+    import numpy as np
+    from bci_learning.driver import RLRunConfig, run_rl
+    from bci_learning.ppo import PPOConfig
+    panda, xarm = (make_env("reaching", urdf=urdf).table for urdf in ("franka_panda/panda.urdf", ""))
+    hf = run_hf(HFRunConfig(urdf="franka_panda/panda.urdf", seed=SEED, accuracy=1.0, hf=HFConfig(label_budget=5)))
+    assert hf.learner.truth is not None and np.array_equal(hf.learner.truth, panda.optimal)
+    assert not np.array_equal(panda.optimal, xarm.optimal)
+    rl = run_rl(RLRunConfig(urdf="franka_panda/panda.urdf", seed=SEED,
+                            ppo=PPOConfig(total_steps=1024, rollout_steps=256)))
+    seen = rl.learner.sil.obs[:len(rl.learner.sil)]
+    assert len(seen) > 0 and all((panda.observation == o).all(axis=1).any() for o in seen)
+    assert not all((xarm.observation == o).all(axis=1).any() for o in seen)

@@ -147,6 +147,20 @@ def test_random_exploration_finds_the_navigation_goal_but_not_the_reaching_one(t
     assert list(tmp_path.glob("reaching-*.npz")), "the table was not built in the empty cache"
 
 
+def test_an_experiment_on_another_robot_writes_files_and_a_section_of_its_own(tmp_path):
+    (tmp_path / "RESULTS.md").write_text("# Results\n\n<!-- hf -->\nthe xArm's section\n<!-- /hf -->\n")
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "hf", "--setting", "1.0:5",
+                        "--seeds", "1", "--urdf", "franka_panda/panda.urdf", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    rows = list(csv.DictReader(open(tmp_path / "results" / "hf_franka_panda_panda.csv")))
+    assert len(rows) == 3 and {r["urdf"] for r in rows} == {"franka_panda/panda.urdf"}
+    results = (tmp_path / "RESULTS.md").read_text()
+    assert "the xArm's section" in results and "<!-- hf_franka_panda_panda -->" in results
+    assert "## pi_HF on reaching with franka_panda/panda.urdf: active query" in results
+    assert not (tmp_path / "results" / "hf.csv").exists()
+
+
 def test_quick_grid_search_reports_every_pair_and_one_choice_per_accuracy(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "grid", "--quick", "--json",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
@@ -184,7 +198,10 @@ def test_bad_options_are_refused_before_any_job_starts(tmp_path):
                        (["paper", "--updates-per-label", "3", "--human-pace", "2"],
                         "--human-pace, --updates-per-label: not read by paper"),
                        (["coverage", "--labels", "30"],  # every case here gives --out
-                        "--out: not read by coverage; it prints its figures and writes no file")):
+                        "--out: not read by coverage; it prints its figures and writes no file"),
+                       (["capacity", "--urdf", "franka_panda/panda.urdf"], "--urdf, --out: not read by capacity"),
+                       (["hf", "--urdf", "nosuch/robot.urdf"],
+                        "--urdf nosuch/robot.urdf: the reaching task cannot be built with it")):
         p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), *bad, "--out", str(tmp_path)],
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and named in p.stderr and "Traceback" not in p.stderr, p.stderr

@@ -24,6 +24,7 @@ from .weights import message_fields
 @dataclass(frozen=True)
 class HFRunConfig:
     task: str = "reaching"
+    urdf: str = ""                  # the robot; "": the task's own
     seed: int = 0
     accuracy: float = 0.7
     gate: gating.GateConfig = field(default_factory=gating.GateConfig)
@@ -54,7 +55,7 @@ class HFRunResult:
 def run_hf(config: HFRunConfig, judge=None) -> HFRunResult:
     """Stage 2 of Algorithm 1. judge: what answers the queries (default the noisy oracle at
     config.accuracy; bci_eeg.online.SimulatedEegJudge for the EEG path)."""
-    env = make_env(config.task, seed=config.seed)
+    env = make_env(config.task, seed=config.seed, urdf=config.urdf)
     low, high = env.observation_bounds()
     n_actions = env.action_space.n
     learner = HFLearner(config.hf, low, high, n_actions, config.seed, truth=env.table.optimal)
@@ -122,6 +123,7 @@ def behaviour_goal_rate(env, policy, seed: int, episodes: int = 100) -> float:
 @dataclass(frozen=True)
 class RLRunConfig:
     task: str = "reaching"
+    urdf: str = ""                  # the robot; "": the task's own
     seed: int = 0
     reward: str = "sparse"           # "sparse" or "rich" (paper, Experiments)
     actors: int = 1
@@ -151,7 +153,8 @@ def run_rl(config: RLRunConfig, hf_policy=None) -> RLRunResult:
     """Stage 3 of Algorithm 1 with K actors stepped in turn; hf_policy None: no guidance (RL sparse/rich,
     or the Akinola et al. 2019 baseline when config.akinola is set)."""
     cfg = config.ppo
-    envs = [make_env(config.task, seed=config.seed * 1000 + k, reward=config.reward) for k in range(config.actors)]
+    envs = [make_env(config.task, seed=config.seed * 1000 + k, reward=config.reward, urdf=config.urdf)
+            for k in range(config.actors)]
     low, high = envs[0].observation_bounds()
     n_actions = envs[0].action_space.n
     learner = PPOLearner(cfg, low, high, n_actions, config.seed)
