@@ -14,7 +14,6 @@ In Python: bci_learning.trained.load_policy (its docstring).
 """
 import argparse
 import json
-import os
 import pathlib
 import sys
 import time
@@ -82,8 +81,9 @@ def main(argv=None) -> int:
     p.add_argument("--pace", type=float, default=0.1, help="--gui, --gif: seconds each step is shown")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = p.parse_args(argv)
-    if args.gui and not os.environ.get("DISPLAY"):
-        p.error("--gui needs a display: set DISPLAY (or run under xvfb-run)")
+    from bci_sim.scene import display_error
+    if args.gui and (why := display_error()):
+        p.error(f"--gui {why}")
     if args.episodes < 1 or args.pace < 0:
         p.error(f"--episodes {args.episodes} must be >= 1 and --pace {args.pace:g} >= 0")
     if args.gif and args.policy == "both":

@@ -272,6 +272,7 @@ def resolve_config(args) -> dict:
     from bci_learning.gating import GateConfig
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
+    from bci_sim.scene import display_error
     from bci_sim.tasks import TASKS, task_config
 
     if args.task not in TASKS:
@@ -348,8 +349,8 @@ def resolve_config(args) -> dict:
             raise ConfigError(f"{name}: {err}") from None
     if not 0 <= args.camera_rate <= 30:
         raise ConfigError(f"--camera-rate {args.camera_rate:g}: must be in 0..30 Hz")
-    if args.gui and not os.environ.get("DISPLAY"):
-        raise ConfigError("--gui needs a display: set DISPLAY (or run under xvfb-run)")
+    if args.gui and (why := display_error()):
+        raise ConfigError(f"--gui {why}")
     if not 0 <= args.foxglove <= 65535:
         raise ConfigError(f"--foxglove {args.foxglove}: not a port number")
     if args.rollout_window < 0 or args.ack_timeout <= 0:

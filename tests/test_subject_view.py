@@ -2,6 +2,7 @@
 pixel by pixel, and the on-screen onsets the queries carry."""
 import json
 import os
+import pathlib
 import subprocess
 import sys
 import time
@@ -105,3 +106,19 @@ def test_evaluate_plays_a_runs_policy_in_a_window_and_keeps_its_json_clean(tmp_p
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["policies"]["hf"]["version"] == 3
     assert "btShutDownExampleBrowser" in p.stderr  # the window was opened, and closed
+
+
+def test_a_display_no_x_server_answers_is_refused_in_a_line_not_waited_on(tmp_path):
+    """pybullet's GUI connect never returns without an X server (an ssh -X session gone, an
+    Xvfb not started): the launcher, evaluate.py and the sim ask the server first."""
+    from ament_index_python.packages import get_package_prefix
+    free = next(n for n in range(300, 400) if not os.path.exists(f"/tmp/.X11-unix/X{n}"))
+    env = {**os.environ, "DISPLAY": f":{free}", "ROS_DOMAIN_ID": "232", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    why = f"needs an X server at DISPLAY=:{free}, and none answers: start one (Xvfb :{free} &)"
+    sim = pathlib.Path(get_package_prefix("bci_sim"), "lib", "bci_sim", "sim")
+    for command, said in (([sys.executable, ROOT / "scripts" / "launch.py", "--gui", "--out", tmp_path], "--gui"),
+                          ([sys.executable, ROOT / "scripts" / "evaluate.py", tmp_path, "--gui"], "--gui"),
+                          ([sim, "--ros-args", "-p", "gui:=true"], "[sim] refused its parameters: gui")):
+        p = subprocess.run([str(c) for c in command], capture_output=True, text=True, env=env, timeout=60)
+        assert p.returncode == 2 and f"{said} {why}" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert not list(tmp_path.iterdir())

@@ -2,6 +2,8 @@
 window), boxes, the camera image and the window's pixels read back from the X server."""
 import abc
 import contextlib
+import ctypes
+import ctypes.util
 import os
 import sys
 import time
@@ -47,6 +49,26 @@ def stdout_to_stderr():
         os.close(saved)
 
 
+def display_error() -> str:
+    """Why pybullet's GUI cannot open here, '' when it can: without an X server that answers
+    at DISPLAY its connect never returns, so the server is asked first, as any X client would."""
+    display = os.environ.get("DISPLAY", "")
+    if not display:
+        return "needs a display: set DISPLAY (or run under xvfb-run)"
+    lib = ctypes.util.find_library("X11")
+    if lib is None:
+        return f"needs libX11 to open a window on DISPLAY={display}"
+    x11 = ctypes.CDLL(lib)
+    x11.XOpenDisplay.argtypes, x11.XOpenDisplay.restype = [ctypes.c_char_p], ctypes.c_void_p
+    x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    handle = x11.XOpenDisplay(display.encode())
+    if not handle:
+        return f"needs an X server at DISPLAY={display}, and none answers: start one (Xvfb {display} &), or run " \
+               "under xvfb-run"
+    x11.XCloseDisplay(handle)
+    return ""
+
+
 class PybulletScene(abc.ABC):
     """Subclasses load their robot and bodies, and say where the camera looks (camera())
     and how a pose is shown (set_joints())."""
@@ -54,6 +76,8 @@ class PybulletScene(abc.ABC):
     WINDOW = (800, 600)  # the subject's window, placed at the screen's top-left corner
 
     def __init__(self, gui: bool = False):
+        if gui and (why := display_error()):
+            raise ValueError(f"gui {why}")
         options = f"--width={self.WINDOW[0]} --height={self.WINDOW[1]}" if gui else ""
         with stdout_to_stderr():  # pybullet prints "argv[0]=" on connect
             self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
