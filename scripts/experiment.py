@@ -77,9 +77,9 @@ READS = {
     "budget": (*STAGE2_READS, "quick", "out"),
     "grid": ("task", "urdf", "updates_per_label", "seeds", "first_seed", "setting", "quick", "out"),
     "coverage": (*STAGE2_READS, "accuracy", "labels", "variant"),
-    "capacity": (),
+    "capacity": ("urdf",),
     "ceiling": ("eps_aq", "eps_pb"),
-    "offline": ("accuracy", "labels", "seeds", "first_seed"),
+    "offline": ("urdf", "accuracy", "labels", "seeds", "first_seed"),
     "paper": ("task", "urdf", "eps_aq", "eps_pb", "seeds", "first_seed", "setting", "method", "rl_steps", "sil_updates",
               "ppo_lr", "quick", "out"),
     "subjects": ("folds", "rl_steps", "eps_aq", "eps_pb", "quick", "out"),
@@ -376,12 +376,12 @@ def fit_f_hat(env, states, actions, labels, seed: int, updates: int = 4000, batc
     return policy
 
 
-def capacity(seed: int = 0) -> dict:
+def capacity(urdf: str = "", seed: int = 0) -> dict:
     """F-hat trained on the oracle's ground truth for every action of every free state: if
     greedy pi_HF then solves the task, the network can represent it and what limits pi_HF is
     the feedback (how much, where, how noisy)."""
     from bci_sim.tasks import make_env
-    env = make_env("reaching")
+    env = make_env("reaching", urdf=urdf)
     t = env.table
     free = free_states(t)
     states, actions = (a.ravel() for a in np.meshgrid(free, np.arange(6), indexing="ij"))
@@ -400,7 +400,7 @@ def offline_run(job: dict) -> dict:
     from bci_sim.reaching import ACTION_NAMES
     from bci_sim.tasks import make_env
     t0 = time.time()
-    env = make_env("reaching")
+    env = make_env("reaching", urdf=job["urdf"])
     t = env.table
     on_paths = states_on_shortest_paths(t.next_state, t.optimal, env.starts)
     rng = np.random.default_rng(job["seed"])
@@ -759,7 +759,7 @@ def main() -> int:
                     **overrides)
 
     if args.what == "capacity":
-        print(to_json(capacity(), indent=2))
+        print(to_json(capacity(args.urdf), indent=2))
         return 0
     if args.what == "ceiling":  # no runs: the optimum of eq. 4's expectation per (s, a)
         from bci_learning.edl import noisy_label_optimum
@@ -774,8 +774,8 @@ def main() -> int:
         return 0
     if args.what == "offline":
         from bci_eeg.oracle import bits_per_label
-        rows = run_all([{"labels": args.labels, "accuracy": args.accuracy, "seed": s} for s in seeds], args.workers,
-                       offline_run)
+        jobs = [{"labels": args.labels, "accuracy": args.accuracy, "seed": s, "urdf": args.urdf} for s in seeds]
+        rows = run_all(jobs, args.workers, offline_run)
         summary = {"labels": args.labels, "accuracy": args.accuracy, "bits": args.labels * bits_per_label(args.accuracy),
                    **group_stats(rows, ("greedy_optimal_on_paths", "spl")), "runs": rows}
         print(to_json(summary, indent=2))

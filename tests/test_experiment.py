@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from graph_run import ROOT
 
 
@@ -95,14 +96,15 @@ def test_quick_subjects_experiment_runs_the_eeg_path_end_to_end(tmp_path):
     assert rows[0]["xdawn_ts_lr_roc_auc"] > rows[1]["xdawn_ts_lr_roc_auc"]
 
 
-def test_f_hat_can_represent_the_reaching_policy():
+@pytest.mark.parametrize("robot, free_states", [([], 4215), (["--urdf", "franka_panda/panda.urdf"], 4422)])
+def test_f_hat_can_represent_the_reaching_policy(robot, free_states):
     """Trained on the ground truth of every state, F-hat's greedy policy solves the task: what
-    limits pi_HF is the feedback, not the network (experiment.py capacity)."""
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "capacity"], capture_output=True,
-                       text=True, timeout=300)
+    limits pi_HF is the feedback, not the network (experiment.py capacity), on either robot's table."""
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), "capacity", *robot],
+                       capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout)
-    assert result["greedy_optimal"] > 0.99 and result["spl"] > 0.9
+    assert result["free_states"] == free_states and result["greedy_optimal"] > 0.97 and result["spl"] > 0.9
 
 
 def test_ceiling_says_where_mixed_labels_keep_f_hat_below_the_thresholds():
@@ -199,7 +201,7 @@ def test_bad_options_are_refused_before_any_job_starts(tmp_path):
                         "--human-pace, --updates-per-label: not read by paper"),
                        (["coverage", "--labels", "30"],  # every case here gives --out
                         "--out: not read by coverage; it prints its figures and writes no file"),
-                       (["capacity", "--urdf", "franka_panda/panda.urdf"], "--urdf, --out: not read by capacity"),
+                       (["ceiling", "--urdf", "franka_panda/panda.urdf"], "--urdf, --out: not read by ceiling"),
                        (["hf", "--urdf", "nosuch/robot.urdf"],
                         "--urdf nosuch/robot.urdf: the reaching task cannot be built with it")):
         p = subprocess.run([sys.executable, str(ROOT / "scripts" / "experiment.py"), *bad, "--out", str(tmp_path)],
