@@ -409,15 +409,35 @@ def build_task_table(sim: dict) -> None:
 
 
 def load_decoder(config: dict) -> None:
-    """A decoder file its node could not load is refused here, before a run directory is made,
-    rather than by eeg_decoder once the graph is up."""
+    """A decoder file its node could not load, or one that does not fit the stream the run's
+    EEG source will send (a simulated subject's cap, a replayed file; an LSL stream is known
+    only once found), is refused here, before a run directory is made, rather than by
+    eeg_decoder once the graph is up."""
     if "eeg_decoder" not in config:
         return
-    from bci_eeg.decoder import ErrPDecoder
+    from bci_eeg.decoder import DecoderMismatch, ErrPDecoder
+    model, source = config["eeg_decoder"]["model"], config["eeg_source"]
     try:
-        ErrPDecoder.load(config["eeg_decoder"]["model"])
+        decoder = ErrPDecoder.load(model)
     except (OSError, ValueError) as err:
         raise ConfigError(f"--eeg-model: {err}") from None
+    if source["mode"] == "simulated":
+        from bci_eeg.simulated_eeg import SFREQ, montage_positions
+        ch_names, sfreq, stream = montage_positions()[0], SFREQ, f"simulated subject {source['subject']}'s stream"
+    elif source["mode"] == "replay":
+        from bci_eeg.events import parse_events
+        from bci_eeg.recordings import read_recording
+        try:
+            raw = read_recording(source["file"], events=parse_events(source["events"]) if "events" in source else None)
+        except ValueError as err:  # RecordingError: a file the source could not replay
+            raise ConfigError(f"--eeg-file: {err}") from None
+        ch_names, sfreq, stream = raw.ch_names, raw.info["sfreq"], source["file"]
+    else:
+        return
+    try:
+        decoder.stream_picks(ch_names, sfreq)
+    except DecoderMismatch as err:
+        raise ConfigError(f"--eeg-model {model} does not fit the {stream}: {err}") from None
 
 
 def disk_low(path: pathlib.Path, min_free_mb: float) -> str:

@@ -87,7 +87,7 @@ def test_missing_decoder_is_refused_with_the_commands_that_make_one(tmp_path):
     assert p.returncode == 2 and "collect_offline.py --subject S3" in p.stderr and "train_eeg.py" in p.stderr
 
 
-def test_a_decoder_file_that_cannot_be_loaded_is_refused_before_the_run_starts(tmp_path, decoder):
+def test_a_decoder_that_cannot_be_loaded_or_does_not_fit_the_stream_is_refused_before_the_run_starts(tmp_path, decoder):
     blob = torch.load(decoder, weights_only=True)
     blob["state_dict"]["filters"] = blob["state_dict"]["filters"][:, :8]
     torch.save(blob, tmp_path / "eight.pt")
@@ -98,6 +98,13 @@ def test_a_decoder_file_that_cannot_be_loaded_is_refused_before_the_run_starts(t
         p = script("launch.py", "--out", tmp_path / "runs", "--feedback", "eeg", "--eeg-model", tmp_path / model,
                    timeout=60)
         assert p.returncode == 2 and f"--eeg-model: {tmp_path / model}: {why}" in p.stderr, p.stderr
+    torch.save({**torch.load(decoder, weights_only=True), "sfreq": 1000.0}, tmp_path / "k1000.pt")  # another amp's
+    session = decoder.parent / "data" / "S1_session00.bdf"  # one the decoder was calibrated on, at 2048 Hz
+    for source, stream in (([], "the simulated subject S2's stream"), (["--eeg-file", session], f"the {session}")):
+        p = script("launch.py", "--out", tmp_path / "runs", "--feedback", "eeg", "--eeg-model", tmp_path / "k1000.pt",
+                   *source, timeout=60)
+        assert p.returncode == 2 and f"--eeg-model {tmp_path / 'k1000.pt'} does not fit {stream}: stream at 2048 Hz, " \
+            "the model was trained at 1000 Hz" in p.stderr, p.stderr
     assert not (tmp_path / "runs").exists()
 
 
@@ -113,7 +120,7 @@ def test_eeg_source_options_that_cannot_work_are_refused(tmp_path, decoder):
     assert p.returncode == 2 and "--interpolate-bads 1.5: must be in [0, 1]" in p.stderr
 
 
-def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
+def test_a_decoder_for_another_montage_is_refused_naming_both(tmp_path):
     from bci_eeg.decoder import calibrate
     from bci_eeg.recordings import simulate_session
     from bci_eeg.subjects import SUBJECTS
@@ -123,9 +130,8 @@ def test_a_decoder_for_another_montage_stops_the_run_naming_both(tmp_path):
     path = calibrate(raws, kind="xdawn", folds=0).save(tmp_path / "32ch.pt")
     p = script("launch.py", "--out", tmp_path, "--run-id", "bad", "--quiet", "--feedback", "eeg", "--subject", "S1",
                "--eeg-model", path, "--labels", "5", "--rl-steps", "0", "--timeout", "60")
-    assert p.returncode == 1
-    assert "node 'eeg_decoder' exited" in p.stderr and "stream has 64 channels" in p.stderr
-    assert "trained on 32" in p.stderr and "missing: ['EXG1']" in p.stderr
+    assert p.returncode == 2 and "does not fit the simulated subject S1's stream: stream has 64 channels" in p.stderr
+    assert "trained on 32" in p.stderr and "missing: ['EXG1']" in p.stderr and not (tmp_path / "bad").exists()
 
 
 def test_a_decoder_trained_on_some_channels_decodes_them_from_the_whole_cap(tmp_path, decoder):
@@ -169,7 +175,7 @@ def test_a_1000_hz_amplifier_calibrates_and_decodes_through_the_graph(tmp_path):
 def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named(tmp_path, decoder):
     """A BioSemi file as ActiView writes it (onsets as trigger values on Status, no annotations)
     replays with --eeg-event naming its codes: its onsets on eeg/markers as "correct"/"error",
-    and the decoder answers every query; without the codes the run stops naming eeg_source."""
+    and the decoder answers every query; without the codes the launcher refuses the file, naming them."""
     from bci_eeg.recordings import simulate_session
     from bci_eeg.subjects import SUBJECTS
     from lab_files import bdf_with_triggers
@@ -185,7 +191,8 @@ def test_a_recording_whose_onsets_are_trigger_codes_replays_with_the_codes_named
     assert len([m for _, m in topics["feedback"] if m.label >= 0 and m.source == "eeg"]) == 6
     p = script("launch.py", "--out", tmp_path, "--run-id", "uncoded", "--feedback", "eeg", "--eeg-file", path,
                "--eeg-model", decoder, "--labels", "4", "--no-aq", "--rl-steps", "0", timeout=120)
-    assert p.returncode == 1 and "eeg_source" in p.stdout + p.stderr and "its trigger values: [11, 12]" in p.stdout + p.stderr
+    assert p.returncode == 2 and "--eeg-file: " in p.stderr and "its trigger values: [11, 12]" in p.stderr, p.stderr
+    assert not (tmp_path / "uncoded").exists()
     p = script("launch.py", "--out", tmp_path, "--feedback", "eeg", "--eeg-model", decoder, "--eeg-event", "correct=1",
                timeout=60)
     assert p.returncode == 2 and "--eeg-event: not used without --eeg-file" in p.stderr, p.stderr
