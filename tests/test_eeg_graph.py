@@ -271,7 +271,9 @@ def test_a_live_lsl_amplifier_feeds_the_decoder_and_labrecorder_records_it(tmp_p
     from bci_eeg.recordings import read_recording, recording_from_log, simulate_session, write_bdf
     from bci_eeg.subjects import SUBJECTS
     from importlib.resources import files
-    path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=20), tmp_path / "rec.bdf")
+    # 40 s: the run's own stream (it joins 5-10 s in, then 6 labels) ends before the loop starts over,
+    # whose pause is a gap in it; on a loaded machine 20 s were not enough
+    path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=40), tmp_path / "rec.bdf")
     raw = read_recording(path)
     recording = raw.get_data()
     import pylsl
