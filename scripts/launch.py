@@ -422,8 +422,10 @@ def load_decoder(config: dict) -> None:
     except (OSError, ValueError) as err:
         raise ConfigError(f"--eeg-model: {err}") from None
     if source["mode"] == "simulated":
-        from bci_eeg.simulated_eeg import SFREQ, montage_positions
-        ch_names, sfreq, stream = montage_positions()[0], SFREQ, f"simulated subject {source['subject']}'s stream"
+        from bci_eeg.simulated_eeg import SimulatedAmplifier
+        from bci_eeg.subjects import SUBJECTS
+        amp = SimulatedAmplifier(SUBJECTS[source["subject"]])  # what eeg_source streams
+        ch_names, sfreq, stream = amp.ch_names, amp.sfreq, f"simulated subject {source['subject']}'s stream"
     elif source["mode"] == "replay":
         from bci_eeg.events import parse_events
         from bci_eeg.recordings import read_recording
