@@ -147,14 +147,21 @@ def test_bad_config_is_refused_before_any_node_starts(tmp_path, bad, named):
     assert not out.exists() and not (tmp_path / "beside").exists()
 
 
-@pytest.mark.parametrize("task", ["reaching", "navigation"])
-def test_a_robot_the_task_cannot_use_is_refused_before_any_node_starts(tmp_path, task):
-    urdf = tmp_path / "one_link.urdf"  # loads, but has no arm for IK to move, nor a base that drives
-    urdf.write_text('<robot name="one_link"><link name="base"/></robot>')
+@pytest.mark.parametrize("task, urdf, why", [
+    ("reaching", "one_link.urdf", ""),  # loads, but has no arm for IK to move, nor a base that drives
+    ("navigation", "one_link.urdf", ""),
+    # a mobile robot builds a reaching table, but its "end effector" reaches no cell: every
+    # start's shortest path and every label of the oracle would be undefined
+    ("reaching", "husky/husky.urdf", "81 of 81 start states have no collision-free path to the goal for this "
+                                     "robot (0 of 4851 states are free)")])
+def test_a_robot_the_task_cannot_use_is_refused_before_any_node_starts(tmp_path, task, urdf, why):
+    if urdf == "one_link.urdf":
+        urdf = tmp_path / urdf
+        urdf.write_text('<robot name="one_link"><link name="base"/></robot>')
     p = subprocess.run([*LAUNCH, "--task", task, "--out", str(tmp_path / "runs"), "--urdf", str(urdf)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2, p.stderr
-    assert f"launch.py: error: --urdf {urdf}: the {task} task cannot be built with it: " in p.stderr
+    assert f"launch.py: error: --urdf {urdf}: the {task} task cannot be built with it: {why}" in p.stderr
     assert "Traceback" not in p.stderr and not (tmp_path / "runs").exists()
 
 

@@ -136,12 +136,12 @@ class ReachingEnv(TableEnv):
         self.config = config
         self.table = load_table(config)
         self.backend = backend
-        self.world = ReachingWorld(config) if backend == "pybullet" else None
         self.blocked_collides = config.boundary_collides
         self.goal_state = config.cell_index(config.goal_cell)
         self.goal_position = config.cell_position(config.goal_cell)
         self.starts = config.start_states()
         super().__init__(seed)
+        self.world = ReachingWorld(config) if backend == "pybullet" else None
 
     # -- the two backends answer the same three questions -------------------------------
     def _move(self, s: int, a: int) -> tuple:

@@ -15,7 +15,7 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 
-from .grid import optimal_actions, shortest_path_lengths, spl
+from .grid import UNREACHABLE, optimal_actions, shortest_path_lengths, spl
 from .scene import resolve_urdf, stdout_to_stderr
 from .seeding import keyed_rng
 
@@ -125,6 +125,11 @@ class TableEnv(gym.Env, abc.ABC):
 
     def __init__(self, seed: int = 0):
         n_states, n_actions = self.table.next_state.shape
+        stranded = int(np.sum(self.table.dist[self.starts] == UNREACHABLE))
+        if stranded:  # SPL and the oracle's ground truth mean nothing from such a start
+            raise ValueError(f"{stranded} of {len(self.starts)} start states have no collision-free path to the "
+                             f"goal for this robot ({int(np.sum(~self.table.collision))} of "
+                             f"{n_states} states are free)")
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=self.table.observation.shape[1:],
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Discrete(n_actions)
