@@ -14,7 +14,7 @@ from bci_msgs.msg import Phase
 from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
 from diagnostic_msgs.msg import DiagnosticStatus
-from graph_run import bag_up_to, kill_mid_run, last_counters, launch, read_start, run_to_end, stamp
+from graph_run import bag_up_to, kill_mid_run, last_counters, launch, read_bag, read_start, run_to_end, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -355,6 +355,28 @@ def test_an_lsl_stream_that_is_not_there_stops_the_run_naming_it(tmp_path, decod
                timeout=120)
     assert p.returncode == 1
     assert "node 'eeg_source' exited" in p.stderr and "no LSL stream with name 'nobody-here' within 2 s" in p.stderr
+
+
+def test_a_live_stream_that_does_not_fit_the_decoder_stops_the_run_naming_both(tmp_path, decoder):
+    """An LSL amplifier is known only once found, so the launcher cannot check it: eeg_decoder
+    does, at its first chunk, and the launcher names it; the run's log stays a bag."""
+    import os
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.subjects import SUBJECTS
+    path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=20, sfreq=1000), tmp_path / "rec_1000.bdf")
+    name = f"amp1000-{os.getpid()}"
+    amp = subprocess.Popen([sys.executable, str(SCRIPTS / "lsl_stream.py"), str(path), "--name", name, "--loop"],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert "streaming" in amp.stdout.readline()
+        p = script("launch.py", "--out", tmp_path, "--run-id", "misfit", "--quiet", "--feedback", "eeg", "--eeg-lsl",
+                   name, "--eeg-model", decoder, "--labels", "3", "--rl-steps", "0", timeout=120)
+    finally:
+        amp.kill()
+        amp.wait()
+    assert p.returncode == 1 and "node 'eeg_decoder' exited" in p.stderr, p.stderr
+    assert "the EEG stream does not fit the model: stream at 1000 Hz, the model was trained at 2048 Hz" in p.stderr
+    assert any(topic == "/bci/eeg/raw" for topic, _, _ in read_bag(tmp_path / "misfit"))
 
 
 def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path):
