@@ -30,8 +30,8 @@ for package in ("bci_learning", "bci_sim"):  # the pure reader and the tasks' ac
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / package))
 
 from bci_learning.mcap_log import is_finished, left_out, recover  # noqa: E402
-from bci_learning.run_summary import (NotMcapError, SCALARS, fmt, load_run, mcap_path, report,  # noqa: E402
-                                     run_config, saved_config, summarize, to_json)
+from bci_learning.run_summary import (BadConfigError, NotMcapError, SCALARS, fmt, load_run, mcap_path,  # noqa: E402
+                                     report, run_config, saved_config, summarize, to_json)
 
 def plot(summaries: dict, path: str) -> None:
     import matplotlib
@@ -203,23 +203,23 @@ def main(argv=None) -> int:
         twice = sorted({str(q) for q in logs if logs.count(q) > 1})
         print(f"inspect_log.py: error: the same log given twice: {', '.join(twice)}", file=sys.stderr)
         return 2
-    for q in paths:
-        if q.is_dir() and not mcap_path(q).exists():  # a folder of runs (runs/) rather than one of them
-            inside = sorted(r.name for r in q.iterdir() if (r / "run.mcap").is_file())
-            only = saved_config(q).get("run", {}).get("only")  # one machine's part of a run (launch.py --only)
-            print(f"inspect_log.py: error: {q} is not a run directory (no run.mcap)"
-                  + (f"; the runs in it: {', '.join(inside)}" if inside else "")
-                  + (f"; it holds the part of a run started with --only {only}: the run's log is on the machine "
-                     "that ran its recorder" if only else ""), file=sys.stderr)
-            return 2
-    if args.view and saved_config(logs[0].parent).get("run", {}).get("hf_phase") is False:
-        print(f"inspect_log.py: error: --view draws the HF phase's path and queries, and {paths[0]} ran none "
-              "(--no-hf); its pi_RL acts in `scripts/evaluate.py RUN --gif FILE.gif`", file=sys.stderr)
-        return 2
     try:
+        for q in paths:
+            if q.is_dir() and not mcap_path(q).exists():  # a folder of runs (runs/) rather than one of them
+                inside = sorted(r.name for r in q.iterdir() if (r / "run.mcap").is_file())
+                only = saved_config(q).get("run", {}).get("only")  # one machine's part of a run (--only)
+                print(f"inspect_log.py: error: {q} is not a run directory (no run.mcap)"
+                      + (f"; the runs in it: {', '.join(inside)}" if inside else "")
+                      + (f"; it holds the part of a run started with --only {only}: the run's log is on the machine "
+                         "that ran its recorder" if only else ""), file=sys.stderr)
+                return 2
+        if args.view and saved_config(logs[0].parent).get("run", {}).get("hf_phase") is False:
+            print(f"inspect_log.py: error: --view draws the HF phase's path and queries, and {paths[0]} ran none "
+                  "(--no-hf); its pi_RL acts in `scripts/evaluate.py RUN --gif FILE.gif`", file=sys.stderr)
+            return 2
         unique = len({q.name for q in paths}) == len(paths)
         summaries = {(q.name if unique else str(q)): summarize(q) for q in paths}
-    except (NotMcapError, FileNotFoundError, IsADirectoryError) as err:
+    except (NotMcapError, BadConfigError, FileNotFoundError, IsADirectoryError) as err:
         print(f"inspect_log.py: error: {err}", file=sys.stderr)
         return 2
     if args.json:

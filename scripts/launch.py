@@ -397,6 +397,9 @@ def resolve_config(args) -> dict:
     }
 
 
+RUN_SECTIONS = ("run", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator", "ppo_learner", "recorder")
+
+
 def build_task_table(sim: dict) -> None:
     """The task's pybullet table, built (or found cached) once here rather than by every node at
     once; a robot the task cannot be built with is refused before anything starts."""
@@ -467,14 +470,20 @@ def resumed_config(args) -> dict:
     the checkpoint lacks, queries and episodes numbered on from the first run. A run whose HF
     phase ended starts in the RL phase from its checkpoints (F-hat's for the guided steps left), each
     actor's episodes numbered on from the first run."""
-    from bci_learning.run_summary import read_topics
+    from bci_learning.run_summary import BadConfigError, read_topics, saved_config
     old = pathlib.Path(args.resume).resolve()
     if not (old / "config.yaml").is_file():
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
     if still_running(old):
         raise ConfigError(f"--resume {args.resume}: that run is still going, or another launcher is resuming it "
                           "(it holds the run's config.yaml); stop that first (Ctrl-C there)")
-    config = yaml.safe_load((old / "config.yaml").read_text())
+    try:
+        config = saved_config(old)
+    except BadConfigError as err:
+        raise ConfigError(f"--resume: {err}") from None
+    missing = [k for k in RUN_SECTIONS if k not in config]
+    if missing:  # the recorder's section is written last: a file cut short lacks it first
+        raise ConfigError(f"--resume {args.resume}: its config.yaml lacks {', '.join(missing)} (edited, or cut short)")
     if args.only and args.only != config["run"].get("only", ""):
         raise ConfigError(f"--only {args.only}: the run in --resume ran "
                           + (f"--only {config['run']['only']}" if config["run"].get("only") else "whole"))

@@ -388,6 +388,27 @@ def test_inspector_reads_a_truncated_log_and_refuses_other_files(runs, tmp_path)
         "actors4, fast, queries, rl" in p.stderr, p.stderr
 
 
+def test_a_config_yaml_edited_or_cut_short_is_refused_by_each_tool_in_a_line(runs, tmp_path):
+    run_dir, _ = runs["queries"]
+    broken = tmp_path / "broken"
+    shutil.copytree(run_dir, broken)
+    config = broken / "config.yaml"
+    text = config.read_text()
+    config.write_text(text + "  oops: [\n")
+    unreadable = f"{config} is not readable YAML (while parsing a flow node"
+    for p in (inspect(broken, "--view", tmp_path / "view.png"),  # the log itself holds its config: only --view reads it
+              evaluate(broken, "--policy", "hf"),
+              subprocess.run([*LAUNCH, "--resume", str(broken)], capture_output=True, text=True, timeout=60)):
+        assert p.returncode == 2 and unreadable in p.stderr and "Traceback" not in p.stderr, p.stderr
+    config.write_text(text[:text.index("\nrecorder:")])
+    p = subprocess.run([*LAUNCH, "--resume", str(broken)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "its config.yaml lacks recorder (edited, or cut short)" in p.stderr, p.stderr
+    config.write_text("- a list\n")
+    p = evaluate(broken)
+    assert p.returncode == 2 and "is not a run's configuration (a YAML mapping), but a list" in p.stderr, p.stderr
+    assert not (tmp_path / "view.png").exists() and sorted(tmp_path.iterdir()) == [broken]
+
+
 def free_port() -> int:
     import socket
     with socket.socket() as s:

@@ -28,6 +28,10 @@ class NotMcapError(ValueError):
     pass
 
 
+class BadConfigError(ValueError):
+    """A run's config.yaml (or the copy in its MCAP) that is not a configuration."""
+
+
 @dataclass
 class Run:
     path: pathlib.Path
@@ -133,13 +137,24 @@ def read_topics(run, namespace: str = "/bci", topics=None, convert=None) -> dict
 def run_config(run: Run) -> dict:
     """The configuration the run was launched with (from its MCAP, else its config.yaml)."""
     text = run.metadata.get("bci_run", {}).get("config_yaml")
-    return yaml.safe_load(text) if text else saved_config(run.path.parent)
+    return parse_config(text, f"{run.path}'s config") if text else saved_config(run.path.parent)
 
 
 def saved_config(run_dir) -> dict:
     """The config.yaml launch.py writes into a run directory ({} where there is none)."""
     path = pathlib.Path(run_dir, "config.yaml")
-    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+    return parse_config(path.read_text(), str(path)) if path.is_file() else {}
+
+
+def parse_config(text: str, where: str) -> dict:
+    """A run's configuration from its YAML; BadConfigError naming `where` for a file edited or cut short."""
+    try:
+        config = yaml.safe_load(text) or {}
+    except yaml.YAMLError as err:
+        raise BadConfigError(f"{where} is not readable YAML ({' '.join(str(err).split())})") from None
+    if not isinstance(config, dict):
+        raise BadConfigError(f"{where} is not a run's configuration (a YAML mapping), but a {type(config).__name__}")
+    return config
 
 
 def _feedback(config: dict) -> str | None:
