@@ -24,7 +24,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
-from workspace import HelpFormatter, reenter  # noqa: E402
+from workspace import HelpFormatter, finite_float, reenter  # noqa: E402
 
 if __name__ == "__main__":  # imported (by its tests), it is in the workspace already
     reenter(__file__)
@@ -540,10 +540,10 @@ def main() -> int:
     p.add_argument("--graph-steps", type=int, default=3_000, help="non-query steps of the graph run timed")
     p.add_argument("--rl-steps", type=int, default=20_000, help="graph RL steps per actor count")
     p.add_argument("--eeg-labels", type=int, default=40, help="queries decoded for the latency figure")
-    p.add_argument("--stream-s", type=float, default=600.0, help="seconds of EEG streamed through DDS")
-    p.add_argument("--soak-s", type=float, default=600.0, help="seconds of the 4-actor soak run")
+    p.add_argument("--stream-s", type=finite_float, default=600.0, help="seconds of EEG streamed through DDS")
+    p.add_argument("--soak-s", type=finite_float, default=600.0, help="seconds of the 4-actor soak run")
     p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
-    p.add_argument("--log-minutes", type=float, default=10.0, help="minutes of 64 x 2048 Hz EEG in the log read back")
+    p.add_argument("--log-minutes", type=finite_float, default=10.0, help="minutes of 64 x 2048 Hz EEG in the log read back")
     args = p.parse_args()
     not_positive = [f"--{name.replace('_', '-')} {value:g}" for name, value in vars(args).items()
                     if name != "json" and value <= 0]

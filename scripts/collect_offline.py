@@ -12,7 +12,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import HelpFormatter, output_folder, reenter
+from workspace import HelpFormatter, finite_float, output_folder, reenter
 
 reenter(__file__)
 
@@ -25,10 +25,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--subject", default="S2", choices=sorted(SUBJECTS), help="the simulated subject who watches")
     p.add_argument("--sessions", type=int, default=20, help="calibration sessions, one BDF file each")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds per session")
-    p.add_argument("--period", type=float, default=2.0, help="seconds between actions")
+    p.add_argument("--duration", type=finite_float, default=60.0, help="seconds per session")
+    p.add_argument("--period", type=finite_float, default=2.0, help="seconds between actions")
     p.add_argument("--task", default="reaching", help="the task whose random actions the subject watches")
-    p.add_argument("--sfreq", type=float, default=SFREQ,
+    p.add_argument("--sfreq", type=finite_float, default=SFREQ,
                    help="sampling rate in Hz (BioSemi's 2048; 1000, 500 or 250 as other amplifiers record)")
     p.add_argument("--out", default=None, help="folder for the BDF files (default: data/<subject>)")
     args = p.parse_args(argv)

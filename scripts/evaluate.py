@@ -18,7 +18,7 @@ import pathlib
 import sys
 import time
 
-from workspace import HelpFormatter, reenter
+from workspace import HelpFormatter, finite_float, reenter
 
 reenter(__file__)
 
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     p.add_argument("--gui", action="store_true", help="play the greedy episodes in a pybullet window (needs a display)")
     p.add_argument("--gif", metavar="PATH", help="write the greedy episodes as an animated GIF (320 x 240)")
     p.add_argument("--episodes", type=int, default=5, help="--gui, --gif: how many start states to play from")
-    p.add_argument("--pace", type=float, default=0.1, help="--gui, --gif: seconds each step is shown")
+    p.add_argument("--pace", type=finite_float, default=0.1, help="--gui, --gif: seconds each step is shown")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = p.parse_args(argv)
     from bci_sim.scene import display_error

@@ -45,7 +45,7 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-from workspace import HelpFormatter, given, output_folder, reenter  # noqa: E402
+from workspace import HelpFormatter, finite_float, given, output_folder, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -691,7 +691,7 @@ def main() -> int:
                                               "(default: the task's own); its results go to files named after it")
     p.add_argument("--rl-steps", type=int, default=None,
                    help=f"{readers('rl_steps')}: t_RL of every run (default: 100000 reaching, 60000 navigation)")
-    p.add_argument("--accuracy", type=float, default=0.7, help=f"{readers('accuracy')}: oracle accuracy")
+    p.add_argument("--accuracy", type=finite_float, default=0.7, help=f"{readers('accuracy')}: oracle accuracy")
     p.add_argument("--labels", type=int, default=300, help=f"{readers('labels')}: label budget")
     p.add_argument("--variant", choices=VARIANTS, default="full", help=f"{readers('variant')}: which variant")
     p.add_argument("--quick", action="store_true", help=f"{readers('quick')}: 2 seeds, 30 labels: checks that it runs")
@@ -704,11 +704,11 @@ def main() -> int:
                         "0.7:300 (repeatable; use --out elsewhere to keep docs/RESULTS.md)")
     p.add_argument("--method", action="append", choices=sorted(set(sum(RL_METHODS.values(), ()))),
                    help=f"{readers('method')}: run only this line (repeatable; default: all of the task's)")
-    p.add_argument("--eps-aq", type=float, default=None,
+    p.add_argument("--eps-aq", type=finite_float, default=None,
                    help=f"{readers('eps_aq')}: active query threshold (default: the GateConfig default)")
-    p.add_argument("--eps-pb", type=float, default=None,
+    p.add_argument("--eps-pb", type=finite_float, default=None,
                    help=f"{readers('eps_pb')}: purified buffer threshold (default: the HFConfig default)")
-    p.add_argument("--human-pace", type=float, default=1.0,
+    p.add_argument("--human-pace", type=finite_float, default=1.0,
                    help=f"{readers('human_pace')}: seconds a queried action takes: the table's human time "
                         "(queries x this)")
     p.add_argument("--updates-per-label", type=int, default=None,
@@ -716,7 +716,7 @@ def main() -> int:
                         "default)")
     p.add_argument("--sil-updates", type=int, default=None, help=f"{readers('sil_updates')}: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
-    p.add_argument("--ppo-lr", type=float, default=None, help=f"{readers('ppo_lr')}: PPO learning rate (default: PPOConfig's)")
+    p.add_argument("--ppo-lr", type=finite_float, default=None, help=f"{readers('ppo_lr')}: PPO learning rate (default: PPOConfig's)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes running the jobs; 1: this one")
     p.add_argument("--fresh", action="store_true",
                    help="run every job again, not taking finished ones from the cache (BCI_CACHE_DIR/experiments)")

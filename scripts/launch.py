@@ -22,7 +22,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 from domain_lease import DomainLease  # noqa: E402
-from workspace import HelpFormatter, given, reenter  # noqa: E402
+from workspace import HelpFormatter, finite_float, given, reenter  # noqa: E402
 
 reenter(__file__)
 
@@ -143,7 +143,7 @@ def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
-    p.add_argument("--accuracy", type=float, default=0.7, help="simulated oracle accuracy C")
+    p.add_argument("--accuracy", type=finite_float, default=0.7, help="simulated oracle accuracy C")
     p.add_argument("--subject", default="S2", help="--feedback eeg: the simulated subject who watches (S1..S6)")
     p.add_argument("--eeg-model", default=None, help="--feedback eeg: decoder from scripts/train_eeg.py "
                                                       "(default: models/<subject>.pt)")
@@ -155,9 +155,9 @@ def parse_args(argv):
                    help="--feedback eeg: read the live amplifier stream NAME from Lab Streaming Layer instead")
     p.add_argument("--eeg-unit", default="", help="--eeg-lsl: the stream's unit where its metadata gives none "
                                                   "(microvolts, millivolts, volts)")
-    p.add_argument("--eeg-lsl-timeout", type=float, default=TIMEOUT_S, metavar="S",
+    p.add_argument("--eeg-lsl-timeout", type=finite_float, default=TIMEOUT_S, metavar="S",
                    help="--eeg-lsl: seconds to wait for the stream before the run stops naming it")
-    p.add_argument("--interpolate-bads", type=float, default=INTERPOLATE_BADS, metavar="FRACTION",
+    p.add_argument("--interpolate-bads", type=finite_float, default=INTERPOLATE_BADS, metavar="FRACTION",
                    help="--feedback eeg: interpolate flat or saturated channels (an electrode off) from their "
                         "neighbours, up to this fraction of the model's channels; an epoch with more is refused "
                         "and its query times out (0: refuse every epoch with one)")
@@ -170,23 +170,23 @@ def parse_args(argv):
     p.add_argument("--rl-steps", type=int, default=PPOConfig.total_steps, help="t_RL of the PPO phase after K labels (0: none)")
     p.add_argument("--actors", type=int, default=1, help="RL actor+sim pairs sending rollouts to the PPO learner")
     p.add_argument("--no-hf", action="store_true", help="no HF phase: the RL sparse / RL rich baselines")
-    p.add_argument("--guided-fraction", type=float, default=PPOConfig.guided_fraction, help="share of t_RL that pi_HF acts (Algorithm 1)")
+    p.add_argument("--guided-fraction", type=finite_float, default=PPOConfig.guided_fraction, help="share of t_RL that pi_HF acts (Algorithm 1)")
     p.add_argument("--rollout-window", type=int, default=FlowControl.window,
                    help="segments an RL actor may have sent and not yet acknowledged by the learner (0: no limit)")
-    p.add_argument("--ack-timeout", type=float, default=FlowControl.ack_timeout_s,
+    p.add_argument("--ack-timeout", type=finite_float, default=FlowControl.ack_timeout_s,
                    help="seconds an RL actor waits for an acknowledgement before it presumes the segment lost")
     p.add_argument("--eval-every-rl", type=int, default=10, help="evaluate greedy pi_RL every this many PPO updates")
-    p.add_argument("--eps-aq", type=float, default=GateConfig.eps_aq, help="active query threshold eps_AQ")
+    p.add_argument("--eps-aq", type=finite_float, default=GateConfig.eps_aq, help="active query threshold eps_AQ")
     p.add_argument("--no-aq", action="store_true", help="query every step (the 'no AQ' ablation)")
     p.add_argument("--no-revisit-query", action="store_true",
                    help="query only by confidence, also in a state the episode has been in before")
-    p.add_argument("--eps-pb", type=float, default=HFConfig.eps_pb, help="purified buffer threshold eps_PB")
+    p.add_argument("--eps-pb", type=finite_float, default=HFConfig.eps_pb, help="purified buffer threshold eps_PB")
     p.add_argument("--no-pb", action="store_true", help="train on B_HF alone (the 'no PB' ablation)")
-    p.add_argument("--temperature", type=float, default=HFConfig.temperature,
+    p.add_argument("--temperature", type=finite_float, default=HFConfig.temperature,
                    help="pi_HF behaviour softmax temperature")
     p.add_argument("--eval-every", type=int, default=10, help="evaluate greedy pi_HF every this many labels")
-    p.add_argument("--human-pace", type=float, default=GateConfig.human_pace_s, help="seconds a queried action takes")
-    p.add_argument("--feedback-timeout", type=float, default=GateConfig.feedback_timeout_s, help="seconds to wait for a label after the motion")
+    p.add_argument("--human-pace", type=finite_float, default=GateConfig.human_pace_s, help="seconds a queried action takes")
+    p.add_argument("--feedback-timeout", type=finite_float, default=GateConfig.feedback_timeout_s, help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"],
                    help="sparse: a step cost and the goal's reward (the paper's RL sparse); rich adds a cost for "
                         "the distance to the goal (RL rich)")
@@ -195,7 +195,7 @@ def parse_args(argv):
     p.add_argument("--gui", action="store_true",
                    help="show the subject the arm in a pybullet window (needs a display; queries are stamped with "
                         "the moment their motion is on screen)")
-    p.add_argument("--camera-rate", type=float, default=0.0, metavar="HZ",
+    p.add_argument("--camera-rate", type=finite_float, default=0.0, metavar="HZ",
                    help="start the camera node: the scene as camera/image/compressed (JPEG) at up to this rate "
                         "(0: off)")
     p.add_argument("--seed", type=int, default=0, help="the run's seed: the same seed and options, the same run")
@@ -212,11 +212,11 @@ def parse_args(argv):
                         "'actor_K' (one pair) or node keys such as ppo_learner")
     p.add_argument("--foxglove", type=int, default=0, metavar="PORT",
                    help="serve the running graph to the Foxglove app on this WebSocket port (0: off)")
-    p.add_argument("--timeout", type=float, default=0, help="stop the run after this many seconds (0: never)")
-    p.add_argument("--min-free-mb", type=float, default=100.0, metavar="MB",
+    p.add_argument("--timeout", type=finite_float, default=0, help="stop the run after this many seconds (0: never)")
+    p.add_argument("--min-free-mb", type=finite_float, default=100.0, metavar="MB",
                    help="stop the run, or refuse to start it, while less than this is free on the disk of its "
                         "run directory: its log and checkpoints then still finish whole (0: never)")
-    p.add_argument("--hung-after", type=float, default=20.0, metavar="S",
+    p.add_argument("--hung-after", type=finite_float, default=20.0, metavar="S",
                    help="a node that has sent no status for S seconds while alive is taken as hung and stops "
                         "the run (each node reports every second; 0: never); with --only, so do the nodes elsewhere "
                         "that this part needs (actors: the recording machine's; it: the actors), all silent")

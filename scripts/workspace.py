@@ -2,6 +2,7 @@
 sourced if needed, or the venv alone), the form of their --help, which options a command line
 changed, and their output folders."""
 import argparse
+import math
 import os
 import pathlib
 import sys
@@ -41,6 +42,18 @@ def output_folder(p: argparse.ArgumentParser, flag: str, folder) -> pathlib.Path
     except OSError as err:
         p.error(f"{flag}: cannot write {folder}: {err}")
     return folder
+
+
+def finite_float(text: str) -> float:
+    """An option's number (argparse type=): nan and inf pass every range check (nan <= 0 is
+    False), and a run given one stalls rather than stops, so they are refused here."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+    return value
 
 
 def given(p: argparse.ArgumentParser, args: argparse.Namespace) -> set:

@@ -2,6 +2,8 @@ import math
 
 import pytest
 from bci_learning.gating import LABEL_NONE, Arbiter, Ask, Finish, GateConfig, Label, Proposal, Rejected, Release
+from bci_learning.hf_config import HFConfig
+from bci_learning.ppo_config import PPOConfig
 
 OBS = (0.1,) * 9
 
@@ -181,6 +183,14 @@ def test_config_is_validated():
         GateConfig(eps_aq=1.5).validate()
     with pytest.raises(ValueError, match="timeout"):
         GateConfig(feedback_timeout_s=0).validate()
+
+
+@pytest.mark.parametrize("config", [GateConfig(human_pace_s=math.inf), GateConfig(eps_aq=math.nan),
+                                    HFConfig(temperature=math.nan), PPOConfig(learning_rate=-math.inf)])
+def test_a_nan_or_an_infinity_is_refused_by_every_hyperparameter_set(config):
+    """Each passes the range checks as written (nan <= 0 is False); a NaN temperature once hung a run."""
+    with pytest.raises(ValueError, match="must be finite"):
+        config.validate()
 
 
 def test_proposal_that_overtakes_its_state_waits_for_it():

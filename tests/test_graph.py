@@ -126,6 +126,9 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
     (["--accuracy", "1.7"], "--accuracy 1.7"),
     (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0"),
     (["--human-pace", "-1"], "arbiter: human_pace_s must be >= 0"),
+    # both pass a range check as written, and hung the graph: no step, or one query never ended
+    (["--temperature", "nan"], "argument --temperature: nan is not a finite number"),
+    (["--human-pace", "inf"], "argument --human-pace: inf is not a finite number"),
     (["--human-pace", "0.1", "--camera-rate", "50"], "--camera-rate 50: must be in 0..30 Hz"),
     (["--run-id", "../beside"], "--run-id '../beside': a run directory's name in --out, not a path"),
     (["--run-id", "a/b"], "--run-id 'a/b': a run directory's name in --out, not a path"),

@@ -15,6 +15,8 @@ in-process driver calls the same methods.
 from dataclasses import dataclass, field, replace
 import math
 
+from .finite import require_finite
+
 LABEL_BAD, LABEL_GOOD, LABEL_NONE = 0, 1, -1
 
 
@@ -37,6 +39,7 @@ class GateConfig:
     n_actions: int = 6
 
     def validate(self) -> None:
+        require_finite(self)
         if not 0.0 <= self.eps_aq <= 1.0:
             raise ValueError(f"eps_aq must be in [0, 1], got {self.eps_aq}")
         if self.human_pace_s < 0 or self.feedback_timeout_s <= 0 or self.onset_timeout_s <= 0:

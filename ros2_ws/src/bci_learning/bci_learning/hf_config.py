@@ -2,6 +2,8 @@
 configuration without importing torch). The algorithm that uses them is hf_learning.py."""
 from dataclasses import dataclass
 
+from .finite import require_finite
+
 
 @dataclass(frozen=True)
 class HFConfig:
@@ -17,6 +19,7 @@ class HFConfig:
     label_budget: int = 300          # K
 
     def validate(self) -> None:
+        require_finite(self)
         if not 0.0 <= self.eps_pb < 1.0:
             raise ValueError(f"eps_pb must be in [0, 1), got {self.eps_pb}")
         if self.temperature <= 0 or self.lr <= 0:

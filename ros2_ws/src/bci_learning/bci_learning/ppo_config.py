@@ -2,6 +2,8 @@
 from it without importing torch). The algorithm that uses them is ppo.py."""
 from dataclasses import dataclass
 
+from .finite import require_finite
+
 
 @dataclass(frozen=True)
 class PPOConfig:
@@ -28,6 +30,7 @@ class PPOConfig:
                                      # PPO's batch (B_RL still gets them: PPOLearner.add)
 
     def validate(self) -> None:
+        require_finite(self)
         if self.rollout_steps < self.minibatches:
             raise ValueError(f"rollout_steps ({self.rollout_steps}) must be >= minibatches ({self.minibatches})")
         if not 0.0 <= self.guided_fraction <= 1.0:
