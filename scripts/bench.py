@@ -543,7 +543,8 @@ def main() -> int:
     p.add_argument("--stream-s", type=finite_float, default=600.0, help="seconds of EEG streamed through DDS")
     p.add_argument("--soak-s", type=finite_float, default=600.0, help="seconds of the 4-actor soak run")
     p.add_argument("--onset-queries", type=int, default=40, help="queries shown for the onset figures")
-    p.add_argument("--log-minutes", type=finite_float, default=10.0, help="minutes of 64 x 2048 Hz EEG in the log read back")
+    p.add_argument("--log-minutes", type=finite_float, default=10.0,
+                   help="minutes of 64 x 2048 Hz EEG in the log read back")
     args = p.parse_args()
     not_positive = [f"--{name.replace('_', '-')} {value:g}" for name, value in vars(args).items()
                     if name != "json" and value <= 0]

@@ -716,7 +716,8 @@ def main() -> int:
                         "default)")
     p.add_argument("--sil-updates", type=int, default=None, help=f"{readers('sil_updates')}: imitation minibatches per PPO update "
                                                                  "(default: the PPOConfig default)")
-    p.add_argument("--ppo-lr", type=finite_float, default=None, help=f"{readers('ppo_lr')}: PPO learning rate (default: PPOConfig's)")
+    p.add_argument("--ppo-lr", type=finite_float, default=None,
+                   help=f"{readers('ppo_lr')}: PPO learning rate (default: PPOConfig's)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes running the jobs; 1: this one")
     p.add_argument("--fresh", action="store_true",
                    help="run every job again, not taking finished ones from the cache (BCI_CACHE_DIR/experiments)")

@@ -170,7 +170,8 @@ def parse_args(argv):
     p.add_argument("--rl-steps", type=int, default=PPOConfig.total_steps, help="t_RL of the PPO phase after K labels (0: none)")
     p.add_argument("--actors", type=int, default=1, help="RL actor+sim pairs sending rollouts to the PPO learner")
     p.add_argument("--no-hf", action="store_true", help="no HF phase: the RL sparse / RL rich baselines")
-    p.add_argument("--guided-fraction", type=finite_float, default=PPOConfig.guided_fraction, help="share of t_RL that pi_HF acts (Algorithm 1)")
+    p.add_argument("--guided-fraction", type=finite_float, default=PPOConfig.guided_fraction,
+                   help="share of t_RL that pi_HF acts (Algorithm 1)")
     p.add_argument("--rollout-window", type=int, default=FlowControl.window,
                    help="segments an RL actor may have sent and not yet acknowledged by the learner (0: no limit)")
     p.add_argument("--ack-timeout", type=finite_float, default=FlowControl.ack_timeout_s,
@@ -185,8 +186,10 @@ def parse_args(argv):
     p.add_argument("--temperature", type=finite_float, default=HFConfig.temperature,
                    help="pi_HF behaviour softmax temperature")
     p.add_argument("--eval-every", type=int, default=10, help="evaluate greedy pi_HF every this many labels")
-    p.add_argument("--human-pace", type=finite_float, default=GateConfig.human_pace_s, help="seconds a queried action takes")
-    p.add_argument("--feedback-timeout", type=finite_float, default=GateConfig.feedback_timeout_s, help="seconds to wait for a label after the motion")
+    p.add_argument("--human-pace", type=finite_float, default=GateConfig.human_pace_s,
+                   help="seconds a queried action takes")
+    p.add_argument("--feedback-timeout", type=finite_float, default=GateConfig.feedback_timeout_s,
+                   help="seconds to wait for a label after the motion")
     p.add_argument("--reward", default="sparse", choices=["sparse", "rich"],
                    help="sparse: a step cost and the goal's reward (the paper's RL sparse); rich adds a cost for "
                         "the distance to the goal (RL rich)")
