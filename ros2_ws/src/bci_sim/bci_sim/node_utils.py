@@ -96,6 +96,14 @@ class BciNode(Node):
         self.counters = Counters(self, counters)
         self.exit_code = None  # set by fail(): run() then stops the node as on a signal
 
+    def declare_parameter(self, name, value=None, *args, **kwargs):
+        """rclpy's, refusing a NaN or an infinity (.nan, .inf in a params file): either passes
+        every range check the cores make (nan <= 0 is False), and a run given one stalls."""
+        parameter = super().declare_parameter(name, value, *args, **kwargs)
+        if isinstance(parameter.value, float) and not math.isfinite(parameter.value):
+            raise ValueError(f"{name} {parameter.value}: must be finite")
+        return parameter
+
     def fail(self, why: str, exit_code: int = 1) -> None:
         """Stop: this node cannot do its work (the recorder's disk is full). It shuts down as on a
         signal and exits with exit_code, so that the launcher names it, with `why` last in its log."""
