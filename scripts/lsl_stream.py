@@ -34,6 +34,8 @@ def main(argv=None) -> int:
     p.add_argument("--chunk", type=int, default=32, help="samples per push")
     p.add_argument("--loop", action="store_true", help="start over at the end (default: stop)")
     args = p.parse_args(argv)
+    if args.chunk < 1:
+        p.error(f"--chunk {args.chunk}: must be >= 1")  # 0 would push nothing, forever
     try:
         raw = read_recording(args.recording)
     except RecordingError as err:

@@ -42,7 +42,7 @@ def recordings(paths) -> list:
 
 
 def main(argv=None) -> int:
-    from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate
+    from bci_eeg.decoder import CLASSIFIERS, better_classifier, calibrate, check_calibration
     from bci_eeg.eegnet import EEGNetConfig
     from bci_eeg.preprocessing import REFERENCES, Preprocessing
     from bci_eeg.events import parse_events
@@ -72,6 +72,10 @@ def main(argv=None) -> int:
     output_folder(p, "--out", pathlib.Path(args.out).parent)  # before the training, not after it
     if args.classifier == "xdawn" and "epochs" in given(p, args):
         p.error("--epochs: not used with --classifier xdawn (it has no training epochs)")
+    try:  # before the recordings are read
+        check_calibration(args.classifier, EEGNetConfig(epochs=args.epochs), args.folds)
+    except ValueError as err:
+        p.error(f"--{err}")
     try:
         events = parse_events(args.event) if args.event else None
     except ValueError as err:

@@ -57,3 +57,18 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_any_work(tmp_pat
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert f"{script}.py: error: --out: cannot write {out}" in p.stderr
+
+
+@pytest.mark.parametrize("script, args, named", [
+    ("train_eeg", ["--epochs", "0"], "--epochs 0: an EEGNet trains for 1 or more"),  # wrote an untrained model
+    ("train_eeg", ["--folds", "1"], "--folds 1: 0 (no cross-validation) or 2 and more"),
+    ("lsl_stream", ["--chunk", "0"], "--chunk 0: must be >= 1"),  # streamed nothing, forever
+    ("collect_offline", ["--sfreq", "nan"], "argument --sfreq: nan is not a finite number")])
+def test_an_option_that_would_do_nothing_or_never_end_is_refused_before_any_work(tmp_path, script, args, named):
+    recording = tmp_path / "none.bdf"  # refused before any recording is read
+    head = {"train_eeg": [str(recording), "--out", str(tmp_path / "m.pt")], "lsl_stream": [str(recording)],
+            "collect_offline": ["--out", str(tmp_path / "data")]}[script]
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{script}.py"), *head, *args],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and f"{script}.py: error: {named}" in p.stderr and not p.stdout, p.stderr
+    assert sorted(tmp_path.iterdir()) == []

@@ -229,17 +229,28 @@ def better_classifier(cv: dict) -> str:
     return max(CLASSIFIERS, key=lambda kind: (cv[CV_NAMES[kind]]["balanced_accuracy"], kind == "eegnet"))
 
 
+def check_calibration(kind: str, net: EEGNetConfig, folds: int) -> None:
+    """What calibrate() refuses before it reads an epoch: an unknown classifier, an EEGNet trained
+    for no epoch, a cross-validation of one fold."""
+    if kind not in CLASSIFIERS:
+        raise ValueError(f"classifier {kind!r}: one of {', '.join(CLASSIFIERS)}")
+    if kind == "eegnet" and net.epochs < 1:
+        raise ValueError(f"epochs {net.epochs}: an EEGNet trains for 1 or more")
+    if folds < 0 or folds == 1:
+        raise ValueError(f"folds {folds}: 0 (no cross-validation) or 2 and more")
+
+
 def calibrate(raws, kind: str = "eegnet", net: EEGNetConfig = EEGNetConfig(), folds: int = 5, seed: int = 0,
               pre: Preprocessing = Preprocessing()) -> ErrPDecoder:
     """Algorithm 1, first step: theta_EEG* from the offline epochs; metrics from cross-validation."""
-    if kind not in CLASSIFIERS:
-        raise ValueError(f"classifier {kind!r}: one of {', '.join(CLASSIFIERS)}")
+    check_calibration(kind, net, folds)
     bad_channels = {}
     X, y, ch_names, sfreq = epochs_from_recordings(raws, pre, bad_channels)
     if min(np.sum(y == 0), np.sum(y == 1)) < max(folds, 2):
         raise ValueError(f"{int(np.sum(y == 0))} correct and {int(np.sum(y == 1))} error epochs (and "
-                         f"{bad_channels['refused_epochs']} left out, with too many channels off): a decoder needs "
-                         f"at least {max(folds, 2)} of each")
+                         f"{bad_channels['refused_epochs']} left out, with too many channels off): "
+                         + (f"{folds}-fold cross-validation needs at least {folds}" if folds > 2 else
+                            "a decoder needs at least 2") + " of each")
     metrics = {"epochs": int(len(y)), "errors": int(y.sum()), "classifier": kind, "bad_channels": bad_channels}
     signal_cov = signal_covariance(pre, bool(bad_channels.get("interpolated")))
     if folds > 1:
