@@ -18,7 +18,7 @@ import pathlib
 import sys
 import time
 
-from workspace import HelpFormatter, finite_float, reenter
+from workspace import HelpFormatter, finite_float, output_folder, reenter
 
 reenter(__file__)
 
@@ -90,6 +90,8 @@ def main(argv=None) -> int:
         p.error("--gif: one policy at a time (--policy hf or rl)")
     if args.gif and pathlib.Path(args.gif).suffix.lower() != ".gif":
         p.error(f"--gif {args.gif}: a .gif file")
+    if args.gif:
+        output_folder(p, "--gif", pathlib.Path(args.gif).parent)  # before the episodes are played, not after
 
     from bci_learning.run_summary import saved_config
     from bci_learning.trained import CHECKPOINTS, load_policy

@@ -400,6 +400,17 @@ def resolve_config(args) -> dict:
     }
 
 
+def check_peers(peers: str) -> None:
+    """Each --peers host resolved here: Fast DDS stops the launcher's own node with a traceback,
+    once the run directory is made, on one it cannot resolve."""
+    import socket
+    for host in filter(None, peers.split(",")):
+        try:
+            socket.getaddrinfo(host, None)
+        except (socket.gaierror, UnicodeError) as err:
+            raise ConfigError(f"--peers {host}: cannot be resolved ({err})") from None
+
+
 RUN_SECTIONS = ("run", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator", "ppo_learner", "recorder")
 
 
@@ -747,6 +758,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         refuse_unused(args)
+        check_peers(args.peers)
         config = resumed_config(args) if args.resume else resolve_config(args)
         if config["run"].get("only") and args.domain_id is None:
             raise ConfigError("--only starts part of a run: give the run's --domain-id so the parts find each other")

@@ -132,6 +132,7 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
     (["--human-pace", "0.1", "--camera-rate", "50"], "--camera-rate 50: must be in 0..30 Hz"),
     (["--run-id", "../beside"], "--run-id '../beside': a run directory's name in --out, not a path"),
     (["--run-id", "a/b"], "--run-id 'a/b': a run directory's name in --out, not a path"),
+    (["--network", "--peers", "10.0.0.2,300.1.1.1"], "--peers 300.1.1.1: cannot be resolved"),
     (["--urdf", "/no/such/robot.urdf"], "--urdf /no/such/robot.urdf: the reaching task cannot be built with it: "
                                         "[Errno 2] No such file or directory"),
     # an option the run would not use is refused, not ignored
@@ -305,7 +306,7 @@ def test_evaluate_runs_the_checkpointed_policies_as_the_runs_evaluator_did(runs,
     assert [f["logged_spl"] for f in figures.values()] == pytest.approx([f["spl"] for f in figures.values()])
     assert [e.version for _, e in topics["eval"] if e.policy_id == "hf"] == [0, 6]
 
-    gif = tmp_path / "rl.gif"
+    gif = tmp_path / "gifs" / "rl.gif"  # its folder made (a traceback once the episodes had been played, before)
     p = evaluate(run_dir, "--policy", "rl", "--gif", gif, "--episodes", "2", "--pace", "0.05")
     assert p.returncode == 0, p.stderr
     steps = [int(s) for s in re.findall(r"after (\d+) steps", p.stdout)]
