@@ -122,3 +122,26 @@ def test_a_display_no_x_server_answers_is_refused_in_a_line_not_waited_on(tmp_pa
         p = subprocess.run([str(c) for c in command], capture_output=True, text=True, env=env, timeout=60)
         assert p.returncode == 2 and f"{said} {why}" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_a_remote_display_that_never_answers_is_refused_within_seconds(monkeypatch):
+    """An X server's port that takes the connection and says nothing (a host gone behind a
+    forwarded port, a hung server): XOpenDisplay would wait for TCP's own timeout, or forever."""
+    import socket
+    from bci_sim.scene import DISPLAY_WAIT_S, display_error
+
+    def bound(port):
+        try:
+            silent.bind(("127.0.0.1", port))
+            return True
+        except OSError:
+            return False
+    with socket.socket() as silent:
+        port = next(p for p in range(6300, 6400) if bound(p))  # display :300 and on
+        silent.listen()
+        monkeypatch.setenv("DISPLAY", f"127.0.0.1:{port - 6000}")
+        t = time.monotonic()
+        why = display_error()
+        waited = time.monotonic() - t
+    assert why == f"needs an X server at DISPLAY=127.0.0.1:{port - 6000}, and none answered within 5 s"
+    assert DISPLAY_WAIT_S <= waited < DISPLAY_WAIT_S + 2

@@ -6,6 +6,7 @@ import ctypes
 import ctypes.util
 import os
 import sys
+import threading
 import time
 
 import numpy as np
@@ -49,6 +50,9 @@ def stdout_to_stderr():
         os.close(saved)
 
 
+DISPLAY_WAIT_S = 5.0  # a remote DISPLAY whose host is gone holds XOpenDisplay for TCP's own timeout (minutes)
+
+
 def display_error() -> str:
     """Why pybullet's GUI cannot open here, '' when it can: without an X server that answers
     at DISPLAY its connect never returns, so the server is asked first, as any X client would."""
@@ -61,11 +65,16 @@ def display_error() -> str:
     x11 = ctypes.CDLL(lib)
     x11.XOpenDisplay.argtypes, x11.XOpenDisplay.restype = [ctypes.c_char_p], ctypes.c_void_p
     x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
-    handle = x11.XOpenDisplay(display.encode())
-    if not handle:
+    opened = []  # ctypes lets go of the GIL in the call: a thread can wait on it with a time limit
+    asking = threading.Thread(target=lambda: opened.append(x11.XOpenDisplay(display.encode())), daemon=True)
+    asking.start()
+    asking.join(DISPLAY_WAIT_S)
+    if not opened:
+        return f"needs an X server at DISPLAY={display}, and none answered within {DISPLAY_WAIT_S:g} s"
+    if not opened[0]:
         return f"needs an X server at DISPLAY={display}, and none answers: start one (Xvfb {display} &), or run " \
                "under xvfb-run"
-    x11.XCloseDisplay(handle)
+    x11.XCloseDisplay(opened[0])
     return ""
 
 
