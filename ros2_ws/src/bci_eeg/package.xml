@@ -13,10 +13,10 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-mne</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
-  <!-- pylsl (live amplifiers over Lab Streaming Layer) and pyxdf (LabRecorder files) come from pip: no rosdep keys -->
+  <!-- from pip (requirements.txt), as rosdep has no key for them: mne, edfio (BDF files), pyriemann (xDAWN),
+       pylsl (live amplifiers over Lab Streaming Layer), pyxdf (LabRecorder files) -->
 
   <test_depend>python3-pytest</test_depend>
 

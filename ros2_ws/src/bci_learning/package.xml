@@ -10,10 +10,13 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>bci_msgs</exec_depend>
   <exec_depend>bci_sim</exec_depend>
+  <exec_depend>bci_eeg</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <!-- from pip (requirements.txt), as rosdep has no key for them: mcap, mcap-ros2-support, foxglove-sdk -->
 
   <test_depend>python3-pytest</test_depend>
 
