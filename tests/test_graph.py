@@ -206,7 +206,12 @@ def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):
     ("bci_learning", "hf_learner", "eps_pb:=1.5", "eps_pb must be in [0, 1), got 1.5"),
     # NaN passes a range check as written: a run with this temperature once took no step
     ("bci_learning", "actor", "temperature:=.nan", "temperature nan: must be finite"),
-    ("bci_learning", "rl_actor", "ack_timeout_s:=.inf", "ack_timeout_s inf: must be finite")])
+    ("bci_learning", "rl_actor", "ack_timeout_s:=.inf", "ack_timeout_s inf: must be finite"),
+    # each of these was a ZeroDivisionError traceback, or a node that ran on and never evaluated
+    ("bci_sim", "sim", "frame_rate:=0.0", "frame_rate 0.0: must be > 0.0"),
+    ("bci_sim", "camera", "camera_rate:=0.0", "camera_rate 0.0: must be > 0.0"),
+    ("bci_eeg", "eeg_source", "speed:=0.0", "speed 0.0: must be > 0.0"),
+    ("bci_learning", "evaluator", "eval_every:=0", "eval_every 0: must be >= 1")])
 def test_a_node_started_by_hand_refuses_a_bad_parameter_in_one_line(package, node, parameter, why):
     """As `ros2 run` starts it, without the launcher's checks: exit 2 and the reason, no traceback."""
     assert_refused(start_by_hand(package, node, [parameter]), node, why)

@@ -23,8 +23,10 @@ class EegDecoderNode(BciNode):
         super().__init__("eeg_decoder", ["bad_chunk", "bad_stamp", "gap", "reordered", "rejected_epoch",
                                          "missed_epoch", "bad_query", "interpolated_epochs"])
         self.declare_parameter("model", "")
-        self.declare_parameter("threshold", 0.5)  # P(error) at or above which the action is labelled bad
-        self.declare_parameter("interpolate_bads", INTERPOLATE_BADS)  # at most this fraction of the channels
+        # P(error) at or above which the action is labelled bad
+        self.declare_parameter("threshold", 0.5, at_least=0.0, at_most=1.0)
+        # at most this fraction of the channels
+        self.declare_parameter("interpolate_bads", INTERPOLATE_BADS, at_least=0.0, at_most=1.0)
         path = self.get_parameter("model").value
         if not path:
             raise ValueError("parameter 'model' is empty: train one with scripts/train_eeg.py")

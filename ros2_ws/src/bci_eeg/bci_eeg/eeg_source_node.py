@@ -69,8 +69,10 @@ class EegSourceNode(BciNode):
         defaults = (("mode", "simulated"), ("subject", "S2"), ("file", ""), ("chunk", 32), ("speed", 1.0),
                     ("session", 1000),
                     ("lsl_name", ""), ("lsl_type", "EEG"), ("lsl_unit", ""), ("lsl_timeout", TIMEOUT_S))
+        bounds = {"chunk": {"at_least": 1}, "speed": {"above": 0.0}, "session": {"at_least": 0},
+                  "lsl_timeout": {"above": 0.0}}
         for name, default in defaults:
-            self.declare_parameter(name, default)
+            self.declare_parameter(name, default, **bounds.get(name, {}))
         p = {name: self.get_parameter(name).value for name, _ in defaults}
         if p["mode"] == "simulated":
             if p["subject"] not in SUBJECTS:

@@ -15,8 +15,8 @@ class ActorNode(BciNode):
         env = self.declare_task()
         self.declare_seed()
         self.declare_parameter("policy", "hf")
-        self.declare_parameter("hidden", 32)
-        self.declare_parameter("temperature", 0.1)
+        self.declare_parameter("hidden", 32, at_least=1)
+        self.declare_parameter("temperature", 0.1, above=0.0)
         self.seed = self.get_parameter("seed").value
         self.obs_dim = len(env.observation_bounds()[0])
         self.policy = POLICIES[self.get_parameter("policy").value](

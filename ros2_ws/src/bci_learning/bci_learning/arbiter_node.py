@@ -15,8 +15,8 @@ class ArbiterNode(BciNode):
     def __init__(self):
         super().__init__("arbiter", ["bad_state", "bad_proposal", "stale_proposal", "unknown_query", "bad_feedback",
                                      "unknown_onset"])
-        self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows the HF phase
-        self.declare_parameter("first_query_id", 0)  # a resumed run goes on with the first run's numbering
+        self.declare_parameter("rl_steps", 0, at_least=0)  # > 0: the RL phase follows the HF phase
+        self.declare_parameter("first_query_id", 0, at_least=0)  # a resumed run goes on with the first run's numbering
         config = self.declare_config(gating.GateConfig)
         config.validate()
         self.gate = gating.Arbiter(config, queries=self.get_parameter("first_query_id").value)

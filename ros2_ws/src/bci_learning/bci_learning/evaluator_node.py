@@ -13,9 +13,9 @@ class EvaluatorNode(BciNode):
     def __init__(self):
         super().__init__("evaluator", ["bad_weights"])
         self.env = self.declare_task()
-        self.declare_parameter("eval_every", 10)
-        self.declare_parameter("eval_every_rl", 10)
-        self.declare_parameter("hidden", 32)
+        self.declare_parameter("eval_every", 10, at_least=1)
+        self.declare_parameter("eval_every_rl", 10, at_least=1)
+        self.declare_parameter("hidden", 32, at_least=1)
         obs_dim, n = len(self.env.observation_bounds()[0]), self.env.action_space.n
         hidden = self.get_parameter("hidden").value
         self.policies = {"hf": HFPolicy(obs_dim, n, hidden), "rl": RLPolicy(obs_dim, n, hidden)}

@@ -44,8 +44,8 @@ class GateConfig:
             raise ValueError(f"eps_aq must be in [0, 1], got {self.eps_aq}")
         if self.human_pace_s < 0 or self.feedback_timeout_s <= 0 or self.onset_timeout_s <= 0:
             raise ValueError("human_pace_s must be >= 0, feedback_timeout_s and onset_timeout_s > 0")
-        if self.step_budget < 0:
-            raise ValueError("step_budget must be >= 0")
+        if self.step_budget < 0 or self.n_actions < 1:
+            raise ValueError("step_budget must be >= 0, n_actions >= 1")
 
 
 @dataclass(frozen=True)

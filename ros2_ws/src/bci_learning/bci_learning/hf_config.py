@@ -24,5 +24,7 @@ class HFConfig:
             raise ValueError(f"eps_pb must be in [0, 1), got {self.eps_pb}")
         if self.temperature <= 0 or self.lr <= 0:
             raise ValueError("temperature and lr must be > 0")
-        if self.batch_size < 1 or self.updates_per_label < 1 or self.label_budget < 0:
-            raise ValueError("batch_size and updates_per_label must be >= 1, label_budget >= 0")
+        if min(self.hidden, self.batch_size, self.updates_per_label) < 1 or self.label_budget < 0:
+            raise ValueError("hidden, batch_size and updates_per_label must be >= 1, label_budget >= 0")
+        if self.weight_decay < 0 or self.anneal_labels < 0:
+            raise ValueError("weight_decay and anneal_labels must be >= 0")

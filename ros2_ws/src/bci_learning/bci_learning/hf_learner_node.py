@@ -18,7 +18,8 @@ class HFLearnerNode(LearnerNode):
     def __init__(self):
         super().__init__("hf_learner", "hf", "hf_checkpoint.pt", checkpoint_every=50,  # labels
                          counters=["bad_feedback", "repeated_query"])
-        self.declare_parameter("rl_steps", 0)  # > 0: the RL phase follows; 0: the run ends with the HF phase
+        # > 0: the RL phase follows; 0: the run ends with the HF phase
+        self.declare_parameter("rl_steps", 0, at_least=0)
         self.declare_parameter("resume_log", "")  # the interrupted run's MCAP: its HF phase goes on here
         self.declare_parameter("serve_only", False)  # a resumed RL phase: pi_HF's weights for the actors, no labels
         config = self.declare_config(HFConfig)

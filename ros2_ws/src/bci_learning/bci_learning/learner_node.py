@@ -22,7 +22,7 @@ class LearnerNode(BciNode):
         self.env = self.declare_task()
         self.declare_seed()
         self.declare_parameter("run_dir", "")
-        self.declare_parameter("checkpoint_every", checkpoint_every)
+        self.declare_parameter("checkpoint_every", checkpoint_every, at_least=1)
         self.declare_parameter("resume", "")  # a checkpoint of this learner's to continue from
         self.run_dir = self.get_parameter("run_dir").value
         self.resume = self.get_parameter("resume").value

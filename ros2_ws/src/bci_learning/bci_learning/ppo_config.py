@@ -35,8 +35,14 @@ class PPOConfig:
             raise ValueError(f"rollout_steps ({self.rollout_steps}) must be >= minibatches ({self.minibatches})")
         if not 0.0 <= self.guided_fraction <= 1.0:
             raise ValueError(f"guided_fraction must be in [0, 1], got {self.guided_fraction}")
-        if self.total_steps <= 0 or self.hidden <= 0:
-            raise ValueError("total_steps and hidden must be positive")
+        if min(self.total_steps, self.hidden, self.update_epochs, self.minibatches, self.sil_batch,
+               self.sil_capacity) <= 0:
+            raise ValueError("total_steps, hidden, update_epochs, minibatches, sil_batch and sil_capacity "
+                             "must be positive")
+        if self.learning_rate <= 0 or self.clip_coef <= 0 or min(self.sil_updates, self.max_staleness) < 0:
+            raise ValueError("learning_rate and clip_coef must be > 0, sil_updates and max_staleness >= 0")
+        if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ValueError(f"gamma and gae_lambda must be in [0, 1], got {self.gamma} and {self.gae_lambda}")
 
     def guided(self, step: int) -> bool:
         """Algorithm 1: pi_HF is the behaviour policy while t <= 0.2 t_RL."""

@@ -44,8 +44,8 @@ class RecorderNode(BciNode):
     def __init__(self):
         super().__init__("recorder", ["bad_topic"])
         self.declare_parameter("run_dir", "runs/latest")
-        self.declare_parameter("flush_period_s", 0.5)  # what a killed recorder can lose
-        self.declare_parameter("foxglove_port", 0)          # 0: no live view
+        self.declare_parameter("flush_period_s", 0.5, above=0.0)  # what a killed recorder can lose
+        self.declare_parameter("foxglove_port", 0, at_least=0, at_most=65535)  # 0: no live view
         self.declare_parameter("foxglove_host", "127.0.0.1")
         self.declare_parameter("urdf", ReachingConfig.urdf)  # the run's robot: the live view serves its meshes
         run_dir = self.get_parameter("run_dir").value

@@ -24,12 +24,15 @@ class RLActorNode(BciNode):
     def __init__(self):
         super().__init__("rl_actor", ["bad_state", "bad_weights", "bad_stats", "presumed_lost"])
         self.declare_seed()
-        for name, default in (("actor_index", 0), ("actors", 1), ("hidden", 32),
-                              ("temperature", 0.1), ("guided", True), ("total_steps", PPOConfig.total_steps),
-                              ("guided_fraction", PPOConfig.guided_fraction),
-                              ("rollout_steps", PPOConfig.rollout_steps), ("start_steps", 0),
-                              ("rollout_window", FlowControl.window), ("ack_timeout_s", FlowControl.ack_timeout_s)):
-            self.declare_parameter(name, default)
+        for name, default, bounds in (("actor_index", 0, {"at_least": 0}), ("actors", 1, {"at_least": 1}),
+                                      ("hidden", 32, {"at_least": 1}), ("temperature", 0.1, {"above": 0.0}),
+                                      ("guided", True, {}), ("total_steps", PPOConfig.total_steps, {"at_least": 1}),
+                                      ("guided_fraction", PPOConfig.guided_fraction, {"at_least": 0.0, "at_most": 1.0}),
+                                      ("rollout_steps", PPOConfig.rollout_steps, {"at_least": 1}),
+                                      ("start_steps", 0, {"at_least": 0}),
+                                      ("rollout_window", FlowControl.window, {"at_least": 0}),
+                                      ("ack_timeout_s", FlowControl.ack_timeout_s, {"above": 0.0})):
+            self.declare_parameter(name, default, **bounds)
         self.window = self.get_parameter("rollout_window").value
         self.ack_timeout_s = self.get_parameter("ack_timeout_s").value
         p = {n: self.get_parameter(n).value for n in ("seed", "actor_index", "actors", "hidden", "temperature",

@@ -14,8 +14,8 @@ class CameraNode(BciNode):
     def __init__(self):
         super().__init__("camera", ["bad_joint_state"])
         env = self.declare_task()
-        for name, default in (("camera_rate", 5.0), ("camera_size", [320, 240])):
-            self.declare_parameter(name, default)
+        self.declare_parameter("camera_rate", 5.0, above=0.0, at_most=30.0)
+        self.declare_parameter("camera_size", [320, 240])
         p = {n: self.get_parameter(n).value for n in ("camera_rate", "camera_size")}
         self.joint_names = list(env.table.joint_names)
         self.scene, self.size = env.scene(), tuple(p["camera_size"])

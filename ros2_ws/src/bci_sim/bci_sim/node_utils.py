@@ -96,12 +96,19 @@ class BciNode(Node):
         self.counters = Counters(self, counters)
         self.exit_code = None  # set by fail(): run() then stops the node as on a signal
 
-    def declare_parameter(self, name, value=None, *args, **kwargs):
-        """rclpy's, refusing a NaN or an infinity (.nan, .inf in a params file): either passes
-        every range check the cores make (nan <= 0 is False), and a run given one stalls."""
+    def declare_parameter(self, name, value=None, *args, at_least=None, above=None, at_most=None, **kwargs):
+        """rclpy's, refusing a NaN or an infinity (.nan, .inf in a params file: either passes
+        every range check, as nan <= 0 is False, and a run given one stalls) and a number outside
+        the bounds given: a node started by hand, without the launcher's checks, says which in a
+        line rather than dividing by a zero rate or waiting forever."""
         parameter = super().declare_parameter(name, value, *args, **kwargs)
-        if isinstance(parameter.value, float) and not math.isfinite(parameter.value):
-            raise ValueError(f"{name} {parameter.value}: must be finite")
+        v = parameter.value
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"{name} {v}: must be finite")
+        for bound, outside, says in ((at_least, lambda b: v < b, ">="), (above, lambda b: v <= b, ">"),
+                                     (at_most, lambda b: v > b, "<=")):
+            if bound is not None and outside(bound):
+                raise ValueError(f"{name} {v}: must be {says} {bound}")
         return parameter
 
     def fail(self, why: str, exit_code: int = 1) -> None:

@@ -25,12 +25,12 @@ class SimNode(BciNode):
         super().__init__("sim", ["bad_action", "stale_action", "busy", "after_phase"])
         seed = self.declare_seed()
         self.env = self.declare_task(seed=seed, reward=self.declare_parameter("reward", "sparse").value)
-        self.declare_parameter("joint_state_rate", 30.0)
+        self.declare_parameter("joint_state_rate", 30.0, at_least=0.0)
         self.declare_parameter("gui", False)
         self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
-        self.declare_parameter("first_episode", 0)  # a resumed run goes on with the first run's numbering
+        self.declare_parameter("first_episode", 0, at_least=0)  # a resumed run goes on with the first run's numbering
         self.declare_parameter("actor_index", -1)   # phase "rl": the RL actor this sim steps for
-        self.declare_parameter("frame_rate", 30.0)   # frames per second of a queried action's motion
+        self.declare_parameter("frame_rate", 30.0, above=0.0)   # frames per second of a queried action's motion
         p = {n: self.get_parameter(n).value for n in ("joint_state_rate", "gui", "frame_rate")}
         # the pybullet scene of the subject's window; the core never needs it (the camera node renders its own)
         self.view = self.env.scene(gui=True) if p["gui"] else None
