@@ -193,10 +193,10 @@ def test_a_nan_or_an_infinity_is_refused_by_every_hyperparameter_set(config):
         config.validate()
 
 
-@pytest.mark.parametrize("config, named", [(HFConfig(anneal_labels=-1), "anneal_labels"), (HFConfig(hidden=0), "hidden"),
-                                           (PPOConfig(gamma=1.5), "gamma"), (PPOConfig(minibatches=0), "minibatches"),
-                                           (PPOConfig(learning_rate=0.0), "learning_rate"),
-                                           (GateConfig(n_actions=0), "n_actions")])
+@pytest.mark.parametrize("config, named", [
+    (HFConfig(anneal_labels=-1), "anneal_labels"), (HFConfig(hidden=0), "hidden"), (PPOConfig(gamma=1.5), "gamma"),
+    (PPOConfig(minibatches=0), "minibatches"), (PPOConfig(learning_rate=0.0), "learning_rate"),
+    (GateConfig(n_actions=0), "n_actions")])
 def test_a_hyperparameter_out_of_its_range_is_refused_by_name(config, named):
     with pytest.raises(ValueError, match=named):
         config.validate()
