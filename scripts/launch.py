@@ -140,6 +140,7 @@ def parse_args(argv):
     from bci_learning.hf_config import HFConfig
     from bci_learning.ppo_config import PPOConfig
     from bci_learning.rollouts import FlowControl
+    from bci_sim.table_env import REWARDS
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--task", default="reaching", help="task to learn: reaching (the 3D arm) or navigation (the 2D robot)")
     p.add_argument("--feedback", default="oracle", choices=["oracle", "eeg"], help="feedback source")
@@ -190,7 +191,7 @@ def parse_args(argv):
                    help="seconds a queried action takes")
     p.add_argument("--feedback-timeout", type=finite_float, default=GateConfig.feedback_timeout_s,
                    help="seconds to wait for a label after the motion")
-    p.add_argument("--reward", default="sparse", choices=["sparse", "rich"],
+    p.add_argument("--reward", default="sparse", choices=REWARDS,
                    help="sparse: a step cost and the goal's reward (the paper's RL sparse); rich adds a cost for "
                         "the distance to the goal (RL rich)")
     p.add_argument("--urdf", default="", help="robot URDF (path, or relative to pybullet_data; default: the task's, "

@@ -211,7 +211,9 @@ def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):
     ("bci_sim", "sim", "frame_rate:=0.0", "frame_rate 0.0: must be > 0.0"),
     ("bci_sim", "camera", "camera_rate:=0.0", "camera_rate 0.0: must be > 0.0"),
     ("bci_eeg", "eeg_source", "speed:=0.0", "speed 0.0: must be > 0.0"),
-    ("bci_learning", "evaluator", "eval_every:=0", "eval_every 0: must be >= 1")])
+    ("bci_learning", "evaluator", "eval_every:=0", "eval_every 0: must be >= 1"),
+    ("bci_sim", "sim", "reward:=dense", "reward 'dense': one of sparse, rich"),  # was stepped as sparse
+    ("bci_learning", "actor", "policy:=greedy", "policy 'greedy': one of 'uniform', 'hf', 'rl'")])  # a KeyError
 def test_a_node_started_by_hand_refuses_a_bad_parameter_in_one_line(package, node, parameter, why):
     """As `ros2 run` starts it, without the launcher's checks: exit 2 and the reason, no traceback."""
     assert_refused(start_by_hand(package, node, [parameter]), node, why)

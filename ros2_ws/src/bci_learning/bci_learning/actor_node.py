@@ -14,7 +14,7 @@ class ActorNode(BciNode):
         super().__init__("actor", ["bad_state", "bad_weights"])
         env = self.declare_task()
         self.declare_seed()
-        self.declare_parameter("policy", "hf")
+        self.declare_parameter("policy", "hf", one_of=tuple(POLICIES))
         self.declare_parameter("hidden", 32, at_least=1)
         self.declare_parameter("temperature", 0.1, above=0.0)
         self.seed = self.get_parameter("seed").value

@@ -96,15 +96,19 @@ class BciNode(Node):
         self.counters = Counters(self, counters)
         self.exit_code = None  # set by fail(): run() then stops the node as on a signal
 
-    def declare_parameter(self, name, value=None, *args, at_least=None, above=None, at_most=None, **kwargs):
+    def declare_parameter(self, name, value=None, *args, at_least=None, above=None, at_most=None, one_of=None,
+                          **kwargs):
         """rclpy's, refusing a NaN or an infinity (.nan, .inf in a params file: either passes
-        every range check, as nan <= 0 is False, and a run given one stalls) and a number outside
-        the bounds given: a node started by hand, without the launcher's checks, says which in a
-        line rather than dividing by a zero rate or waiting forever."""
+        every range check, as nan <= 0 is False, and a run given one stalls), a number outside
+        the bounds given and a name not one_of those given: a node started by hand, without the
+        launcher's checks, says which in a line rather than dividing by a zero rate, waiting
+        forever or ending in a KeyError."""
         parameter = super().declare_parameter(name, value, *args, **kwargs)
         v = parameter.value
         if isinstance(v, float) and not math.isfinite(v):
             raise ValueError(f"{name} {v}: must be finite")
+        if one_of is not None and v not in one_of:
+            raise ValueError(f"{name} {v!r}: one of {', '.join(map(repr, one_of))}")
         for bound, outside, says in ((at_least, lambda b: v < b, ">="), (above, lambda b: v <= b, ">"),
                                      (at_most, lambda b: v > b, "<=")):
             if bound is not None and outside(bound):

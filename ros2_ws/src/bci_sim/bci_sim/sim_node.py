@@ -27,7 +27,8 @@ class SimNode(BciNode):
         self.env = self.declare_task(seed=seed, reward=self.declare_parameter("reward", "sparse").value)
         self.declare_parameter("joint_state_rate", 30.0, at_least=0.0)
         self.declare_parameter("gui", False)
-        self.declare_parameter("phase", "hf")  # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
+        # the phase this sim acts in: "hf" (the arbiter's) or "rl" (an RL actor's)
+        self.declare_parameter("phase", "hf", one_of=("hf", "rl"))
         self.declare_parameter("first_episode", 0, at_least=0)  # a resumed run goes on with the first run's numbering
         self.declare_parameter("actor_index", -1)   # phase "rl": the RL actor this sim steps for
         self.declare_parameter("frame_rate", 30.0, above=0.0)   # frames per second of a queried action's motion

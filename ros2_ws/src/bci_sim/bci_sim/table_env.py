@@ -21,6 +21,7 @@ from .seeding import keyed_rng
 
 OUTCOME_RUNNING, OUTCOME_GOAL, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
 OUTCOME_NAMES = ("running", "goal", "collision", "time-out")
+REWARDS = ("sparse", "rich")  # the paper's RL sparse and RL rich (Experiments)
 
 
 @dataclass
@@ -124,6 +125,8 @@ class TableEnv(gym.Env, abc.ABC):
     blocked_collides = False   # a blocked move (next state = state) ends the episode as a collision
 
     def __init__(self, seed: int = 0):
+        if self.config.reward not in REWARDS:  # anything else was stepped as sparse
+            raise ValueError(f"reward {self.config.reward!r}: one of {', '.join(REWARDS)}")
         n_states, n_actions = self.table.next_state.shape
         stranded = int(np.sum(self.table.dist[self.starts] == UNREACHABLE))
         if stranded:  # SPL and the oracle's ground truth mean nothing from such a start
