@@ -210,6 +210,7 @@ def test_a_run_id_that_is_taken_is_refused_and_its_run_kept(runs):
     # each of these was a ZeroDivisionError traceback, or a node that ran on and never evaluated
     ("bci_sim", "sim", "frame_rate:=0.0", "frame_rate 0.0: must be > 0.0"),
     ("bci_sim", "camera", "camera_rate:=0.0", "camera_rate 0.0: must be > 0.0"),
+    ("bci_sim", "camera", "camera_size:=[0,0]", "camera_size [0, 0]: a width and a height of 1 pixel or more"),
     ("bci_eeg", "eeg_source", "speed:=0.0", "speed 0.0: must be > 0.0"),
     ("bci_learning", "evaluator", "eval_every:=0", "eval_every 0: must be >= 1"),
     ("bci_sim", "sim", "reward:=dense", "reward 'dense': one of sparse, rich"),  # was stepped as sparse

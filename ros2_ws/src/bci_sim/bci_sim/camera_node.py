@@ -17,6 +17,8 @@ class CameraNode(BciNode):
         self.declare_parameter("camera_rate", 5.0, above=0.0, at_most=30.0)
         self.declare_parameter("camera_size", [320, 240])
         p = {n: self.get_parameter(n).value for n in ("camera_rate", "camera_size")}
+        if len(p["camera_size"]) != 2 or min(p["camera_size"]) < 1:
+            raise ValueError(f"camera_size {list(p['camera_size'])}: a width and a height of 1 pixel or more")
         self.joint_names = list(env.table.joint_names)
         self.scene, self.size = env.scene(), tuple(p["camera_size"])
         self.pose = None  # the last joint_states, in joint_names order
