@@ -108,8 +108,9 @@ def view(run_path: pathlib.Path, path: str) -> None:
     if placed:
         ax.scatter(*zip(*(at for _, at in placed)), c=[colour[labels.get(q.query_id, -1)] for q, _ in placed], s=8,
                    depthshade=False)
-    ax.set(title=f"HF phase: {len(episodes)} episodes, {len(queries)} queries", xlabel="x (m)", ylabel="y (m)",
-           zlabel="z (m)")
+    n_episodes, n_queries = len(episodes), len(queries)
+    ax.set(title=f"HF phase: {n_episodes} episode{'s' * (n_episodes != 1)}, {n_queries} "
+                 f"quer{'y' if n_queries == 1 else 'ies'}", xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
     if not any(p[2] for points in episodes.values() for p in points):  # on the floor (the Husky): from above
         ax.view_init(elev=90, azim=-90)
         ax.set(zticks=[], zlabel="")
