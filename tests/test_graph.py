@@ -335,6 +335,12 @@ def test_evaluate_runs_the_checkpointed_policies_as_the_runs_evaluator_did(runs,
                                   "body.0.weight: shape (32, 9), expected (64, 9)")):
         p = evaluate(bad, "--policy", policy_id)
         assert p.returncode == 2 and why in p.stderr and not p.stdout, p.stderr
+    # a run from another machine, whose robot is not where its config.yaml says
+    config.write_text(config.read_text().replace("hidden: 64", "hidden: 32").replace(
+        "urdf: xarm/xarm6_robot.urdf", "urdf: /gone/xarm6_robot.urdf"))
+    p = evaluate(bad, "--policy", "hf")
+    assert p.returncode == 2 and "its reaching task cannot be built here: [Errno 2] No such file or directory: " \
+        "'/gone/xarm6_robot.urdf'" in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
 def test_inspector_figures_equal_what_the_log_holds(runs, tmp_path):

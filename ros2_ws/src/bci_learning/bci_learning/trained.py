@@ -12,6 +12,7 @@ one of another network size is refused naming the tensor.
 import pathlib
 
 from bci_sim.tasks import run_env
+import pybullet
 
 from .nets import load_checkpoint
 from .policies import HFPolicy, RLPolicy
@@ -34,7 +35,10 @@ def load_policy(run_dir, policy_id: str) -> tuple:
         raise ValueError(f"{run_dir}: no {path.name}; its {LEARNERS[policy_id]} did not run, or stopped before "
                          "its first checkpoint")
     checkpoint = load_checkpoint(path, "net", "version")
-    env = run_env(config["sim"])
+    try:
+        env = run_env(config["sim"])
+    except (OSError, pybullet.error) as err:  # a run from another machine, whose robot's URDF is not here
+        raise ValueError(f"{run_dir}: its {config['sim']['task']} task cannot be built here: {err}") from None
     learner = config[LEARNERS[policy_id]]  # the network's size (and pi_HF's behaviour temperature)
     obs_dim, n_actions = len(env.observation_bounds()[0]), env.action_space.n
     policy = HFPolicy(obs_dim, n_actions, learner["hidden"], learner["temperature"]) if policy_id == "hf" \
