@@ -485,7 +485,7 @@ def resumed_config(args) -> dict:
     the checkpoint lacks, queries and episodes numbered on from the first run. A run whose HF
     phase ended starts in the RL phase from its checkpoints (F-hat's for the guided steps left), each
     actor's episodes numbered on from the first run."""
-    from bci_learning.run_summary import BadConfigError, read_topics, saved_config
+    from bci_learning.run_summary import BadConfigError, last_message, read_topics, saved_config
     old = pathlib.Path(args.resume).resolve()
     if not (old / "config.yaml").is_file():
         raise ConfigError(f"--resume {args.resume}: not a run directory (no config.yaml)")
@@ -529,6 +529,9 @@ def resumed_config(args) -> dict:
         config["hf_learner"]["resume_log"] = str(log) if log.is_file() else ""  # its labels, even if none
         config["arbiter"]["first_query_id"] = max(queried, default=-1) + 1
         config["sim"]["first_episode"] = next_episode("state")
+        if config.get("eeg_source", {}).get("mode") == "replay":  # the file goes on where the first run's stopped
+            chunk = last_message(log, "eeg/raw") if log.is_file() else None
+            config["eeg_source"]["first_sample"] = chunk.first_sample + chunk.n_samples if chunk else 0
         return config
     if not config["run"]["rl_steps"]:
         raise ConfigError(f"--resume {args.resume}: its HF phase ended and it had no RL phase: nothing to resume")

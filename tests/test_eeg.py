@@ -458,6 +458,11 @@ def test_a_replayed_recording_restarts_the_decoders_filter_where_its_parts_join(
     stream = RecordingStream(tmp_path / "joined_raw.fif")
     n0 = parts[0].n_times - int(0.5 * SFREQ)  # the first part's samples after the crop
     assert stream.joins == [n0] and stream.index(n0 - 1) == n0 - 1 and stream.index(n0) == n0 + stream.JOIN_GAP
+    for target in (n0, n0 + stream.JOIN_GAP, n0 + 5000):  # a resumed replay's start: the join's skipped index too
+        resumed = RecordingStream(tmp_path / "joined_raw.fif")
+        resumed.seek(target)
+        assert resumed.next_index == max(target, n0 + stream.JOIN_GAP) and resumed.markers
+        assert [m for m in stream.markers if m[0] >= target] == resumed.markers
     onsets = [(sample, d) for sample, d, _ in stream.markers if d in EVENT_ID]
     online = OnlineDecoder(decoder, buffer_s=140)
     out = [r for k, (sample, _) in enumerate(onsets) for r in online.on_query(k, sample)]

@@ -215,6 +215,28 @@ def test_a_recording_that_ends_in_the_hf_phase_ends_the_phase_and_the_rl_phase_f
     assert 0 < phases[1].labels <= len(labels) < 300
 
 
+def test_a_replay_resumed_goes_on_where_the_first_run_stopped(tmp_path, decoder):
+    """--resume of an --eeg-file run: the file goes on from the sample after the first run's last
+    chunk, with its annotations from there, and answers the queries that follow (it started the
+    file over: the same EEG again for new queries)."""
+    from bci_eeg.recordings import simulate_session, write_bdf
+    from bci_eeg.subjects import SUBJECTS
+    path = write_bdf(simulate_session(SUBJECTS["S1"], 7, duration_s=60), tmp_path / "rec.bdf")
+    p = script("launch.py", "--out", tmp_path, "--run-id", "first", "--quiet", "--feedback", "eeg", "--eeg-file", path,
+               "--eeg-model", decoder, "--labels", "200", "--no-aq", "--rl-steps", "0", "--timeout", "6")
+    assert p.returncode == 0 and "--timeout 6 s reached" in p.stdout, p.stdout + p.stderr
+    p = script("launch.py", "--resume", tmp_path / "first", "--run-id", "second", "--quiet", "--timeout", "8")
+    assert p.returncode == 0, p.stdout + p.stderr
+    first, second = (read_topics(tmp_path / run, topics=("eeg/raw", "eeg/markers", "feedback"),
+                                 convert={"eeg/raw": lambda m: (m.first_sample, m.n_samples)})
+                     for run in ("first", "second"))
+    stopped = sum(first["eeg/raw"][-1][1])
+    assert second["eeg/raw"][0][1][0] == stopped > 0
+    assert [m.sample for _, m in second["eeg/markers"]] == sorted(m.sample for _, m in second["eeg/markers"])
+    assert second["eeg/markers"] and second["eeg/markers"][0][1].sample >= stopped
+    assert [m.source for _, m in second["feedback"] if m.label >= 0][:3] == ["eeg"] * 3
+
+
 def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     """eeg_source in replay mode at 4x real time: every sample of the file, in order, and
     every annotation at its sample; where the file joins two sessions, the stream skips a

@@ -47,6 +47,14 @@ class RecordingStream:
                               zip(annotation_samples(raw), raw.annotations.description, raw.annotations.duration))
         self.sample = 0  # the next sample of the recording to read
 
+    def seek(self, index: int) -> None:
+        """Go on from the stream's sample `index` (a resumed run's replay goes on where the first
+        run's stopped): the next read starts there, and the markers before it are dropped."""
+        self.sample = max(0, index - self.JOIN_GAP * len(self.joins))
+        while self.sample < self.data.shape[1] and self.next_index < index:
+            self.sample += 1
+        self.markers = [m for m in self.markers if m[0] >= index]
+
     def index(self, sample: int) -> int:
         """The stream's sample index of the recording's sample."""
         return sample + self.JOIN_GAP * bisect.bisect_right(self.joins, sample)
@@ -86,6 +94,8 @@ class EegSourceNode(BciNode):
             except ParameterUninitializedException:
                 events = None
             self.stream = RecordingStream(p["file"], events)
+            # a resumed run's replay: the stream's sample the first run's log ends at (launch.py --resume)
+            self.stream.seek(self.declare_parameter("first_sample", 0, at_least=0).value)
             self.declare_parameter("rl_steps", 0)  # what follows the HF phase where the recording ends it
             self.subscribe_phase(lambda msg: None)  # run_phase: is the HF phase on when the recording ends?
             self.labels, self.ended = 0, False
@@ -113,12 +123,12 @@ class EegSourceNode(BciNode):
         else:  # this node's clock paces them, `speed` times real time
             self.speed = float(p["speed"])
             self.markers = list(getattr(self.stream, "markers", []))  # replay: published as their samples go out
-            self.t0 = self.get_clock().now()
-            self.sent = 0  # samples published
+            self.t0 = self.get_clock().now()  # when the stream's sample `start` goes out
+            self.start = self.sent = self.stream.next_index  # the stream's next sample to publish
             self.create_timer(self.chunk / self.sfreq / self.speed / 2, self.tick_paced)
 
     def sample_time(self, sample: int) -> Time:
-        return self.t0 + rclpy_duration(sample / self.sfreq / self.speed)
+        return self.t0 + rclpy_duration((sample - self.start) / self.sfreq / self.speed)
 
     def on_query(self, q: Query) -> None:
         if not 0 <= q.state_id < len(self.good) or not 0 <= q.action < self.good.shape[1]:
@@ -130,14 +140,14 @@ class EegSourceNode(BciNode):
             self.lsl_markers.push(good, q.query_id, q.state_id, q.action,
                                   onset.nanoseconds * 1e-9 - self.lsl_to_ros_s)
             return
-        sample = int(round((onset - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed))
+        sample = self.start + int(round((onset - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed))
         self.stream.mark(sample, not good)
 
     def tick_paced(self) -> None:
-        if self.mode == "replay" and not self.sent and not self.pub.get_subscription_count():
+        if self.mode == "replay" and self.sent == self.start and not self.pub.get_subscription_count():
             self.t0 = self.get_clock().now()  # a replay starts when someone listens; a live amplifier does not wait
             return
-        due = int((self.get_clock().now() - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed)
+        due = self.start + int((self.get_clock().now() - self.t0).nanoseconds * 1e-9 * self.sfreq * self.speed)
         for _ in range(BURST_CHUNKS):
             if due - self.sent < self.chunk:
                 return

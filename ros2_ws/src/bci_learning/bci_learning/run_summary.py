@@ -134,6 +134,19 @@ def read_topics(run, namespace: str = "/bci", topics=None, convert=None) -> dict
     return load_run(run, namespace, topics, convert).topics
 
 
+def last_message(run, topic: str, namespace: str = "/bci"):
+    """The last message of a relative topic (None where it has none): by a finished log's index,
+    so an hour of EEG chunks is not decoded to find the last one; by reading a torn log whole."""
+    path = mcap_path(run)
+    if not is_finished(path):
+        return next(reversed(read_topics(path, namespace, [topic]).get(topic, [(0, None)])))[1]
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for *_, message in reader.iter_decoded_messages(topics=[f"{namespace}/{topic}"], reverse=True):
+            return message
+    return None
+
+
 def run_config(run: Run) -> dict:
     """The configuration the run was launched with (from its MCAP, else its config.yaml)."""
     text = run.metadata.get("bci_run", {}).get("config_yaml")
