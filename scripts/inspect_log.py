@@ -148,10 +148,12 @@ def recover_run(argv) -> int:
     """What the launcher does to the log of a recorder that did not finish (killed, or out of disk),
     for when it could not: a finished bag with every record flushed, the torn file kept beside it."""
     p = argparse.ArgumentParser(prog="inspect_log.py recover", description=recover_run.__doc__)
-    p.add_argument("run", metavar="RUN_DIR", help="a run directory")
-    mcap = pathlib.Path(p.parse_args(argv).run, "run.mcap")
+    p.add_argument("run", metavar="RUN_DIR", help="a run directory (or its run.mcap)")
+    run = pathlib.Path(p.parse_args(argv).run)
+    mcap = run if run.name == "run.mcap" else run / "run.mcap"  # the run directory, or its log
     if not mcap.is_file():
-        print(f"inspect_log.py recover: error: no {mcap}", file=sys.stderr)
+        why = f"{run} is not a run's log (run.mcap): give its run directory" if run.is_file() else f"no {mcap}"
+        print(f"inspect_log.py recover: error: {why}", file=sys.stderr)
         return 2
     if is_finished(mcap):
         print(f"{mcap} is a finished log: nothing to do")

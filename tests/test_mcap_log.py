@@ -265,3 +265,8 @@ def test_a_torn_log_with_no_room_to_rewrite_it_stays_as_it_was_until_there_is(tm
         assert [m.step for _, m in read_topics(disk.path)["state"]] == list(range(3000))
         again = subprocess.run([*inspect, str(disk.path)], capture_output=True, text=True, timeout=60)
         assert again.returncode == 0 and "is a finished log: nothing to do" in again.stdout
+        by_log = subprocess.run([*inspect, str(disk.path / "run.mcap")], capture_output=True, text=True, timeout=60)
+        assert by_log.returncode == 0 and "is a finished log: nothing to do" in by_log.stdout, by_log.stderr
+        other = subprocess.run([*inspect, str(disk.path / "run.mcap.killed")], capture_output=True, text=True,
+                               timeout=60)
+        assert other.returncode == 2 and "killed is not a run's log (run.mcap): give its run directory" in other.stderr
