@@ -415,7 +415,7 @@ def check_peers(peers: str) -> None:
 RUN_SECTIONS = ("run", "sim", "actor", "arbiter", "oracle", "hf_learner", "evaluator", "ppo_learner", "recorder")
 
 
-def build_task_table(sim: dict) -> None:
+def build_task_table(sim: dict, given: str = "--urdf") -> None:
     """The task's pybullet table, built (or found cached) once here rather than by every node at
     once; a robot the task cannot be built with is refused before anything starts."""
     import pybullet
@@ -423,7 +423,7 @@ def build_task_table(sim: dict) -> None:
     try:
         run_env(sim).close()
     except (pybullet.error, OSError, ValueError) as err:
-        raise ConfigError(f"--urdf {sim['urdf']}: the {sim['task']} task cannot be built with it: {err}") from None
+        raise ConfigError(f"{given} {sim['urdf']}: the {sim['task']} task cannot be built with it: {err}") from None
 
 
 def load_decoder(config: dict) -> None:
@@ -772,7 +772,7 @@ def main(argv=None) -> int:
             raise ConfigError(f"{taken} already holds a run: give another --run-id (nothing was overwritten)")
         if short_of_room := disk_low(taken, args.min_free_mb):
             raise ConfigError(f"{short_of_room}: make room, or give another --out")
-        build_task_table(config["sim"])
+        build_task_table(config["sim"], f"--resume {args.resume}: its --urdf" if args.resume else "--urdf")
         load_decoder(config)
     except ConfigError as err:
         print(f"launch.py: error: {err}", file=sys.stderr)

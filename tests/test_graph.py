@@ -427,7 +427,15 @@ def test_a_config_yaml_edited_or_cut_short_is_refused_by_each_tool_in_a_line(run
     config.write_text("- a list\n")
     p = evaluate(broken)
     assert p.returncode == 2 and "is not a run's configuration (a YAML mapping), but a list" in p.stderr, p.stderr
-    assert not (tmp_path / "view.png").exists() and sorted(tmp_path.iterdir()) == [broken]
+    moved = tmp_path / "moved"  # a run that can go on (its t_RL raised), from a machine whose robot is elsewhere
+    shutil.copytree(runs["actors4"][0], moved)
+    config = moved / "config.yaml"
+    config.write_text(config.read_text().replace("rl_steps: 6000", "rl_steps: 60000").replace(
+        "urdf: xarm/xarm6_robot.urdf", "urdf: /gone/xarm6_robot.urdf"))
+    p = subprocess.run([*LAUNCH, "--resume", str(moved)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and f"--resume {moved}: its --urdf /gone/xarm6_robot.urdf: the reaching task cannot be " \
+        "built with it: [Errno 2]" in p.stderr, p.stderr
+    assert not (tmp_path / "view.png").exists() and sorted(tmp_path.iterdir()) == [broken, moved]
 
 
 def free_port() -> int:
