@@ -16,6 +16,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-pybullet-pip</exec_depend>
   <!-- from pip (requirements.txt), as rosdep has no key for them: mcap, mcap-ros2-support, foxglove-sdk -->
 
   <test_depend>python3-pytest</test_depend>
