@@ -629,8 +629,9 @@ class Monitor:
         from bci_sim.node_utils import LATCHED_QOS, STREAM_QOS
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
         self.rclpy, self.Phase = rclpy, Phase
-        rclpy.init(args=[])
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)  # the launcher's own handle SIGINT
         self.node = rclpy.create_node("launcher", namespace=NAMESPACE)
         self.phase_pub = self.node.create_publisher(Phase, "phase", LATCHED_QOS)
         self.done_reason, self.rl_started = None, False
@@ -802,6 +803,9 @@ def main(argv=None) -> int:
     if args.peers:
         os.environ["ROS_STATIC_PEERS"] = args.peers.replace(",", ";")
     home = any(key == "recorder" for key, *_ in specs)  # the part that records the run also starts its phases
+    interrupted = threading.Event()  # from here on a Ctrl-C stops the run as any stop does, its directory made
+    signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
     print(f"[launch] run {config['run']['id']} in {run_dir} (ROS_DOMAIN_ID={lease.domain})")
 
     graph = Graph(config, dict(os.environ))
@@ -812,9 +816,6 @@ def main(argv=None) -> int:
         for change in monitor.status_changes():
             print(f"[launch] {change}", flush=True)
 
-    interrupted = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: interrupted.set())
-    signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
     faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints where a stuck launcher is, even one frozen in C
     failed, hung, gone, low, reason = None, [], [], "", None
     try:
@@ -931,7 +932,13 @@ def main(argv=None) -> int:
     from bci_learning.mcap_log import is_finished, left_out, recover
     from bci_learning.run_summary import report, summarize, to_json
     mcap = run_dir / "run.mcap"
-    recovered = mcap.exists() and not is_finished(mcap)
+    if not mcap.exists():  # stopped while the nodes were still starting (on a slow machine, still importing)
+        summary = {"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died", "mcap": None,
+                   "truncated": False, "recovered": False, "messages": 0, "labels": 0}
+        (run_dir / "summary.json").write_text(to_json(summary, indent=2))
+        print(f"[launch] stopped before the recorder opened {mcap}: no log; summary: {run_dir / 'summary.json'}")
+        return exit_code
+    recovered = not is_finished(mcap)
     if recovered:
         damaged = []
         try:

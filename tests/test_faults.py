@@ -113,6 +113,19 @@ def test_a_run_interrupted_while_its_graph_comes_up_stops_as_interrupted_and_res
     assert summary["labels"] == 10 and summary["stop_reason"] == "label budget of 10 reached", summary
 
 
+def test_a_run_interrupted_as_soon_as_its_directory_is_made_stops_as_interrupted(tmp_path):
+    """Ctrl-C before any node started: a KeyboardInterrupt traceback (exit -2, no summary) once;
+    and should the nodes still be importing when they are stopped, no run.mcap to summarise
+    (seen on a slow machine by the test above: exit 1)."""
+    proc = launch(tmp_path, "first", "--rl-steps", "0", "--labels", "10")
+    read_until(proc, "[launch] run first in ")
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130 and "stopping: interrupted" in out and "KeyboardInterrupt" not in out, out
+    summary = json.loads((tmp_path / "first" / "summary.json").read_text())
+    assert summary["stop_reason"] == "interrupted" and summary["labels"] == 0
+
+
 def test_a_launcher_whose_output_is_no_longer_read_runs_on_to_the_end(tmp_path):
     """`launch.py | head -3`: its next print met a closed pipe, and the BrokenPipeError ended the
     launcher and its nodes at the start, leaving a run without a log. Now the rest goes nowhere."""
