@@ -631,7 +631,7 @@ class Monitor:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
         self.rclpy, self.Phase = rclpy, Phase
-        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)  # the launcher's own handle SIGINT
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)  # the launcher's own handlers take SIGINT
         self.node = rclpy.create_node("launcher", namespace=NAMESPACE)
         self.phase_pub = self.node.create_publisher(Phase, "phase", LATCHED_QOS)
         self.done_reason, self.rl_started = None, False
@@ -931,9 +931,9 @@ def main(argv=None) -> int:
         return exit_code
     from bci_learning.mcap_log import is_finished, left_out, recover
     from bci_learning.run_summary import report, summarize, to_json
-    mcap = run_dir / "run.mcap"
+    mcap, stop_reason = run_dir / "run.mcap", reason or f"{failed[0]} died"
     if not mcap.exists():  # stopped while the nodes were still starting (on a slow machine, still importing)
-        summary = {"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died", "mcap": None,
+        summary = {"run_id": config["run"]["id"], "stop_reason": stop_reason, "mcap": None,
                    "truncated": False, "recovered": False, "messages": 0, "labels": 0}
         (run_dir / "summary.json").write_text(to_json(summary, indent=2))
         print(f"[launch] stopped before the recorder opened {mcap}: no log; summary: {run_dir / 'summary.json'}")
@@ -955,7 +955,7 @@ def main(argv=None) -> int:
     except Exception as err:  # a run without a readable log still ends with a clear message
         print(f"[launch] could not read {run_dir / 'run.mcap'}: {err}", file=sys.stderr)
         return 1
-    summary.update({"run_id": config["run"]["id"], "stop_reason": reason or f"{failed[0]} died",
+    summary.update({"run_id": config["run"]["id"], "stop_reason": stop_reason,
                     "recovered": recovered})
     try:
         (run_dir / "summary.json").write_text(to_json(summary, indent=2))
