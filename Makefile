@@ -2,6 +2,8 @@
 SHELL := /bin/bash
 IN_ENV := source scripts/env.sh &&
 ARGS ?=
+# test files spread over this many pytest workers (0: one process); a file's tests stay on one worker
+TEST_WORKERS ?= 2
 
 .PHONY: setup run test bench clean
 setup:
@@ -12,7 +14,7 @@ run: setup
 
 test: setup
 	@bash scripts/test_deps.sh
-	@$(IN_ENV) python -m pytest
+	@$(IN_ENV) python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 bench: setup
 	@$(IN_ENV) python scripts/bench.py $(ARGS)
