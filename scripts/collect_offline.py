@@ -12,7 +12,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import HelpFormatter, finite_float, output_folder, reenter
+from workspace import HelpFormatter, add_overwrite, finite_float, output_folder, reenter, refuse_to_overwrite
 
 reenter(__file__)
 
@@ -31,17 +31,20 @@ def main(argv=None) -> int:
     p.add_argument("--sfreq", type=finite_float, default=SFREQ,
                    help="sampling rate in Hz (BioSemi's 2048; 1000, 500 or 250 as other amplifiers record)")
     p.add_argument("--out", default=None, help="folder for the BDF files (default: data/<subject>)")
+    add_overwrite(p)
     args = p.parse_args(argv)
     if args.sessions < 1 or args.period < 1.0 or args.duration < args.period + 2:
         p.error("need >= 1 session, >= 1 s between actions (an epoch spans 1 s), sessions longer than that")
     if args.sfreq < Preprocessing.target_sfreq:
         p.error(f"--sfreq {args.sfreq:g}: the decoder needs {Preprocessing.target_sfreq:g} Hz or more")
     out = output_folder(p, "--out", args.out or pathlib.Path("data", args.subject))
+    paths = [out / f"{args.subject}_session{session:02d}.bdf" for session in range(args.sessions)]
+    refuse_to_overwrite(p, args, paths)
     subject = SUBJECTS[args.subject]
-    for session in range(args.sessions):
+    for session, path in enumerate(paths):
         raw = simulate_session(subject, session, args.duration, args.period, args.task, sfreq=args.sfreq)
         try:
-            path = write_bdf(raw, out / f"{args.subject}_session{session:02d}.bdf")
+            write_bdf(raw, path)
         except OSError as err:
             print(f"collect_offline.py: error: {err} (the sessions before it are written)", file=sys.stderr)
             return 1

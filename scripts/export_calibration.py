@@ -18,7 +18,7 @@ import argparse
 import pathlib
 import sys
 
-from workspace import HelpFormatter, output_folder, reenter
+from workspace import HelpFormatter, add_overwrite, output_folder, reenter, refuse_to_overwrite
 
 reenter(__file__)
 
@@ -81,8 +81,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("runs", nargs="+", metavar="RUN", help="run directories")
     p.add_argument("--out", required=True, help="folder for the BDF files")
+    add_overwrite(p)
     args = p.parse_args(argv)
     out = output_folder(p, "--out", args.out)
+    refuse_to_overwrite(p, args, [out / f"{pathlib.Path(run).resolve().name}.bdf" for run in args.runs])
     for run in map(pathlib.Path, args.runs):
         try:
             print(export(run.resolve(), out), flush=True)

@@ -26,7 +26,7 @@ import json
 import pathlib
 import sys
 
-from workspace import HelpFormatter, given, output_folder, reenter
+from workspace import HelpFormatter, add_overwrite, given, output_folder, reenter, refuse_to_overwrite
 
 reenter(__file__)
 
@@ -66,6 +66,7 @@ def main(argv=None) -> int:
                         "value on the stim channel or an annotation's text (default: the files' 'correct' and "
                         "'error' annotations)")
     p.add_argument("--json", action="store_true", help="print the figures (epochs, channels, cross-validation) as JSON")
+    add_overwrite(p)
     args = p.parse_args(argv)
     if pathlib.Path(args.out).is_dir():
         p.error(f"--out {args.out}: a folder; give the model file's name ({pathlib.Path(args.out) / 'model.pt'})")
@@ -87,6 +88,7 @@ def main(argv=None) -> int:
         return 2
     if args.eeg_unit and not any(f.suffix.lower() == ".xdf" for f in files):
         p.error("--eeg-unit: not used: it names the unit of XDF streams, and none of the recordings is XDF")
+    refuse_to_overwrite(p, args, [args.out])  # after the other usage errors, before the recordings are read
     try:
         raws = [read_recording(f, args.eeg_unit, events) for f in files]
     except RecordingError as err:

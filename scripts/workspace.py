@@ -1,6 +1,6 @@
 """What the scripts share: running inside the workspace environment (venv + built ros2_ws,
 sourced if needed, or the venv alone), the form of their --help, which options a command line
-changed, and their output folders."""
+changed, and their output folders and files."""
 import argparse
 import math
 import os
@@ -42,6 +42,20 @@ def output_folder(p: argparse.ArgumentParser, flag: str, folder) -> pathlib.Path
     except OSError as err:
         p.error(f"{flag}: cannot write {folder}: {err}")
     return folder
+
+
+def add_overwrite(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace files of the names it writes (default: refuse them, as MNE's save methods do)")
+
+
+def refuse_to_overwrite(p: argparse.ArgumentParser, args: argparse.Namespace, paths) -> None:
+    """Files the script would write over: a usage error (exit 2) before any work unless --overwrite,
+    since a subject's recordings and decoder take a session to make again."""
+    existing = [path for path in map(pathlib.Path, paths) if path.exists()]
+    if existing and not args.overwrite:
+        more = f" (and {len(existing) - 1} more of the {len(paths)} files it writes)" if len(existing) > 1 else ""
+        p.error(f"{existing[0]} exists{more}: --overwrite replaces {'them' if more else 'it'}")
 
 
 def finite_float(text: str) -> float:

@@ -72,3 +72,28 @@ def test_an_option_that_would_do_nothing_or_never_end_is_refused_before_any_work
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and f"{script}.py: error: {named}" in p.stderr and not p.stdout, p.stderr
     assert sorted(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("script, args, existing", [
+    ("train_eeg", ["none.bdf", "--out", "S2.pt"], ["S2.pt"]),
+    ("collect_offline", ["--sessions", "3", "--out", "."], ["S2_session01.bdf", "S2_session02.bdf"]),
+    ("export_calibration", ["runs/cal00", "runs/cal01", "--out", "."], ["cal01.bdf"])])
+def test_a_subjects_recordings_or_decoder_are_not_written_over_unless_asked(tmp_path, script, args, existing):
+    for name in existing:  # each one an hour of a subject's time; the scripts wrote over them
+        (tmp_path / name).write_text("a subject's calibration")
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{script}.py"), *args], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    more = " (and 1 more of the 3 files it writes)" if len(existing) > 1 else ""
+    assert p.returncode == 2 and not p.stdout, p.stderr
+    assert f"{script}.py: error: {existing[0]} exists{more}: --overwrite replaces" in p.stderr
+    assert all((tmp_path / name).read_text() == "a subject's calibration" for name in existing)
+    assert sorted(f.name for f in tmp_path.iterdir()) == sorted(existing)
+
+
+def test_overwrite_writes_over_them(tmp_path):
+    (tmp_path / "S2_session00.bdf").write_text("a subject's calibration")
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "collect_offline.py"), "--sessions", "1", "--duration",
+                        "4", "--period", "1", "--out", str(tmp_path), "--overwrite"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "S2_session00.bdf").read_bytes().startswith(b"\xffBIOSEMI")
