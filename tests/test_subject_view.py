@@ -124,6 +124,36 @@ def test_a_display_no_x_server_answers_is_refused_in_a_line_not_waited_on(tmp_pa
     assert not list(tmp_path.iterdir())
 
 
+# a scene with nothing in it, opened and closed in a window as the sim opens its own
+OPEN_AND_CLOSE = """
+from bci_sim.scene import PybulletScene
+class Empty(PybulletScene):
+    def camera(self):
+        return dict(cameraDistance=1.0, cameraYaw=0, cameraPitch=-30, cameraTargetPosition=[0, 0, 0])
+    def set_joints(self, angles):
+        pass
+for _ in range(5):
+    Empty(gui=True).close()
+"""
+
+
+def test_a_bare_x_server_resetting_after_its_last_client_left_still_takes_the_window(display):
+    """An Xvfb started without -noreset resets each time its last client leaves, and refuses
+    connections meanwhile, long enough to see on a loaded machine: the display check's own
+    connection left it so, pybullet's connect right after it found no server ('cannot connect to
+    X server'), and the sim died (or hung: pybullet's connect then never returns)."""
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
+    try:
+        p = subprocess.run([sys.executable, "-c", OPEN_AND_CLOSE], capture_output=True, text=True, timeout=120,
+                           env={**os.environ, "DISPLAY": display})
+    except subprocess.TimeoutExpired as hung:
+        pytest.fail(f"pybullet's connect hung: {hung.stderr[-300:] if hung.stderr else ''}")
+    finally:
+        for b in busy:
+            b.kill()
+    assert p.returncode == 0 and "cannot connect to X server" not in p.stdout + p.stderr, p.stdout[-500:]
+
+
 def test_a_remote_display_that_never_answers_is_refused_within_seconds(monkeypatch):
     """An X server's port that takes the connection and says nothing (a host gone behind a
     forwarded port, a hung server): XOpenDisplay would wait for TCP's own timeout, or forever."""

@@ -51,31 +51,53 @@ def stdout_to_stderr():
 
 
 DISPLAY_WAIT_S = 5.0  # a remote DISPLAY whose host is gone holds XOpenDisplay for TCP's own timeout (minutes)
+# An X server started bare (`Xvfb :1 &`) resets when its last client leaves, and refuses connections
+# meanwhile: under load 70 of 200 connections right after a disconnect, for up to 0.2 s (AMD EPYC VM)
+RESET_WAIT_S = 1.0
 
 
 def display_error() -> str:
-    """Why pybullet's GUI cannot open here, '' when it can: without an X server that answers
-    at DISPLAY its connect never returns, so the server is asked first, as any X client would."""
+    """Why pybullet's GUI cannot open here, '' when it can."""
+    with x_display() as why:
+        return why
+
+
+@contextlib.contextmanager
+def x_display():
+    """Asks the X server at DISPLAY first, as any X client would (without one that answers,
+    pybullet's GUI connect never returns), and yields why the GUI cannot open ('' when it can),
+    holding the connection while the block runs: a GUI that connects inside it meets no reset."""
     display = os.environ.get("DISPLAY", "")
     if not display:
-        return "needs a display: set DISPLAY (or run under xvfb-run)"
+        yield "needs a display: set DISPLAY (or run under xvfb-run)"
+        return
     lib = ctypes.util.find_library("X11")
     if lib is None:
-        return f"needs libX11 to open a window on DISPLAY={display}"
+        yield f"needs libX11 to open a window on DISPLAY={display}"
+        return
     x11 = ctypes.CDLL(lib)
     x11.XOpenDisplay.argtypes, x11.XOpenDisplay.restype = [ctypes.c_char_p], ctypes.c_void_p
     x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
-    opened = []  # ctypes lets go of the GIL in the call: a thread can wait on it with a time limit
-    asking = threading.Thread(target=lambda: opened.append(x11.XOpenDisplay(display.encode())), daemon=True)
-    asking.start()
-    asking.join(DISPLAY_WAIT_S)
-    if not opened:
-        return f"needs an X server at DISPLAY={display}, and none answered within {DISPLAY_WAIT_S:g} s"
+    refused_until = time.monotonic() + RESET_WAIT_S
+    while True:
+        opened = []  # ctypes lets go of the GIL in the call: a thread can wait on it with a time limit
+        asking = threading.Thread(target=lambda: opened.append(x11.XOpenDisplay(display.encode())), daemon=True)
+        asking.start()
+        asking.join(DISPLAY_WAIT_S)
+        if not opened:
+            yield f"needs an X server at DISPLAY={display}, and none answered within {DISPLAY_WAIT_S:g} s"
+            return
+        if opened[0] or time.monotonic() > refused_until:
+            break
+        time.sleep(0.05)
     if not opened[0]:
-        return f"needs an X server at DISPLAY={display}, and none answers: start one (Xvfb {display} &), or run " \
-               "under xvfb-run"
-    x11.XCloseDisplay(opened[0])
-    return ""
+        yield f"needs an X server at DISPLAY={display}, and none answers: start one (Xvfb {display} &), or run " \
+              "under xvfb-run"
+        return
+    try:
+        yield ""
+    finally:
+        x11.XCloseDisplay(opened[0])
 
 
 class PybulletScene(abc.ABC):
@@ -85,12 +107,13 @@ class PybulletScene(abc.ABC):
     WINDOW = (800, 600)  # the subject's window, placed at the screen's top-left corner
 
     def __init__(self, gui: bool = False):
-        if gui and (why := display_error()):
-            raise ValueError(f"gui {why}")
         options = f"--width={self.WINDOW[0]} --height={self.WINDOW[1]}" if gui else ""
-        with stdout_to_stderr():  # pybullet prints "argv[0]=" on connect
-            self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
-                                                     options=options)
+        with x_display() if gui else contextlib.nullcontext("") as why:
+            if why:
+                raise ValueError(f"gui {why}")
+            with stdout_to_stderr():  # pybullet prints "argv[0]=" on connect
+                self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
+                                                         options=options)
         self.gui = gui
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
 
