@@ -7,8 +7,9 @@ import pathlib
 
 class DomainLease:
     """An flock per domain in LOCK_DIR, which every user can write, as /tmp: localhost discovery
-    crosses users, so two users' runs must not share a domain either."""
-    LOCK_DIR = pathlib.Path("/tmp/bci-domains")
+    crosses users, so two users' runs must not share a domain either. BCI_DOMAIN_LOCK_DIR names
+    another, for machines whose users each see a /tmp of their own (systemd's PrivateTmp)."""
+    LOCK_DIR = pathlib.Path(os.environ.get("BCI_DOMAIN_LOCK_DIR", "/tmp/bci-domains"))
 
     def __init__(self, wanted=None):
         self.fd = None  # the open lock file while this run holds its domain

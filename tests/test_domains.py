@@ -75,12 +75,14 @@ def test_a_lock_directory_another_user_made_755_is_named_with_its_fix(lock_dir):
             f"yet: its owner can run chmod 1777 {lock_dir}") in p.stderr, p.stderr
 
 
-def test_a_run_with_no_domain_left_is_refused_by_name(tmp_path):
-    leases = [DomainLease(d) for d in DOMAINS]  # a domain another run holds is shared, not held
-    held = [lease for lease in leases if lease.fd is not None]
+def test_a_run_with_no_domain_left_is_refused_by_name(tmp_path, monkeypatch):
+    # in a lock directory of its own: holding the machine's would refuse the runs of tests beside it
+    # (make test runs two files at once), and one of theirs ending would free a domain for this one
+    monkeypatch.setattr(DomainLease, "LOCK_DIR", tmp_path / "locks")
+    held = [DomainLease(d) for d in DOMAINS]
     try:
-        p = subprocess.run([*LAUNCH, "--out", str(tmp_path), "--labels", "3"], capture_output=True, text=True,
-                           timeout=60)
+        p = subprocess.run([*LAUNCH, "--out", str(tmp_path / "runs"), "--labels", "3"], capture_output=True,
+                           text=True, timeout=60, env={**os.environ, "BCI_DOMAIN_LOCK_DIR": str(tmp_path / "locks")})
     finally:
         for lease in held:
             os.close(lease.fd)
