@@ -1,7 +1,6 @@
 """Stopping a run loses none of its last messages, over real DDS: a node that stops first waits
 until its readers have what it published (a writer that goes takes unacknowledged data with
 it), and the recorder, stopped last, writes what its readers hold before it closes the log."""
-import os
 import pathlib
 import signal
 import subprocess
@@ -11,13 +10,14 @@ import rclpy
 from ament_index_python.packages import get_package_prefix
 from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import STREAM_QOS, BciNode
+from graph_run import own_domain
 from std_msgs.msg import UInt32
 
 BURST = 200
 
 
 def test_a_burst_published_just_before_the_stop_is_all_in_the_log(tmp_path, monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
+    monkeypatch.setenv("ROS_DOMAIN_ID", own_domain())
     exe = pathlib.Path(get_package_prefix("bci_learning"), "lib", "bci_learning", "recorder")
     recorder = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/bci", "-p", f"run_dir:={tmp_path}"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
