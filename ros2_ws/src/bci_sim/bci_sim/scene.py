@@ -52,7 +52,7 @@ def stdout_to_stderr():
 
 DISPLAY_WAIT_S = 5.0  # a remote DISPLAY whose host is gone holds XOpenDisplay for TCP's own timeout (minutes)
 # An X server started bare (`Xvfb :1 &`) resets when its last client leaves, and refuses connections
-# meanwhile: under load 70 of 200 connections right after a disconnect, for up to 0.2 s (AMD EPYC VM)
+# meanwhile: under load 70 of 200 connections right after a disconnect, for up to 0.21 s (2-core AMD EPYC VM)
 RESET_WAIT_S = 1.0
 
 
