@@ -953,7 +953,7 @@ def main(argv=None) -> int:
     try:
         summary = summarize(run_dir)
     except Exception as err:  # a run without a readable log still ends with a clear message
-        print(f"[launch] could not read {run_dir / 'run.mcap'}: {err}", file=sys.stderr)
+        print(f"[launch] could not read {mcap}: {err}", file=sys.stderr)
         return 1
     summary.update({"run_id": config["run"]["id"], "stop_reason": stop_reason,
                     "recovered": recovered})

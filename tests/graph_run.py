@@ -22,16 +22,17 @@ PLAIN_SHELL = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
 
 LAUNCHED = []  # every launch a test started, so that none outlives its test (conftest.py)
 LEASES = []  # the domains this test process holds for nodes it starts by hand, until it ends
+_spec = importlib.util.spec_from_file_location("domain_lease", ROOT / "scripts" / "domain_lease.py")
+_domain_lease = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_domain_lease)
+DomainLease = _domain_lease.DomainLease
 
 
 def own_domain() -> str:
     """A ROS domain for nodes a test starts by hand, leased as a launcher leases its run's
     (scripts/domain_lease.py): make test runs two test files at once, and the launches of the
     other must not land on it."""
-    spec = importlib.util.spec_from_file_location("domain_lease", ROOT / "scripts" / "domain_lease.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    LEASES.append(module.DomainLease())
+    LEASES.append(DomainLease())
     return str(LEASES[-1].domain)
 
 

@@ -10,10 +10,7 @@ import subprocess
 import sys
 
 import pytest
-from graph_run import LAUNCH, ROOT
-
-sys.path.insert(0, str(ROOT / "scripts"))
-from domain_lease import DomainLease  # noqa: E402
+from graph_run import LAUNCH, ROOT, DomainLease
 
 DOMAINS = range(1, 233)
 
