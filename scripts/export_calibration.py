@@ -23,6 +23,11 @@ from workspace import HelpFormatter, add_overwrite, output_folder, reenter, refu
 reenter(__file__)
 
 
+def bdf_path(run: pathlib.Path, out: pathlib.Path) -> pathlib.Path:
+    """Where a run's recording goes: named after its run directory."""
+    return out / f"{run.name}.bdf"
+
+
 def export(run: pathlib.Path, out: pathlib.Path) -> str:
     import numpy as np
     from bci_eeg.events import EVENT_ID
@@ -62,7 +67,7 @@ def export(run: pathlib.Path, out: pathlib.Path) -> str:
     judged = [a["description"] for a in raw.annotations if a["description"] in EVENT_ID]
     if not judged:
         raise ValueError(f"{run}: none of its {len(queries) + unseen} actions has a whole epoch in the EEG")
-    path = write_bdf(raw, out / f"{run.name}.bdf")
+    path = write_bdf(raw, bdf_path(run, out))
     cut = len(joins(raw))
     return (f"{path}: {raw.n_times / sfreq:.1f} s{f' in {cut + 1} parts' if cut else ''}, {len(judged)} actions "
             f"({judged.count('error')} bad); left out: {left_out} (epoch not all there), {unseen} (onset not seen)")
@@ -84,10 +89,11 @@ def main(argv=None) -> int:
     add_overwrite(p)
     args = p.parse_args(argv)
     out = output_folder(p, "--out", args.out)
-    refuse_to_overwrite(p, args, [out / f"{pathlib.Path(run).resolve().name}.bdf" for run in args.runs])
-    for run in map(pathlib.Path, args.runs):
+    runs = [pathlib.Path(run).resolve() for run in args.runs]
+    refuse_to_overwrite(p, args, [bdf_path(run, out) for run in runs])
+    for run in runs:
         try:
-            print(export(run.resolve(), out), flush=True)
+            print(export(run, out), flush=True)
         except (ValueError, FileNotFoundError) as err:
             print(f"export_calibration.py: error: {err}", file=sys.stderr)
             return 2

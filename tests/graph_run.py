@@ -36,6 +36,11 @@ def own_domain() -> str:
     return str(LEASES[-1].domain)
 
 
+def own_domain_env() -> dict:
+    """This process's environment, on a domain of its own (own_domain) and discovering only this machine."""
+    return {**os.environ, "ROS_DOMAIN_ID": own_domain(), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
 def launch(out, run_id, *args, env=None):
     return started([*LAUNCH, "--out", str(out), "--run-id", run_id, "--quiet", *args], env=env)
 

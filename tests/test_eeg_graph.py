@@ -14,8 +14,8 @@ from bci_msgs.msg import Phase
 from bci_sim.node_utils import seconds
 from bci_sim.tasks import make_env
 from diagnostic_msgs.msg import DiagnosticStatus
-from graph_run import (bag_up_to, kill_mid_run, last_counters, launch, own_domain, read_bag, read_start, run_to_end,
-                       stamp)
+from graph_run import (bag_up_to, kill_mid_run, last_counters, launch, own_domain_env, read_bag, read_start,
+                       run_to_end, stamp)
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -25,10 +25,10 @@ def script(name, *args, timeout=300):
     return run_to_end([sys.executable, str(SCRIPTS / name), *map(str, args)], timeout)
 
 
-def own_domain_env() -> dict:
+def own_domain_here() -> dict:
     """This process, and the nodes it starts with the env returned, on a ROS domain of their own."""
     import os
-    env = {**os.environ, "ROS_DOMAIN_ID": own_domain(), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = own_domain_env()
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     return env
 
@@ -255,7 +255,7 @@ def test_replay_streams_a_recording_and_its_annotations(tmp_path):
     join = two[0].n_times
     path = write_bdf(mne.concatenate_raws(two, verbose=False), tmp_path / "rec.bdf")
     recording = read_recording(path)
-    env = own_domain_env()
+    env = own_domain_here()
     rclpy.init()
     node = rclpy.create_node("replay_check", namespace="/bci")
     chunks, markers = [], []
@@ -421,7 +421,7 @@ def test_an_amplifier_that_goes_silent_is_reported_and_picked_up_again(tmp_path)
         assert "streaming" in proc.stdout.readline()
         return proc
 
-    env = own_domain_env()
+    env = own_domain_here()
     rclpy.init()
     node = rclpy.create_node("silence_check", namespace="/bci")
     chunks = []
@@ -478,7 +478,7 @@ def test_a_chunk_with_a_wild_stamp_is_counted_and_moves_no_onset(tmp_path, decod
     session = simulate_session(SUBJECTS["S1"], 11, duration_s=12)
     data, sfreq = session.get_data().astype(np.float32), 2048.0
     onsets = [a["onset"] for a in session.annotations][1:]  # the first is too near the start
-    env = own_domain_env()
+    env = own_domain_here()
     rclpy.init()
     node = rclpy.create_node("stamp_check", namespace="/bci")
     answers = []

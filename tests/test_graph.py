@@ -22,7 +22,7 @@ from bci_sim.reaching import ReachingEnv
 from bci_sim.scene import package_asset
 from bci_sim.tasks import make_env
 from PIL import Image
-from graph_run import (BASE_PYTHON, LAUNCH, PLAIN_SHELL, ROOT, last_counters, launch, own_domain, read_bag,
+from graph_run import (BASE_PYTHON, LAUNCH, PLAIN_SHELL, ROOT, last_counters, launch, own_domain_env, read_bag,
                        replay_matches, stamp, status_counters)
 
 
@@ -224,7 +224,7 @@ def test_a_node_started_by_hand_refuses_a_bad_parameter_in_one_line(package, nod
 def start_by_hand(package, node, parameters) -> subprocess.Popen:
     from ament_index_python.packages import get_package_prefix
     exe = pathlib.Path(get_package_prefix(package), "lib", package, node)
-    env = {**os.environ, "ROS_DOMAIN_ID": own_domain(), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = own_domain_env()
     args = [a for parameter in parameters for a in ("-p", parameter)]
     return subprocess.Popen([str(exe), "--ros-args", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
