@@ -191,6 +191,9 @@ def parse_args(argv):
                    help="seconds a queried action takes")
     p.add_argument("--feedback-timeout", type=finite_float, default=GateConfig.feedback_timeout_s,
                    help="seconds to wait for a label after the motion")
+    p.add_argument("--onset-timeout", type=finite_float, default=GateConfig.onset_timeout_s,
+                   help="seconds to wait for the sim's onset of a queried motion; past them the query goes out "
+                        "stamped with the decision")
     p.add_argument("--reward", default="sparse", choices=REWARDS,
                    help="sparse: a step cost and the goal's reward (the paper's RL sparse); rich adds a cost for "
                         "the distance to the goal (RL rich)")
@@ -239,8 +242,8 @@ def parse_args(argv):
 # Options that a kind of run does not use. Given anyway, they are refused: an option that is
 # silently ignored leaves the user believing in a run they did not get.
 HF_OPTIONS = ("feedback", "accuracy", "labels", "steps", "eps_aq", "no_aq", "no_revisit_query", "eps_pb", "no_pb",
-              "temperature", "eval_every", "human_pace", "feedback_timeout", "gui", "camera_rate", "calibrate",
-              "guided_fraction", "hf_checkpoint_every")
+              "temperature", "eval_every", "human_pace", "feedback_timeout", "onset_timeout", "gui", "camera_rate",
+              "calibrate", "guided_fraction", "hf_checkpoint_every")
 RL_OPTIONS = ("actors", "guided_fraction", "rollout_window", "ack_timeout", "eval_every_rl", "rl_checkpoint_every")
 EEG_OPTIONS = ("subject", "eeg_model", "eeg_file", "eeg_event", "eeg_lsl", "eeg_unit", "eeg_lsl_timeout",
                "interpolate_bads")
@@ -340,7 +343,8 @@ def resolve_config(args) -> dict:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232 (Fast DDS refuses higher ones)")
     gate = GateConfig(eps_aq=args.eps_aq, active_query=not args.no_aq, query_revisits=not args.no_revisit_query,
                       human_pace_s=args.human_pace,
-                      feedback_timeout_s=args.feedback_timeout, step_budget=args.steps,
+                      feedback_timeout_s=args.feedback_timeout, onset_timeout_s=args.onset_timeout,
+                      step_budget=args.steps,
                       wait_for_learner=not args.calibrate,  # a random policy has no label to wait for
                       wait_for_onset=True, n_actions=task_config(args.task)().n_actions)
     hf = HFConfig(eps_pb=args.eps_pb, purified_buffer=not args.no_pb, temperature=args.temperature,

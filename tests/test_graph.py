@@ -127,6 +127,7 @@ def test_the_sims_of_clean_runs_reject_nothing(runs):
     (["--accuracy", "1.7"], "--accuracy 1.7"),
     (["--seed", "-1", "--rl-steps", "-5"], "--rl-steps -5, --seed -1: must be >= 0"),
     (["--human-pace", "-1"], "arbiter: human_pace_s must be >= 0"),
+    (["--onset-timeout", "0"], "arbiter: human_pace_s must be >= 0, feedback_timeout_s and onset_timeout_s > 0"),
     # both pass a range check as written, and hung the graph: no step, or one query never ended
     (["--temperature", "nan"], "argument --temperature: nan is not a finite number"),
     (["--human-pace", "inf"], "argument --human-pace: inf is not a finite number"),

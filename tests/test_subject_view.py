@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 from bci_learning.run_summary import read_topics
 from bci_sim.node_utils import seconds
 from bci_sim.reaching import ReachingConfig, load_table
@@ -45,8 +46,11 @@ def window(display) -> np.ndarray | None:
 
 def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp_path, display):
     pace = 0.6
+    # the arbiter waits long for each onset: a loaded machine (CI's) has drawn the first frame
+    # over 1 s late, and past --onset-timeout a query goes out stamped with its decision instead
     proc = launch(tmp_path, "gui", "--gui", "--labels", "6", "--no-aq", "--human-pace", str(pace),
-                  "--feedback-timeout", "1.0", "--rl-steps", "0", "--seed", "9", env={**os.environ, "DISPLAY": display})
+                  "--feedback-timeout", "1.0", "--onset-timeout", "10", "--rl-steps", "0", "--seed", "9",
+                  env={**os.environ, "DISPLAY": display})
     read_start(proc)
     shots, refused = [], 0
     while proc.poll() is None:  # the window as the X server holds it, until the run closes it
@@ -74,6 +78,8 @@ def test_the_subject_sees_the_arm_move_and_queries_carry_its_on_screen_onset(tmp
     if os.environ.get("BCI_SCREENSHOT"):  # the README's picture
         Image.fromarray(showing[len(showing) // 2]).save(os.environ["BCI_SCREENSHOT"])
 
+    assert yaml.safe_load((tmp_path / "gui" / "params.yaml").read_text())["/bci/arbiter"]["ros__parameters"][
+        "onset_timeout_s"] == 10
     topics = read_topics(tmp_path / "gui")
     queries = [q for _, q in topics["query"]]
     next_state = load_table(ReachingConfig()).next_state
