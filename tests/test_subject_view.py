@@ -1,5 +1,6 @@
 """The subject's view: the sim's pybullet window on a virtual X screen (Xvfb), read back
 pixel by pixel, and the on-screen onsets the queries carry."""
+import contextlib
 import json
 import os
 import pathlib
@@ -18,20 +19,28 @@ from graph_run import ROOT, launch, read_start, stamp
 from PIL import Image, ImageGrab
 
 
-@pytest.fixture(scope="module")
-def display():
+@contextlib.contextmanager
+def xvfb(size: str = "1024x768x24"):
     """An X display of our own: Xvfb (scripts/test_deps.sh installs it) on a free number."""
     number = next(n for n in range(90, 200) if not os.path.exists(f"/tmp/.X{n}-lock")
                   and not os.path.exists(f"/tmp/.X11-unix/X{n}"))
-    server = subprocess.Popen(["Xvfb", f":{number}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+    server = subprocess.Popen(["Xvfb", f":{number}", "-screen", "0", size, "-nolisten", "tcp"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 20
     while not os.path.exists(f"/tmp/.X11-unix/X{number}") and time.time() < deadline:
         time.sleep(0.05)
     assert server.poll() is None, "Xvfb did not start"
-    yield f":{number}"
-    server.terminate()
-    server.wait(10)
+    try:
+        yield f":{number}"
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+@pytest.fixture(scope="module")
+def display():
+    with xvfb() as name:
+        yield name
 
 
 def window(display) -> np.ndarray | None:
@@ -133,6 +142,45 @@ def test_a_display_no_x_server_answers_is_refused_in_a_line_not_waited_on(tmp_pa
         p = subprocess.run([str(c) for c in command], capture_output=True, text=True, env=env, timeout=60)
         assert p.returncode == 2 and f"{said} {why}" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not list(tmp_path.iterdir())
+
+
+# the sim's window, read back by the sim's own reader and by PIL's, with nothing moving in it
+READ_BACK = """
+import json, os, time
+import numpy as np
+from PIL import ImageGrab
+from bci_sim.reaching import ReachingConfig, ReachingWorld
+world = ReachingWorld(ReachingConfig(), gui=True)
+world.show()
+time.sleep(1.0)  # the window's first frames drawn
+ours = world.screen()
+theirs = np.asarray(ImageGrab.grab(bbox=(0, 0, *world.WINDOW), xdisplay=os.environ["DISPLAY"]))
+world.close()
+coloured = (ours.max(axis=2).astype(int) - ours.min(axis=2) > 100).mean()
+print(json.dumps({"shape": ours.shape, "dtype": str(ours.dtype), "differ": int((ours != theirs).any(axis=2).sum()),
+                  "coloured": coloured}))
+"""
+
+
+def test_the_sims_screen_reader_sees_the_pixels_pil_sees_and_keeps_to_a_small_screen(display):
+    """scene.XScreen reads the window over a connection it keeps (PIL's ImageGrab opens one a
+    grab, and a motion's onset is stamped only as precisely as a grab is quick): the same
+    pixels in the same colour order, and on a screen smaller than the window only what is on it
+    (a rectangle past the screen's edge is an X error that ends the process)."""
+    from bci_sim.scene import XScreen
+    p = subprocess.run([sys.executable, "-c", READ_BACK], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "DISPLAY": display})
+    assert p.returncode == 0, p.stderr[-1000:]
+    read = json.loads(p.stdout.strip().splitlines()[-1])
+    assert read["shape"] == [600, 800, 3] and read["dtype"] == "uint8" and read["differ"] == 0
+    assert read["coloured"] > 0.001  # the arm's links: a colour order swapped would not match PIL's
+    with xvfb("640x480x24") as small:
+        screen = XScreen(small)
+        try:
+            assert screen.grab(800, 600).shape == (480, 640, 3)
+        finally:
+            screen.close()
+    assert XScreen("").grab(800, 600) is None
 
 
 # a scene with nothing in it, opened and closed in a window as the sim opens its own

@@ -4,6 +4,7 @@ import abc
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import os
 import sys
 import threading
@@ -71,13 +72,10 @@ def x_display():
     if not display:
         yield "needs a display: set DISPLAY (or run under xvfb-run)"
         return
-    lib = ctypes.util.find_library("X11")
-    if lib is None:
+    x11 = libx11()
+    if x11 is None:
         yield f"needs libX11 to open a window on DISPLAY={display}"
         return
-    x11 = ctypes.CDLL(lib)
-    x11.XOpenDisplay.argtypes, x11.XOpenDisplay.restype = [ctypes.c_char_p], ctypes.c_void_p
-    x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
     refused_until = time.monotonic() + RESET_WAIT_S
     while True:
         opened = []  # ctypes lets go of the GIL in the call: a thread can wait on it with a time limit
@@ -100,6 +98,79 @@ def x_display():
         x11.XCloseDisplay(opened[0])
 
 
+class XImage(ctypes.Structure):
+    """The head of Xlib's XImage, as far as reading a ZPixmap needs it."""
+    _fields_ = [("width", ctypes.c_int), ("height", ctypes.c_int), ("xoffset", ctypes.c_int),
+                ("format", ctypes.c_int), ("data", ctypes.c_void_p), ("byte_order", ctypes.c_int),
+                ("bitmap_unit", ctypes.c_int), ("bitmap_bit_order", ctypes.c_int), ("bitmap_pad", ctypes.c_int),
+                ("depth", ctypes.c_int), ("bytes_per_line", ctypes.c_int), ("bits_per_pixel", ctypes.c_int),
+                ("red_mask", ctypes.c_ulong), ("green_mask", ctypes.c_ulong), ("blue_mask", ctypes.c_ulong)]
+
+
+@functools.cache
+def libx11() -> ctypes.CDLL | None:
+    """Xlib, with the signatures of the calls made here (None where it is not installed)."""
+    lib = ctypes.util.find_library("X11")
+    if lib is None:
+        return None
+    x11 = ctypes.CDLL(lib)
+    pointer, ulong = ctypes.c_void_p, ctypes.c_ulong
+    for name, args, result in (("XOpenDisplay", [ctypes.c_char_p], pointer), ("XCloseDisplay", [pointer], ctypes.c_int),
+                               ("XDefaultScreen", [pointer], ctypes.c_int),
+                               ("XRootWindow", [pointer, ctypes.c_int], ulong),
+                               ("XDisplayWidth", [pointer, ctypes.c_int], ctypes.c_int),
+                               ("XDisplayHeight", [pointer, ctypes.c_int], ctypes.c_int),
+                               ("XGetImage", [pointer, ulong, ctypes.c_int, ctypes.c_int, ctypes.c_uint, ctypes.c_uint,
+                                              ulong, ctypes.c_int], ctypes.POINTER(XImage)),
+                               ("XDestroyImage", [ctypes.POINTER(XImage)], ctypes.c_int)):
+        getattr(x11, name).argtypes, getattr(x11, name).restype = args, result
+    return x11
+
+
+class XScreen:
+    """The screen's pixels read over a connection of our own to the X server, kept open. PIL's
+    ImageGrab opens one per grab and reads the whole screen: 34 ms a grab on Xvfb, where this
+    reads the 800 x 600 window in 5 ms (2-core AMD EPYC VM), and a motion's onset is stamped
+    only as precisely as the grab that sees it is quick."""
+
+    ALL_PLANES, Z_PIXMAP, LSB_FIRST = 0xFFFFFFFF, 2, 0
+
+    def __init__(self, display: str):
+        self.x11 = libx11()
+        self.connection = self.x11.XOpenDisplay(display.encode()) if self.x11 and display else None
+        if self.connection:
+            x11, connection = self.x11, self.connection
+            screen = x11.XDefaultScreen(connection)
+            self.root = x11.XRootWindow(connection, screen)
+            self.size = x11.XDisplayWidth(connection, screen), x11.XDisplayHeight(connection, screen)
+
+    def grab(self, width: int, height: int) -> np.ndarray | None:
+        """The top-left width x height pixels, RGB (height, width, 3), cut to the screen's size
+        (Xlib's default error handler ends the process on a rectangle past the root window's
+        edge); None without a connection or in a pixel format other than 32 bits."""
+        if not self.connection:
+            return None
+        image = self.x11.XGetImage(self.connection, self.root, 0, 0, min(width, self.size[0]),
+                                   min(height, self.size[1]), self.ALL_PLANES, self.Z_PIXMAP)
+        if not image:
+            return None
+        try:
+            head = image.contents
+            if head.bits_per_pixel != 32:
+                return None
+            raw = np.frombuffer(ctypes.string_at(head.data, head.bytes_per_line * head.height), np.uint8)
+            pixels = raw.reshape(head.height, head.bytes_per_line // 4, 4)[:, :head.width]
+            byte = [((mask & -mask).bit_length() - 1) // 8 for mask in (head.red_mask, head.green_mask, head.blue_mask)]
+            return pixels[:, :, [b if head.byte_order == self.LSB_FIRST else 3 - b for b in byte]]
+        finally:
+            self.x11.XDestroyImage(image)
+
+    def close(self) -> None:
+        if self.connection:
+            self.x11.XCloseDisplay(self.connection)
+            self.connection = None
+
+
 class PybulletScene(abc.ABC):
     """Subclasses load their robot and bodies, and say where the camera looks (camera())
     and how a pose is shown (set_joints())."""
@@ -114,6 +185,7 @@ class PybulletScene(abc.ABC):
             with stdout_to_stderr():  # pybullet prints "argv[0]=" on connect
                 self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT,
                                                          options=options)
+            self.x_screen = XScreen(os.environ["DISPLAY"]) if gui else None
         self.gui = gui
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
 
@@ -156,11 +228,7 @@ class PybulletScene(abc.ABC):
 
     def screen(self) -> np.ndarray | None:
         """The window's pixels as the X server holds them (None without a readable X display)."""
-        from PIL import ImageGrab
-        try:
-            return np.asarray(ImageGrab.grab(bbox=(0, 0, *self.WINDOW), xdisplay=os.environ.get("DISPLAY")))
-        except OSError:
-            return None
+        return self.x_screen.grab(*self.WINDOW) if self.x_screen else None
 
     def first_seen(self, poses, period_s: float) -> int | None:
         """Show `poses` one every period_s until the window's pixels differ from before the
@@ -180,3 +248,5 @@ class PybulletScene(abc.ABC):
     def close(self) -> None:
         with stdout_to_stderr():  # a GUI's threads say goodbye on stdout
             self.client.disconnect()
+        if self.x_screen:
+            self.x_screen.close()
