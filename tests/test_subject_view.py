@@ -44,9 +44,10 @@ def display():
 
 
 def window(display) -> np.ndarray | None:
-    """The window's pixels, or None when the X server refused the connection: the sim polls
-    the same server every few ms while it looks for a motion's onset, and a refused grab
-    here (PIL's "X connection failed") is a frame missed, not a failure of the view."""
+    """The window's pixels, or None when the X server refused the connection: PIL's ImageGrab
+    connects for each grab, an Xvfb started bare resets whenever its last client leaves and
+    refuses connections meanwhile, and a refused grab here (PIL's "X connection failed") is a
+    frame missed, not a failure of the view."""
     try:
         return np.asarray(ImageGrab.grab(bbox=(0, 0, *ReachingWorld.WINDOW), xdisplay=display))
     except OSError:
