@@ -124,6 +124,9 @@ def libx11() -> ctypes.CDLL | None:
                                               ulong, ctypes.c_int], ctypes.POINTER(XImage)),
                                ("XDestroyImage", [ctypes.POINTER(XImage)], ctypes.c_int)):
         getattr(x11, name).argtypes, getattr(x11, name).restype = args, result
+    # pybullet's GUI thread uses Xlib beside the sim's own thread, which Xlib allows once
+    # XInitThreads has run before any other Xlib call (x_display's comes before pybullet's GUI)
+    x11.XInitThreads()
     return x11
 
 
