@@ -133,7 +133,7 @@ def libx11() -> ctypes.CDLL | None:
 class XScreen:
     """The screen's pixels read over a connection of our own to the X server, kept open. PIL's
     ImageGrab opens one per grab and reads the whole screen: 34 ms a grab on Xvfb, where this
-    reads the 800 x 600 window in 5 ms (2-core AMD EPYC VM), and a motion's onset is stamped
+    reads the 800 x 600 window in 1.7 ms (2-core AMD EPYC VM), and a motion's onset is stamped
     only as precisely as the grab that sees it is quick."""
 
     ALL_PLANES, Z_PIXMAP, LSB_FIRST = 0xFFFFFFFF, 2, 0
