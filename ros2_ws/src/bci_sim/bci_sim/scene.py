@@ -131,10 +131,10 @@ def libx11() -> ctypes.CDLL | None:
 
 
 class XScreen:
-    """The screen's pixels read over a connection of our own to the X server, kept open. PIL's
-    ImageGrab opens one per grab and reads the whole screen: 34 ms a grab on Xvfb, where this
-    reads the 800 x 600 window in 1.7 ms (2-core AMD EPYC VM), and a motion's onset is stamped
-    only as precisely as the grab that sees it is quick."""
+    """The screen's pixels read over a connection of our own to the X server, kept open, where
+    PIL's ImageGrab opens one per grab and reads the whole screen: with the sim's window open
+    on Xvfb, p50 1.6 ms a grab of the window against 3.0 ms (2-core AMD EPYC VM; the README has
+    the onsets side by side). A motion's onset is stamped only as soon as the grab that sees it ends."""
 
     ALL_PLANES, Z_PIXMAP, LSB_FIRST = 0xFFFFFFFF, 2, 0
 
@@ -161,10 +161,11 @@ class XScreen:
             head = image.contents
             if head.bits_per_pixel != 32:
                 return None
-            raw = np.frombuffer(ctypes.string_at(head.data, head.bytes_per_line * head.height), np.uint8)
-            pixels = raw.reshape(head.height, head.bytes_per_line // 4, 4)[:, :head.width]
+            # Xlib's buffer, seen in place: the channel selection below is the one copy made of it
+            raw = np.ctypeslib.as_array(ctypes.cast(head.data, ctypes.POINTER(ctypes.c_uint8)),
+                                        shape=(head.height, head.bytes_per_line // 4, 4))
             byte = [((mask & -mask).bit_length() - 1) // 8 for mask in (head.red_mask, head.green_mask, head.blue_mask)]
-            return pixels[:, :, [b if head.byte_order == self.LSB_FIRST else 3 - b for b in byte]]
+            return raw[:, :head.width, [b if head.byte_order == self.LSB_FIRST else 3 - b for b in byte]]
         finally:
             self.x11.XDestroyImage(image)
 
